@@ -1,0 +1,44 @@
+"""fitkit: fit normalized, energy-conserving polynomial reflectance lobes and export them.
+
+The public surface is what this module re-exports; modules whose names start with an
+underscore are private.
+"""
+
+import importlib.metadata
+
+from ._albedo import (
+    MaxAlbedo as MaxAlbedo,
+    albedo as albedo,
+    max_albedo as max_albedo,
+    normal_albedo as normal_albedo,
+    normalized as normalized,
+)
+from ._checks import (
+    CheckResult as CheckResult,
+    check_nonnegative as check_nonnegative,
+    check_reciprocity as check_reciprocity,
+    white_furnace as white_furnace,
+)
+from ._lobes import (
+    GGX as GGX,
+    AbstractLobe as AbstractLobe,
+    AbstractPolynomialLobe as AbstractPolynomialLobe,
+    BlinnPhong as BlinnPhong,
+    CosCubic as CosCubic,
+    CosQuadratic as CosQuadratic,
+    Lambert as Lambert,
+    Lyon as Lyon,
+    Phong as Phong,
+    PolyLobe as PolyLobe,
+    PolyNDF as PolyNDF,
+    Scaled as Scaled,
+    Schlick as Schlick,
+    SchlickFresnel as SchlickFresnel,
+)
+from ._model import Model as Model
+from ._samples import Provenance as Provenance, Samples as Samples
+
+try:
+    __version__ = importlib.metadata.version("fitkit")
+except importlib.metadata.PackageNotFoundError:  # running from a source tree
+    __version__ = "0.0.0+unknown"

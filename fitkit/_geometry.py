@@ -1,0 +1,61 @@
+"""Vector helpers in the z-up local shading frame.
+
+Conventions (used everywhere in fitkit): ``wi`` and ``wo`` are unit vectors in the
+local frame, z is the surface normal, both point away from the surface. Every
+helper works on one sample and broadcasts over leading axes (the last axis holds
+x, y, z), so callers may pass batches or ``jax.vmap`` over them.
+"""
+
+import jax.numpy as jnp
+
+from ._custom_types import Direction, DirectionLike, Values
+
+
+def dot(a: DirectionLike, b: DirectionLike) -> Values:
+    """Dot product over the last axis."""
+    return jnp.sum(jnp.asarray(a) * jnp.asarray(b), axis=-1)
+
+
+def cos_theta(w: DirectionLike) -> Values:
+    """cos θ of a direction in the local frame: its z component."""
+    return jnp.asarray(w)[..., 2]
+
+
+def above_horizon(wi: DirectionLike, wo: DirectionLike) -> Values:
+    """True where both directions are strictly above the surface."""
+    return (cos_theta(wi) > 0) & (cos_theta(wo) > 0)
+
+
+def halfway(wi: DirectionLike, wo: DirectionLike) -> Direction:
+    """Unit halfway vector H = (wi + wo) / |wi + wo|.
+
+    Safe for differentiation: where wi = −wo (only possible at the horizon) it
+    returns the normal instead of dividing by zero.
+    """
+    s = jnp.asarray(wi) + jnp.asarray(wo)
+    norm2 = jnp.sum(s * s, axis=-1, keepdims=True)
+    ok = norm2 > 1e-30
+    safe = jnp.where(ok, s, jnp.array([0.0, 0.0, 1.0], dtype=s.dtype))
+    return safe / jnp.sqrt(jnp.where(ok, norm2, 1.0))
+
+
+def reflect(w: DirectionLike) -> Direction:
+    """Mirror direction of ``w`` about the normal z: (−x, −y, z)."""
+    w = jnp.asarray(w)
+    return w * jnp.array([-1.0, -1.0, 1.0], dtype=w.dtype)
+
+
+def from_angles(theta, phi) -> Direction:
+    """Unit direction from polar angle θ (from the normal) and azimuth φ, in radians."""
+    theta = jnp.asarray(theta)
+    phi = jnp.asarray(phi)
+    st = jnp.sin(theta)
+    return jnp.stack([st * jnp.cos(phi), st * jnp.sin(phi), jnp.cos(theta)], axis=-1)
+
+
+def to_angles(w: DirectionLike) -> tuple:
+    """(θ, φ) in radians of a unit direction; φ in (−π, π]."""
+    w = jnp.asarray(w)
+    theta = jnp.arccos(jnp.clip(w[..., 2], -1.0, 1.0))
+    phi = jnp.arctan2(w[..., 1], w[..., 0])
+    return theta, phi

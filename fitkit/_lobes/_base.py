@@ -1,0 +1,120 @@
+"""Abstract lobe and the helpers every lobe uses."""
+
+from __future__ import annotations
+
+import abc
+import math
+from typing import ClassVar
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._custom_types import Direction, Scalar, Values
+from .._geometry import above_horizon
+
+
+def is_concrete(x) -> bool:
+    """True for values known at trace time (Python or NumPy numbers, concrete arrays)."""
+    return not isinstance(x, jax.core.Tracer)
+
+
+def check_scalar(owner: str, name: str, value, *, lower=None, upper=None,
+                 lower_open=False, upper_open=False):
+    """Validate a concrete shape parameter at the boundary; tracers pass untouched.
+
+    Raises ``ValueError`` naming ``owner(name=...)`` and the valid range, as
+    optimistix does for its solver options.
+    """
+    if not is_concrete(value):
+        return
+    arr = np.asarray(value)
+    if arr.size == 0:
+        raise ValueError(f"{owner}({name}=...) must not be empty")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{owner}({name}={value!r}) must be finite")
+    lo_txt = "-inf" if lower is None else f"{lower}"
+    hi_txt = "inf" if upper is None else f"{upper}"
+    rng = ("(" if lower_open else "[") + f"{lo_txt}, {hi_txt}" + (")" if upper_open or upper is None else "]")
+    if lower is not None and (np.any(arr <= lower) if lower_open else np.any(arr < lower)):
+        raise ValueError(f"{owner}({name}={value!r}) must lie in {rng}")
+    if upper is not None and (np.any(arr >= upper) if upper_open else np.any(arr > upper)):
+        raise ValueError(f"{owner}({name}={value!r}) must lie in {rng}")
+
+
+def as_float(x):
+    """Shape parameter as an inexact JAX array, keeping its dtype when it has one."""
+    x = jnp.asarray(x)
+    if not jnp.issubdtype(x.dtype, jnp.inexact):
+        x = x.astype(jnp.result_type(float))
+    return x
+
+
+def safe_pow(base: Values, exponent) -> Values:
+    """base**exponent for base ≥ 0, zero where base ≤ 0, with finite gradients.
+
+    Evaluated as exp(n·log u) on the positive part: a plain pow has a NaN gradient
+    with respect to the exponent at base 0, and ``where`` alone does not stop it.
+    """
+    positive = base > 0
+    safe = jnp.where(positive, base, 1.0)
+    return jnp.where(positive, jnp.exp(exponent * jnp.log(safe)), 0.0)
+
+
+class QuadratureHint(eqx.Module):
+    """How ``fitkit.albedo`` should lay out its grid for a lobe.
+
+    ``frame`` is ``"halfway"`` (polar coordinates of H around the normal: lobes in
+    N·H) or ``"reflect"`` (polar coordinates of wo around the mirror direction:
+    lobes in R·V and Lambert). ``width`` is the lobe's angular scale in that frame's
+    polar angle (radians); ``kinks`` are polar angles where the lobe is not smooth
+    (polynomial cutoffs), used as panel boundaries.
+    """
+
+    frame: str = eqx.field(static=True)
+    width: Scalar
+    kinks: tuple = ()
+
+
+class AbstractLobe(eqx.Module):
+    """A reflectance lobe: f(wi, wo) in 1/sr, one sample, broadcasting over leading axes.
+
+    Directions are unit vectors in the z-up local frame, both pointing away from the
+    surface. Every lobe returns zero when either direction is at or below the
+    horizon, and is jit-, vmap- and grad-safe.
+
+    Concrete lobes implement :meth:`_eval` (the formula, on directions known to be
+    above the horizon) and :meth:`quadrature_hint`. Lobes with a closed-form albedo
+    at normal incidence implement :meth:`normal_albedo`.
+    """
+
+    reciprocal: ClassVar[bool] = True
+
+    @abc.abstractmethod
+    def _eval(self, wi: Direction, wo: Direction) -> Values:
+        """The lobe formula; directions are above the horizon."""
+
+    @abc.abstractmethod
+    def quadrature_hint(self) -> QuadratureHint:
+        """Grid layout for numerical albedo integration."""
+
+    def normal_albedo(self) -> Scalar:
+        """Closed-form directional albedo at normal incidence, ∫ f(n, wo) cos θo dωo."""
+        raise TypeError(
+            f"{type(self).__name__} has no closed-form normal albedo; "
+            "use fitkit.albedo(lobe, 0.0) (numerical quadrature) instead"
+        )
+
+    def __call__(self, wi, wo) -> Values:
+        wi = jnp.asarray(wi)
+        wo = jnp.asarray(wo)
+        ok = above_horizon(wi, wo)
+        # Evaluate on a safe direction where invalid so gradients stay finite.
+        up = jnp.zeros_like(wi).at[..., 2].set(1.0)
+        wi_s = jnp.where(ok[..., None], wi, up)
+        wo_s = jnp.where(ok[..., None], wo, up)
+        return jnp.where(ok, self._eval(wi_s, wo_s), 0.0)
+
+
+PI = math.pi

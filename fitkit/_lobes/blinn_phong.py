@@ -1,0 +1,39 @@
+"""Blinn–Phong lobe."""
+
+import jax.numpy as jnp
+
+from .._geometry import cos_theta, halfway
+from ._base import AbstractLobe, QuadratureHint, as_float, check_scalar, safe_pow
+from ._polynomial import blinn_normal_albedo
+
+
+class BlinnPhong(AbstractLobe):
+    """Blinn's lobe f = (N·H)ⁿ (Blinn 1977).
+
+    Normal albedo in closed form (docs/errata.md, the corrected seed eq. 9):
+
+        A(n) = 8π (n + 2^(−n/2)) / ((n + 2)(n + 4)),
+
+    so the normalizing factor is (n + 2)(n + 4) / (8π (2^(−n/2) + n)), the factor
+    known from the literature (Akenine-Möller et al., Real-Time Rendering).
+
+    Parameters
+    ----------
+    n : float ≥ 0
+        Specular exponent.
+    """
+
+    n: object
+
+    def __init__(self, n):
+        check_scalar("BlinnPhong", "n", n, lower=0.0)
+        self.n = as_float(n)
+
+    def _eval(self, wi, wo):
+        return safe_pow(cos_theta(halfway(wi, wo)), self.n)
+
+    def normal_albedo(self):
+        return blinn_normal_albedo(self.n)
+
+    def quadrature_hint(self):
+        return QuadratureHint(frame="halfway", width=1.0 / jnp.sqrt(self.n + 1.0))

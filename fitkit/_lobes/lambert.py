@@ -1,0 +1,25 @@
+"""Lambertian lobe."""
+
+import math
+
+import jax.numpy as jnp
+
+from .._geometry import cos_theta
+from ._base import AbstractLobe, QuadratureHint
+
+
+class Lambert(AbstractLobe):
+    """The normalized Lambertian lobe f = 1/π (Lambert 1760).
+
+    Its directional albedo is 1 at every incidence; ``normal_albedo`` is exactly 1.
+    Scale it by a colour in a :class:`fitkit.Model` for a diffuse albedo ρ.
+    """
+
+    def _eval(self, wi, wo):
+        return jnp.zeros_like(cos_theta(wi)) + 1.0 / math.pi
+
+    def normal_albedo(self):
+        return jnp.asarray(1.0)
+
+    def quadrature_hint(self):
+        return QuadratureHint(frame="reflect", width=jnp.asarray(math.pi / 4))
