@@ -35,14 +35,15 @@ def halfway(wi: DirectionLike, wo: DirectionLike) -> Direction:
     s = jnp.asarray(wi) + jnp.asarray(wo)
     norm2 = jnp.sum(s * s, axis=-1, keepdims=True)
     ok = norm2 > 1e-30
-    safe = jnp.where(ok, s, jnp.array([0.0, 0.0, 1.0], dtype=s.dtype))
+    up = jnp.zeros_like(s).at[..., 2].set(1.0)
+    safe = jnp.where(ok, s, up)
     return safe / jnp.sqrt(jnp.where(ok, norm2, 1.0))
 
 
 def reflect(w: DirectionLike) -> Direction:
     """Mirror direction of ``w`` about the normal z: (−x, −y, z)."""
     w = jnp.asarray(w)
-    return w * jnp.array([-1.0, -1.0, 1.0], dtype=w.dtype)
+    return jnp.stack([-w[..., 0], -w[..., 1], w[..., 2]], axis=-1)
 
 
 def from_angles(theta, phi) -> Direction:

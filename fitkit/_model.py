@@ -62,6 +62,7 @@ class Model(eqx.Module):
     def n_channels(self) -> int:
         return self.weights.shape[1]
 
+    @eqx.filter_jit
     def __call__(self, wi, wo) -> ChannelValues:
         total = 0.0
         for k, lobe in enumerate(self.lobes):

@@ -106,6 +106,7 @@ class AbstractLobe(eqx.Module):
             "use fitkit.albedo(lobe, 0.0) (numerical quadrature) instead"
         )
 
+    @eqx.filter_jit
     def __call__(self, wi, wo) -> Values:
         wi = jnp.asarray(wi)
         wo = jnp.asarray(wo)

@@ -12,6 +12,8 @@ from ._polynomial import INV_SQRT2
 _Q = (1.0, -6.0, 11.0, -8.0, 2.0)
 _X = 1.0 - INV_SQRT2  # x range at normal incidence: u ∈ [1/√2, 1]
 _SERIES_TERMS = 64
+# Σ_j q_j X^{j+m+1}/(j+m+1) for m = 0..63: the series coefficients in (−k)^m.
+_SERIES_COEFFS = [sum(q * _X ** (j + m + 1) / (j + m + 1) for j, q in enumerate(_Q)) for m in range(_SERIES_TERMS)]
 
 
 def _schlick_normal_albedo(n):
@@ -25,10 +27,7 @@ def _schlick_normal_albedo(n):
     k = jnp.asarray(n) - 1.0
     # Series branch: Σ_m (−k)^m Σ_j q_j X^{j+m+1}/(j+m+1); |kX| ≤ 1/2 → 2^-64 truncation.
     k_ser = jnp.clip(k, -0.5 / _X, 0.5 / _X)
-    series = 0.0
-    for m in range(_SERIES_TERMS):
-        inner = sum(q * _X ** (j + m + 1) / (j + m + 1) for j, q in enumerate(_Q))
-        series = series + (-k_ser) ** m * inner
+    series = jnp.polyval(jnp.asarray(_SERIES_COEFFS[::-1], dtype=k_ser.dtype), -k_ser)
     # Log branch: q((y−1)/k) = Σ_i r_i y^i, r_i = Σ_{j≥i} q_j C(j,i) (−1)^{j−i} / k^j.
     k_log = jnp.where(k > 0.5 / _X, k, 1.0)
     y_hi = 1.0 + k_log * _X

@@ -1,0 +1,96 @@
+"""Shared test helpers: independent (scipy) reference integrals and direction sets."""
+
+import math
+
+import numpy as np
+from scipy import integrate
+
+
+def seed_normal_albedo_reference(p, u0=None):
+    """2π ∫₀^{π/2} p(cos(α/2)) cos α sin α dα by adaptive quadrature in α (seed eq. 2).
+
+    Independent of fitkit's closed forms: the integrand is in the seed's own variable
+    α, and ``points`` splits the interval at the cutoff α = 2·arccos(u0).
+    """
+    def integrand(a):
+        return p(math.cos(a / 2)) * math.cos(a) * math.sin(a)
+
+    points = None
+    if u0 is not None and 2 * math.acos(min(max(u0, 0.0), 1.0)) < math.pi / 2:
+        points = [2 * math.acos(u0)]
+    # Split near the origin too, where sharp lobes live.
+    brk = sorted({*(points or []), 1e-3, 1e-2, 0.05, 0.2})
+    total, lo = 0.0, 0.0
+    for hi in brk + [math.pi / 2]:
+        val, _ = integrate.quad(integrand, lo, hi, epsabs=0.0, epsrel=1e-13, limit=400)
+        total += val
+        lo = hi
+    return 2 * math.pi * total
+
+
+def uniform_hemisphere(rng, n):
+    z = rng.uniform(1e-4, 1.0, n)
+    phi = rng.uniform(0, 2 * np.pi, n)
+    r = np.sqrt(1 - z * z)
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1)
+
+
+def direction(theta, phi=0.0):
+    return np.array([math.sin(theta) * math.cos(phi), math.sin(theta) * math.sin(phi), math.cos(theta)])
+
+
+def albedo_reference(f, theta_i, peak_theta=None):
+    """∫ f(wi, wo) cos θo dωo over the hemisphere by nested scipy quadrature in (θo, φo).
+
+    Independent of fitkit's peak-following quadrature (different frame and method).
+    φo is split at π, where the in-plane highlight sits; θo at the highlight.
+    """
+    wi = direction(theta_i)
+
+    def inner(theta_o):
+        def g(phi_o):
+            return f(wi, direction(theta_o, phi_o)) * math.cos(theta_o) * math.sin(theta_o)
+        tot = 0.0
+        for a, b in ((0.0, math.pi * 0.9), (math.pi * 0.9, math.pi)):
+            v, _ = integrate.quad(g, a, b, epsabs=0.0, epsrel=1e-11, limit=200)
+            tot += v
+        return 2 * tot
+
+    pts = [peak_theta if peak_theta is not None else theta_i]
+    total, lo = 0.0, 0.0
+    for hi in sorted(p for p in pts if 0 < p < math.pi / 2) + [math.pi / 2]:
+        v, _ = integrate.quad(inner, lo, hi, epsabs=0.0, epsrel=1e-10, limit=200)
+        total += v
+        lo = hi
+    return total
+
+
+# Independent scalar (math-module) formulas, for references that must not reuse fitkit's code.
+def ref_halfway_cos(wi, wo):
+    h = wi + wo
+    return h[2] / math.sqrt(h @ h)
+
+
+def ref_blinn(n):
+    return lambda wi, wo: max(ref_halfway_cos(wi, wo), 0.0) ** n
+
+
+def ref_phong(n):
+    def f(wi, wo):
+        r = np.array([-wi[0], -wi[1], wi[2]])
+        return max(float(r @ wo), 0.0) ** n
+    return f
+
+
+def ref_ggx(alpha):
+    def f(wi, wo):
+        u = ref_halfway_cos(wi, wo)
+        a2 = alpha * alpha
+        d = a2 / (math.pi * ((a2 - 1) * u * u + 1) ** 2)
+
+        def lam(c):
+            return 0.5 * (math.sqrt(1 + a2 * (1 - c * c) / (c * c)) - 1)
+
+        g = 1 / (1 + lam(wi[2]) + lam(wo[2]))
+        return d * g / (4 * wi[2] * wo[2])
+    return f
