@@ -1,1 +1,92 @@
-"""(placeholder: filled in by its issue)."""
+"""Export fitkit models to engines: C99, GLSL and HLSL source, EXR coefficient tables.
+
+Public surface:
+
+* :func:`export` (source text) and :func:`write` (atomic file write, format from the
+  extension) — formats selected by name from :data:`FORMATS`;
+* :func:`write_exr_table` / :func:`read_exr_table` — named-channel EXR lookup tables;
+* :func:`write_model_exr` / :func:`read_model_exr` — a model's coefficients as an EXR table;
+* :func:`instruction_count` — instructions per evaluation of the exported C (callgrind).
+
+Conventions (docs/export.md): wi, wo unit vectors in the local frame, z = normal, both
+pointing away from the surface; the result is the BRDF in 1/sr per RGB channel, no
+cosine factor, zero at or below the horizon.
+"""
+
+from __future__ import annotations
+
+import pathlib
+
+from .._atomic import write_text
+from ._c import export_c as export_c
+from ._codegen import check_name
+from ._cost import instruction_count as instruction_count
+from ._exr import (
+    read_exr_table as read_exr_table,
+    read_model_exr as read_model_exr,
+    write_exr_table as write_exr_table,
+    write_model_exr as write_model_exr,
+)
+from ._glsl import export_glsl as export_glsl
+from ._hlsl import export_hlsl as export_hlsl
+
+#: Source formats: name → exporter(model, name) -> str.
+FORMATS = {"c": export_c, "glsl": export_glsl, "hlsl": export_hlsl}
+
+#: File extension → format name, for :func:`write`.
+EXTENSIONS = {".h": "c", ".glsl": "glsl", ".hlsl": "hlsl", ".exr": "exr"}
+
+
+def export(model, format: str, *, name: str = "fitkit_brdf") -> str:
+    """Source text of ``model`` (a :class:`fitkit.Model` or a single lobe) in ``format``.
+
+    Parameters
+    ----------
+    model : fitkit.Model or fitkit.AbstractLobe
+        A lobe is exported as a one-channel model of weight 1. Models must have 3
+        channels (RGB) or 1 (replicated to RGB).
+    format : {"c", "glsl", "hlsl"}
+    name : str
+        Prefix of every generated symbol (``NAME_eval``, ``NAME_weights``, ...); must
+        be a C identifier.
+
+    Returns
+    -------
+    str
+        C99 header / GLSL snippet / HLSL snippet.
+
+    Examples
+    --------
+    >>> import fitkit, fitkit.export
+    >>> src = fitkit.export.export(fitkit.Lambert(), "c", name="white")
+    >>> "static inline void white_eval(const float wi[3], const float wo[3], float out[3])" in src
+    True
+    """
+    check_name(name)
+    if format not in FORMATS:
+        raise ValueError(f"export(format={format!r}) must be one of {sorted(FORMATS)}")
+    return FORMATS[format](model, name=name)
+
+
+def write(model, path, format: str | None = None, *, name: str = "fitkit_brdf") -> pathlib.Path:
+    """Write ``model`` to ``path`` atomically; ``format`` defaults from the extension.
+
+    Extensions: ``.h`` → C, ``.glsl`` → GLSL, ``.hlsl`` → HLSL, ``.exr`` → the model's
+    coefficient table (:func:`write_model_exr`). Nothing is written when generation
+    fails, and an existing file is left untouched.
+    """
+    path = pathlib.Path(path)
+    check_name(name)
+    if format is None:
+        if path.suffix.lower() not in EXTENSIONS:
+            raise ValueError(
+                f"{path}: cannot infer the export format from extension {path.suffix!r}; "
+                f"use one of {sorted(EXTENSIONS)} or pass format= (one of {sorted(FORMATS) + ['exr']})"
+            )
+        format = EXTENSIONS[path.suffix.lower()]
+    if format == "exr":
+        return write_model_exr(model, path)
+    if format not in FORMATS:
+        raise ValueError(f"write(format={format!r}) must be one of {sorted(FORMATS) + ['exr']}")
+    text = FORMATS[format](model, name=name)  # generate fully before touching the file
+    return write_text(path, text)

@@ -1,0 +1,385 @@
+"""Per-lobe code emitters shared by the C, GLSL and HLSL exporters.
+
+Every fitkit lobe is emitted as straight-line float32 code that computes the same
+formula as its ``_eval`` (``fitkit/_lobes/*.py``), with three kinds of
+algebraically exact rewrites chosen for float32 accuracy near the peak:
+
+* ``w = 1 − N·H`` is computed without cancellation as
+  (sₓ² + s_y²) / (|s| (|s| + s_z)), s = wi + wo (so N·H = s_z/|s| = 1 − w exactly);
+  every halfway-vector lobe uses ``u = 1 − w`` and polynomial lobes use
+  s = (u − u0)/(1 − u0) = 1 − w/(1 − u0).
+* the GGX denominator (α² − 1)u² + 1 is (α² s_z² + sₓ² + s_y²)/|s|², a sum of
+  positive terms (Walter et al. 2007, eq. 33, rearranged).
+* constant factors (1/π, 1/4, the PolyNDF normalization Z, ``Scaled`` factors) are
+  folded at export time in float64 into the baked coefficients or weights.
+
+The three languages differ only in the dialect (type names, function names,
+literal syntax, array declarations); the emitters produce the same statements for
+all of them.
+
+References
+----------
+Blinn (1977); Phong (1975); Schlick (1994), Graphics Gems IV and Computer Graphics
+Forum 13(3) eq. 24; Lyon (1993), Apple TR 43; Cook & Torrance (1982); Walter et al.
+(2007), EGSR; Heitz (2014), JCGT 3(2) eqs. 72, 99; Lyashenko, Romanyuk & Sysiuk (2010).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+
+import numpy as np
+
+from .._lobes import (
+    GGX,
+    AbstractLobe,
+    AbstractPolynomialLobe,
+    BlinnPhong,
+    Lambert,
+    Lyon,
+    Phong,
+    PolyNDF,
+    Scaled,
+    Schlick,
+    SchlickFresnel,
+)
+from .._lobes._polynomial import poly_ndf_normalization
+from .._model import Model
+
+_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+# Words reserved in C99, GLSL or HLSL that a user might plausibly pick as a name.
+_RESERVED = frozenset(
+    {"auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else", "enum",
+     "extern", "float", "for", "goto", "if", "inline", "int", "long", "register", "restrict", "return",
+     "short", "signed", "sizeof", "static", "struct", "switch", "typedef", "union", "unsigned", "void",
+     "volatile", "while", "vec3", "float3", "main", "in", "out", "inout", "uniform", "half", "bool"}
+)
+
+
+def check_name(name) -> str:
+    """Validate ``name`` as an identifier valid in C99, GLSL and HLSL; returns it."""
+    if not isinstance(name, str) or not _IDENT.match(name):
+        raise ValueError(f"export(name={name!r}) must be a C identifier ([A-Za-z_][A-Za-z0-9_]*)")
+    if name in _RESERVED or name.startswith("gl_") or "__" in name:
+        raise ValueError(
+            f"export(name={name!r}) is reserved in C, GLSL or HLSL (keywords, 'gl_' prefix, '__')"
+        )
+    return name
+
+
+@dataclasses.dataclass(frozen=True)
+class Dialect:
+    """How one shading language spells the pieces the emitters use."""
+
+    language: str
+    functions: dict  # generic name → language name
+    literal_suffix: str
+    array: str  # format with name, n, values
+    read_component: str  # format with vec, index, axis
+
+    def fn(self, name: str) -> str:
+        return self.functions[name]
+
+    def lit(self, x: float) -> str:
+        f = np.float32(x)
+        if not np.isfinite(f):
+            raise ValueError(f"constant {x!r} is not representable in float32")
+        text = str(f)  # shortest decimal that round-trips the float32
+        if "." not in text and "e" not in text:
+            text += ".0"
+        return text + self.literal_suffix
+
+
+def version_text() -> str:
+    """The installed fitkit version, for generated comments."""
+    import importlib.metadata
+
+    try:
+        return importlib.metadata.version("fitkit")
+    except importlib.metadata.PackageNotFoundError:
+        return "0.0.0+unknown"
+
+
+def f64(x) -> np.ndarray:
+    """A concrete lobe parameter as float64 (export happens outside jit)."""
+    try:
+        return np.asarray(x, dtype=np.float64)
+    except Exception as err:  # a tracer
+        raise TypeError("export needs concrete lobe parameters, not traced values (call it outside jit)") from err
+
+
+# Shared intermediate values: name → (expression template, dependencies).
+# Templates use {pow}, {sqrt}, {min}, {max} and {lit:...} placeholders filled per dialect.
+_SHARED = {
+    "ix": ("{wi0}", ()), "iy": ("{wi1}", ()), "iz": ("{wi2}", ()),
+    "ox": ("{wo0}", ()), "oy": ("{wo1}", ()), "oz": ("{wo2}", ()),
+    "sx": ("ix + ox", ("ix", "ox")), "sy": ("iy + oy", ("iy", "oy")), "sz": ("iz + oz", ("iz", "oz")),
+    "sxy2": ("sx * sx + sy * sy", ("sx", "sy")),
+    "len2": ("sxy2 + sz * sz", ("sxy2", "sz")),
+    "len": ("{sqrt}(len2)", ("len2",)),
+    "w": ("sxy2 / (len * (len + sz))", ("sxy2", "len", "sz")),  # 1 − N·H without cancellation
+    "u": ("{one} - w", ("w",)),  # N·H
+    "vhi": ("(ix * sx + iy * sy + iz * sz) / len", ("ix", "iy", "iz", "sx", "sy", "sz", "len")),
+    "vho": ("{max}((ox * sx + oy * sy + oz * sz) / len, {tiny})", ("ox", "oy", "oz", "sx", "sy", "sz", "len")),
+    "rv": ("-ix * ox - iy * oy + iz * oz", ("ix", "ox", "iy", "oy", "iz", "oz")),  # reflect(wi)·wo
+    "ci2": ("iz * iz", ("iz",)), "co2": ("oz * oz", ("oz",)),
+    "cico": ("iz * oz", ("iz", "oz")),
+}
+
+
+class Emitter:
+    """Collects the constants and statements of one generated function."""
+
+    def __init__(self, dialect: Dialect, name: str):
+        self.d = dialect
+        self.name = name
+        self.consts: list[str] = []
+        self.lines: list[str] = []
+        self.needed: set[str] = {"iz", "oz"}
+        self._count = 0
+
+    def uid(self) -> int:
+        self._count += 1
+        return self._count - 1
+
+    def need(self, *names):
+        for n in names:
+            if n not in self.needed:
+                self.needed.add(n)
+                self.need(*_SHARED[n][1])
+
+    def const_array(self, label: str, values, comment: str) -> str:
+        values = np.atleast_1d(np.asarray(values, dtype=np.float64))
+        arr = f"{self.name}_{label}"
+        body = ", ".join(self.d.lit(v) for v in values)
+        self.consts.append(f"/* {comment} */")
+        self.consts.append(self.d.array.format(name=arr, n=values.size, values=body))
+        return arr
+
+    def local(self, expr: str) -> str:
+        var = f"t{self.uid()}"
+        self.lines.append(f"float {var} = {expr};")
+        return var
+
+    def shared_prologue(self) -> list[str]:
+        fmt = self._fmt()
+        out = []
+        for n in _SHARED:  # dict order is dependency order
+            if n in self.needed:
+                out.append(f"float {n} = {_SHARED[n][0].format(**fmt)};")
+        return out
+
+    def _fmt(self):
+        d = self.d
+        comps = {f"wi{k}": d.read_component.format(vec="wi", index=k, axis="xyz"[k]) for k in range(3)}
+        comps.update({f"wo{k}": d.read_component.format(vec="wo", index=k, axis="xyz"[k]) for k in range(3)})
+        return dict(comps, sqrt=d.fn("sqrt"), max=d.fn("max"), one=d.lit(1.0), tiny=d.lit(1e-30))
+
+
+def _horner(arr: str, n: int, s: str) -> str:
+    expr = f"{arr}[{n - 1}]"
+    for k in range(n - 2, -1, -1):
+        expr = f"({expr}) * {s} + {arr}[{k}]" if k < n - 2 else f"{expr} * {s} + {arr}[{k}]"
+    return expr
+
+
+def _int_pow(base: str, n: int) -> str:
+    """base**n by repeated multiplication (binary powering), n ≥ 1."""
+    if n == 1:
+        return base
+    half = _int_pow(base, n // 2)
+    sq = f"({half}) * ({half})" if n // 2 > 1 else f"{half} * {half}"
+    return f"({sq}) * {base}" if n % 2 else sq
+
+
+def _poly_s(e: Emitter, u0: float) -> tuple[str, str | None]:
+    """The rescaled variable s and the support condition (None: whole hemisphere)."""
+    if u0 == 0.0:
+        e.need("u")
+        return "u", None
+    e.need("w")
+    inv_delta = 1.0 / (1.0 - u0)
+    s = e.local(f"{e.d.lit(1.0)} - w * {e.d.lit(inv_delta)}")
+    return s, f"{s} >= {e.d.lit(0.0)}"
+
+
+def emit_lambert(lobe, e: Emitter):
+    return e.d.lit(1.0 / math.pi), 1.0
+
+
+def emit_polynomial(lobe, e: Emitter):
+    c = f64(lobe.power_coeffs())
+    u0 = float(f64(lobe.support_cutoff()))
+    k = e.uid()
+    arr = e.const_array(f"p{k}", c, f"{type(lobe).__name__}: ascending coefficients of p(s), "
+                        f"s = (N.H - u0)/(1 - u0), u0 = {u0!r}")
+    s, cond = _poly_s(e, u0)
+    p = _horner(arr, c.size, s)
+    return e.local(p if cond is None else f"({cond}) ? ({p}) : {e.d.lit(0.0)}"), 1.0
+
+
+def emit_blinn_phong(lobe, e: Emitter):
+    e.need("u")
+    k = e.uid()
+    arr = e.const_array(f"p{k}", [f64(lobe.n)], "BlinnPhong: {n}, f = (N.H)^n")
+    return e.local(f"(u > {e.d.lit(0.0)}) ? {e.d.fn('pow')}(u, {arr}[0]) : {e.d.lit(0.0)}"), 1.0
+
+
+def emit_phong(lobe, e: Emitter):
+    e.need("rv")
+    k = e.uid()
+    arr = e.const_array(f"p{k}", [f64(lobe.n)], "Phong: {n}, f = max(0, R.V)^n")
+    return e.local(f"(rv > {e.d.lit(0.0)}) ? {e.d.fn('pow')}(rv, {arr}[0]) : {e.d.lit(0.0)}"), 1.0
+
+
+def emit_schlick(lobe, e: Emitter):
+    e.need("u", "w")
+    k = e.uid()
+    arr = e.const_array(f"p{k}", [f64(lobe.n)], "Schlick: {n}, f = u/(n - n u + u) = u/(n (1 - u) + u)")
+    return e.local(f"u / ({arr}[0] * w + u)"), 1.0
+
+
+def emit_lyon(lobe, e: Emitter):
+    e.need("w")
+    k = e.uid()
+    n, g = float(f64(lobe.n)), int(lobe.gamma)
+    arr = e.const_array(f"p{k}", [n / g], f"Lyon(gamma={g}): {{n/gamma}}, f = max(0, 1 - (n/gamma)(1 - N.H))^gamma")
+    base = e.local(f"{e.d.fn('max')}({e.d.lit(1.0)} - {arr}[0] * w, {e.d.lit(0.0)})")
+    return e.local(_int_pow(base, g)), 1.0
+
+
+def emit_poly_ndf(lobe, e: Emitter):
+    c = f64(lobe.coeffs)
+    u0 = float(f64(lobe.cutoff))
+    z = float(poly_ndf_normalization(c, u0))
+    if not z > 0:
+        raise ValueError(f"PolyNDF(coeffs={c.tolist()}) has a non-positive normalization Z = {z}")
+    k = e.uid()
+    arr = e.const_array(
+        f"p{k}", c / (4.0 * z),
+        f"PolyNDF: c_k / (4 Z), Z = {z!r} (float64 closed form); D G / (4 cos_i cos_o), V-cavity G, u0 = {u0!r}")
+    s, cond = _poly_s(e, u0)
+    e.need("u", "vho", "cico")
+    p = _horner(arr, c.size, s)
+    d4 = e.local(p if cond is None else f"({cond}) ? ({p}) : {e.d.lit(0.0)}")
+    mn = e.d.fn("min")
+    two = e.d.lit(2.0)
+    g = e.local(f"{mn}({e.d.lit(1.0)}, {mn}({two} * u * oz / vho, {two} * u * iz / vho))")
+    return e.local(f"{d4} * {g} / cico"), 1.0
+
+
+def emit_ggx(lobe, e: Emitter):
+    a = float(f64(lobe.alpha))
+    a2 = a * a
+    e.need("sz", "sxy2", "len2", "ci2", "co2", "cico")
+    k = e.uid()
+    arr = e.const_array(f"p{k}", [a2, a2 / (4.0 * math.pi)],
+                        f"GGX(alpha={a!r}): {{alpha^2, alpha^2/(4 pi)}}; D G2 / (4 cos_i cos_o), Smith height-correlated")
+    d = e.d
+    one, zero, half = d.lit(1.0), d.lit(0.0), d.lit(0.5)
+    t = e.local(f"({arr}[0] * sz * sz + sxy2) / len2")
+    lam_i = e.local(f"{half} * ({d.fn('sqrt')}({one} + {arr}[0] * {d.fn('max')}({one} - ci2, {zero}) / ci2) - {one})")
+    lam_o = e.local(f"{half} * ({d.fn('sqrt')}({one} + {arr}[0] * {d.fn('max')}({one} - co2, {zero}) / co2) - {one})")
+    return e.local(f"{arr}[1] / ({t} * {t}) / (({one} + {lam_i} + {lam_o}) * cico)"), 1.0
+
+
+def emit_schlick_fresnel(lobe, e: Emitter):
+    e.need("vhi")
+    k = e.uid()
+    arr = e.const_array(f"p{k}", [f64(lobe.f0)], "SchlickFresnel: {f0}, F = f0 + (1 - f0)(1 - wi.h)^5")
+    d = e.d
+    m = e.local(f"{d.fn('min')}({d.fn('max')}({d.lit(1.0)} - vhi, {d.lit(0.0)}), {d.lit(1.0)})")
+    fr = e.local(f"{arr}[0] + ({d.lit(1.0)} - {arr}[0]) * ({m} * {m}) * ({m} * {m}) * {m}")
+    inner, scale = emit_lobe(lobe.lobe, e)
+    return e.local(f"{fr} * {inner}"), scale
+
+
+def emit_scaled(lobe, e: Emitter):
+    inner, scale = emit_lobe(lobe.lobe, e)
+    return inner, scale * float(f64(lobe.scale))
+
+
+# Lobe type → emitter. Order matters only for subclasses (checked with isinstance).
+EMITTERS = {
+    Lambert: emit_lambert,
+    BlinnPhong: emit_blinn_phong,
+    Phong: emit_phong,
+    Schlick: emit_schlick,
+    Lyon: emit_lyon,
+    PolyNDF: emit_poly_ndf,
+    GGX: emit_ggx,
+    SchlickFresnel: emit_schlick_fresnel,
+    Scaled: emit_scaled,
+    AbstractPolynomialLobe: emit_polynomial,
+}
+
+
+def emit_lobe(lobe: AbstractLobe, e: Emitter):
+    """Emit one lobe: returns (expression, scale folded into the weights)."""
+    for cls, fn in EMITTERS.items():
+        if isinstance(lobe, cls):
+            return fn(lobe, e)
+    raise TypeError(
+        f"export: no emitter for lobe type {type(lobe).__name__}; supported: "
+        + ", ".join(c.__name__ for c in EMITTERS)
+    )
+
+
+def as_model(model) -> Model:
+    """A Model, or a bare lobe wrapped as a one-channel model of weight 1."""
+    if isinstance(model, AbstractLobe):
+        return Model([model], [1.0])
+    if not isinstance(model, Model):
+        raise TypeError(f"export(model=...) must be a fitkit.Model or a lobe, got {type(model).__name__}")
+    return model
+
+
+def rgb_weights(model: Model) -> np.ndarray:
+    """(L, 3) float64 weights: a 1-channel model is replicated; C ∉ {1, 3} is an error."""
+    w = f64(model.weights)
+    if w.shape[1] == 1:
+        return np.repeat(w, 3, axis=1)
+    if w.shape[1] != 3:
+        raise ValueError(
+            f"export: the model has {w.shape[1]} channels {model.channels}; engines take RGB, so it "
+            "must have 3 channels (or 1, replicated). Convert spectra to RGB before exporting."
+        )
+    return w
+
+
+def describe(lobe) -> str:
+    """A one-line description of a lobe and its parameters, for generated comments."""
+    parts = []
+    for f in dataclasses.fields(lobe):
+        v = getattr(lobe, f.name)
+        if isinstance(v, AbstractLobe):
+            parts.append(f"{f.name}={describe(v)}")
+        elif isinstance(v, str | int):
+            parts.append(f"{f.name}={v!r}")
+        else:
+            a = f64(v)
+            parts.append(f"{f.name}={a.tolist()!r}")
+    return f"{type(lobe).__name__}({', '.join(parts)})"
+
+
+def generate(model, dialect: Dialect, name: str):
+    """Emit the body of NAME_eval: returns (constants, statements, output expressions (3,), description)."""
+    model = as_model(model)
+    name = check_name(name)
+    weights = rgb_weights(model)
+    e = Emitter(dialect, name)
+    terms = []
+    for lobe in model.lobes:
+        expr, scale = emit_lobe(lobe, e)
+        terms.append((expr, scale))
+    folded = weights * np.array([s for _, s in terms])[:, None]
+    warr = e.const_array("weights", folded.reshape(-1),
+                         f"weights[3*l + c] = weight of lobe l in channel c (R, G, B), Scaled factors folded in")
+    outs = []
+    for c in range(3):
+        outs.append(" + ".join(f"{warr}[{3 * l + c}] * {expr}" for l, (expr, _) in enumerate(terms)))
+    body = e.shared_prologue() + e.lines
+    lines = [f" * lobe {l}: {describe(lobe)}" for l, lobe in enumerate(model.lobes)]
+    return e.consts, body, outs, lines

@@ -1,0 +1,20 @@
+"""HLSL exporter: an includable snippet defining ``float3 NAME_eval(float3 wi, float3 wo)``."""
+
+from __future__ import annotations
+
+from ._codegen import Dialect, generate
+from ._glsl import _shader_text
+
+HLSL = Dialect(
+    language="HLSL",
+    functions={"pow": "pow", "sqrt": "sqrt", "min": "min", "max": "max"},
+    literal_suffix="f",
+    array="static const float {name}[{n}] = {{ {values} }};",
+    read_component="{vec}.{axis}",
+)
+
+
+def export_hlsl(model, name: str = "fitkit_brdf") -> str:
+    """HLSL snippet (no entry point; SM 4+), any stage."""
+    consts, body, outs, desc = generate(model, HLSL, name)
+    return _shader_text(name, consts, body, outs, desc, "float3", "HLSL")
