@@ -1,0 +1,154 @@
+"""One entry point for reading and writing: the format chosen by content and extension."""
+
+from __future__ import annotations
+
+import inspect
+import pathlib
+
+from ._cornell import read_cornell, write_cornell
+from ._csv import read_csv, write_csv
+from ._errors import FormatError
+from ._merl import read_merl, write_merl
+
+__all__ = ["FORMATS", "detect_format", "read", "write"]
+
+#: Format name → (reader, writer, extensions, one-line description).
+FORMATS = {
+    "csv": (read_csv, write_csv, (".csv", ".tsv", ".txt"),
+            "CSV/TSV with a header row theta_i,phi_i,theta_o,phi_o,<channels>[,weight|sigma]"),
+    "cornell": (read_cornell, write_cornell, (".brdf",),
+                "Cornell spectral text: wavelength count, wavelengths, records θi φi θs φs + values"),
+    "merl": (read_merl, write_merl, (".binary",),
+             "MERL .binary: int32 dims 90 90 180 + three float64 planes"),
+}
+_SNIFF_BYTES = 4096
+
+
+def _listing() -> str:
+    return "; ".join(f"{name} ({', '.join(ext)}): {desc}" for name, (_, _, ext, desc) in FORMATS.items())
+
+
+def _by_extension(path: pathlib.Path):
+    suffix = path.suffix.lower()
+    for name, (_, _, exts, _) in FORMATS.items():
+        if suffix in exts:
+            return name
+    return None
+
+
+def detect_format(path) -> str:
+    """The format name of a file: from its first bytes, the extension deciding ties.
+
+    Binary content (NUL bytes or not UTF-8) is MERL. Text whose first non-comment line
+    holds a word (a header row) is CSV; text whose first number is an integer alone on
+    its line, or any numeric text with a ``.brdf`` extension, is Cornell; a numeric
+    first row with a CSV extension is a header-less CSV.
+
+    Raises
+    ------
+    ValueError
+        Naming the file and listing the formats, when neither content nor extension tells.
+    """
+    path = pathlib.Path(path)
+    with open(path, "rb") as fh:
+        head = fh.read(_SNIFF_BYTES)
+    by_ext = _by_extension(path)
+    if head.startswith(b"tensor_file\x00"):
+        raise ValueError(f"{path}: an RGL/Mitsuba tensor_file (.bsdf), which fitkit.io does not read yet; "
+                         f"formats read: {_listing()}")
+    try:
+        text = head.decode("utf-8")
+        binary = "\x00" in text
+    except UnicodeDecodeError as err:
+        binary = err.start < len(head) - 4  # a multi-byte character cut by the sniff window is still text
+        text = head[:err.start].decode("utf-8")
+    if binary:
+        return "merl"
+    for raw in text.splitlines():
+        body = raw.split("#", 1)[0].strip() if not raw.lstrip().startswith("#") else ""
+        if not body:
+            continue
+        cells = body.replace(",", " ").replace("\t", " ").split()
+        numeric = True
+        for c in cells:
+            try:
+                float(c)
+            except ValueError:
+                numeric = False
+                break
+        if not numeric:
+            return "csv"
+        if by_ext in ("csv", "cornell"):
+            return by_ext
+        if float(cells[0]).is_integer() and "," not in body:
+            return "cornell"
+        break
+    if by_ext is not None:
+        return by_ext
+    raise ValueError(f"{path}: cannot tell the file format from its content or extension; expected one of: "
+                     f"{_listing()}; or pass format=...")
+
+
+def _call(kind: str, name: str, func, args, options):
+    params = inspect.signature(func).parameters
+    unknown = [k for k in options if k not in params or params[k].kind is inspect.Parameter.POSITIONAL_ONLY]
+    if unknown:
+        valid = [k for k, p in params.items() if p.kind is inspect.Parameter.KEYWORD_ONLY or
+                 (p.default is not inspect.Parameter.empty)]
+        raise TypeError(f"fitkit.io.{kind}: options {unknown} do not apply to the {name!r} format "
+                        f"({func.__name__}); its options: {valid}")
+    return func(*args, **options)
+
+
+def _check_format(kind: str, fmt):
+    if fmt not in FORMATS:
+        raise ValueError(f"fitkit.io.{kind}(format={fmt!r}) must be one of {list(FORMATS)}")
+
+
+def read(path, format: str | None = None, **options):
+    """Read measured samples from a file, choosing the reader by content and extension.
+
+    Parameters
+    ----------
+    path : path-like
+    format : {None, "csv", "cornell", "merl"}
+        Force a reader; ``None`` detects it (:func:`detect_format`).
+    **options
+        Passed to the reader (:func:`read_csv`, :func:`read_cornell`, :func:`read_merl`).
+
+    Returns
+    -------
+    Samples
+        With provenance: ``source`` = the path, channel names, notes (format, units, scales...).
+
+    Raises
+    ------
+    FileNotFoundError, FormatError (a ValueError) naming the file and location, or
+    ValueError listing the formats when the format is unknown.
+    """
+    path = pathlib.Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file")
+    fmt = detect_format(path) if format is None else format
+    _check_format("read", fmt)
+    return _call("read", fmt, FORMATS[fmt][0], (path,), options)
+
+
+def write(path, samples, format: str | None = None, **options):
+    """Write samples (or, for MERL, a model/table) in the format named by ``format`` or the extension.
+
+    ``.csv``/``.txt`` → :func:`write_csv`, ``.tsv`` → :func:`write_csv` with a tab
+    delimiter, ``.brdf`` → :func:`write_cornell` (wavelengths from channel names like
+    ``"400nm"`` unless ``wavelengths=`` is given), ``.binary`` → :func:`write_merl`.
+    Every write is atomic.
+    """
+    path = pathlib.Path(path)
+    fmt = format if format is not None else _by_extension(path)
+    if fmt is None:
+        raise ValueError(f"{path}: cannot tell the output format from the extension {path.suffix!r}; expected one "
+                         f"of: {_listing()}; or pass format=...")
+    _check_format("write", fmt)
+    if fmt == "csv" and path.suffix.lower() == ".tsv":
+        options.setdefault("delimiter", "\t")
+    return _call("write", fmt, FORMATS[fmt][1], (path, samples), options)
+
