@@ -67,8 +67,9 @@ def _frame(frame: str, theta_i, dtype):
         def directions(rho, beta):
             sr = jnp.sin(rho)
             h = jnp.stack([sr * jnp.cos(beta), sr * jnp.sin(beta), jnp.cos(rho) + 0 * beta], axis=-1)
-            ih = dot(wi, h)
-            wo = 2.0 * ih[..., None] * h - wi
+            wi_b = jnp.broadcast_to(wi, h.shape)
+            ih = dot(wi_b, h)
+            wo = 2.0 * ih[..., None] * h - wi_b
             return wo, 4.0 * ih * sr
 
         def limit(rho):
@@ -84,10 +85,12 @@ def _frame(frame: str, theta_i, dtype):
         e2 = jnp.array([0.0, 1.0, 0.0], dtype=dtype)
 
         def directions(rho, beta):
-            cr, sr = jnp.cos(rho), jnp.sin(rho)
-            wo = (cr[..., None] * r + (sr * jnp.cos(beta))[..., None] * e1
-                  + (sr * jnp.sin(beta))[..., None] * e2)
-            return wo, sr + 0 * beta
+            cr, sr = jnp.cos(rho) + 0 * beta, jnp.sin(rho) + 0 * beta
+            shape = cr.shape + (3,)
+            wo = (cr[..., None] * jnp.broadcast_to(r, shape)
+                  + (sr * jnp.cos(beta))[..., None] * jnp.broadcast_to(e1, shape)
+                  + (sr * jnp.sin(beta))[..., None] * jnp.broadcast_to(e2, shape))
+            return wo, sr
 
         def limit(rho):
             # wo.z > 0  <=>  cos β · sinρ sinθi > −cosρ cosθi
@@ -104,15 +107,15 @@ def _lobe_albedo_one(lobe: AbstractLobe, theta_i, radial_order: int, azimuth_ord
     edges = _breakpoints(jnp.asarray(hint.width, dtype), hint.kinks, rho_c, rho_max, dtype)
     xr, wr = _leggauss(radial_order, dtype)
     lo, hi = edges[:-1], edges[1:]
-    rho = (0.5 * (hi - lo))[:, None] * (xr + 1.0) + lo[:, None]  # (panels, order)
-    w_rho = (0.5 * (hi - lo))[:, None] * wr
+    rho = (0.5 * (hi - lo))[:, None] * (xr + 1.0)[None, :] + lo[:, None]  # (panels, order)
+    w_rho = (0.5 * (hi - lo))[:, None] * wr[None, :]
     rho, w_rho = rho.reshape(-1), w_rho.reshape(-1)
     a, b = limit(rho)
     ratio = jnp.where(a > 1e-300, b / jnp.where(a > 1e-300, a, 1.0), jnp.where(b < 0, -2.0, 2.0))
     beta_max = jnp.arccos(jnp.clip(ratio, -1.0, 1.0))
     xb, wb = _leggauss(azimuth_order, dtype)
-    beta = 0.5 * beta_max[:, None] * (xb + 1.0)
-    w_beta = 0.5 * beta_max[:, None] * wb
+    beta = 0.5 * beta_max[:, None] * (xb + 1.0)[None, :]
+    w_beta = 0.5 * beta_max[:, None] * wb[None, :]
     wo, jac = directions(rho[:, None], beta)
     wi_b = jnp.broadcast_to(wi, wo.shape)
     integrand = lobe(wi_b, wo) * jnp.maximum(wo[..., 2], 0.0) * jac
