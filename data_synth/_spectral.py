@@ -1,0 +1,75 @@
+"""Spectral campaigns to RGB: illuminant D65, CIE 1931 2° observer, linear sRGB.
+
+The conversion is ``fitkit.io.spectral_to_rgb`` (CIE 15:2004 §7 integration of a
+reflecting object, CAT02 adaptation to the sRGB whitepoint, columns normalised so a
+flat spectrum v maps to RGB (v, v, v)). When fitkit.io does not provide it, a local
+fallback with the same definition is used (:func:`_fallback_matrix`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+import fitkit
+
+__all__ = ["ILLUMINANT", "OBSERVER", "rgb_matrix", "to_rgb", "wavelengths_of"]
+
+ILLUMINANT = "D65"
+OBSERVER = "CIE 1931 2 Degree Standard Observer"
+
+
+def _fallback_matrix(wavelengths) -> np.ndarray:
+    """(n, 3) matrix: CIE integration Σ S(λ) x̄(λ) Δλ, CAT02 to sRGB white, flat → equal RGB."""
+    import colour
+
+    wl = np.asarray(wavelengths, dtype=np.float64)
+    cmfs = colour.MSDS_CMFS[OBSERVER]
+    sd = colour.SDS_ILLUMINANTS[ILLUMINANT]
+    step = np.gradient(wl) if wl.size > 1 else np.ones(1)
+    weights = np.asarray(cmfs[wl], dtype=np.float64) * (np.asarray(sd[wl], dtype=np.float64) * step)[:, None]
+    space = colour.RGB_COLOURSPACES["sRGB"]
+    white = weights.sum(axis=0)
+    adapt = colour.adaptation.matrix_chromatic_adaptation_VonKries(
+        white, colour.xy_to_XYZ(space.whitepoint) * white[1], transform="CAT02")
+    m = weights @ (np.asarray(space.matrix_XYZ_to_RGB) @ adapt).T
+    return m / m.sum(axis=0)
+
+
+def rgb_matrix(wavelengths) -> np.ndarray:
+    """The (n_wavelengths, 3) matrix T with rgb = spectral @ T (D65, CIE 1931 2°, linear sRGB)."""
+    try:
+        from fitkit.io import spectral_to_rgb_matrix
+    except ImportError:
+        try:
+            from fitkit.io._spectral import spectral_to_rgb_matrix
+        except ImportError:
+            return _fallback_matrix(wavelengths)
+    return spectral_to_rgb_matrix(wavelengths, illuminant=ILLUMINANT, observer=OBSERVER, colourspace="sRGB")
+
+
+def wavelengths_of(samples: fitkit.Samples) -> np.ndarray:
+    """Wavelengths (nm) from the channel names of a spectral campaign (``"400"``, ``"400nm"``)."""
+    out = []
+    for name in samples.channels:
+        text = name.lower().removesuffix("nm").strip()
+        try:
+            out.append(float(text))
+        except ValueError:
+            raise ValueError(f"to_rgb(samples=...): channel {name!r} is not a wavelength in nm; "
+                             "expected names like '400' or '400nm'") from None
+    return np.asarray(out)
+
+
+def to_rgb(samples: fitkit.Samples) -> fitkit.Samples:
+    """The same campaign in linear sRGB (D65, CIE 1931 2° observer); channels r, g, b.
+
+    Directions, weights and provenance notes are kept; the conversion is recorded in
+    the notes. Negative components (saturated spectra outside the sRGB gamut, or
+    negative noisy values) are kept, as in the spectral campaign.
+    """
+    wl = wavelengths_of(samples)
+    rgb = np.asarray(samples.values) @ rgb_matrix(wl)
+    note = f"rgb: linear sRGB from {wl.size} bands {wl[0]:g}-{wl[-1]:g} nm, illuminant {ILLUMINANT}, {OBSERVER}"
+    return fitkit.Samples(np.asarray(samples.wi), np.asarray(samples.wo), rgb, np.asarray(samples.weights),
+                          channels=("r", "g", "b"), negative="keep", source=samples.provenance.source,
+                          notes=samples.provenance.notes + (note,), dtype=samples.values.dtype)
