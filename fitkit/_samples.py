@@ -213,6 +213,11 @@ class Samples(eqx.Module):
 
         return cls(vec(ti, pi_), vec(to, po), values, weights, **kwargs)
 
+    @classmethod
+    def stack(cls, samples) -> "Samples":
+        """Samples with a leading batch axis (B, N, ...) from a list; see ``_stack_samples``."""
+        return _stack_samples(cls, samples)
+
     @property
     def n_samples(self) -> int:
         return self.values.shape[-2]
@@ -241,3 +246,47 @@ class Samples(eqx.Module):
             source=self.provenance.source, notes=self.provenance.notes,
             dtype=self.values.dtype,
         )
+
+
+def _stack_samples(cls, samples) -> "Samples":
+    """One Samples with a leading batch axis from a list of Samples (same channels).
+
+    Shorter elements are padded to the longest with zero-weight rows (directions along
+    the normal, value 0), which every loss ignores. Validation already ran on each
+    element; provenance is the first element's, with a note of the batch size.
+    """
+    samples = list(samples)
+    if not samples:
+        raise ValueError("Samples.stack(samples=...) must hold at least one Samples")
+    for k, s in enumerate(samples):
+        if not isinstance(s, cls):
+            raise TypeError(f"Samples.stack(samples[{k}]=...) must be a Samples, got {type(s).__name__}")
+        if s.values.ndim != 2:
+            raise ValueError(f"Samples.stack(samples[{k}]=...) is already batched (shape {s.values.shape})")
+        if s.channels != samples[0].channels:
+            raise ValueError(f"Samples.stack(samples[{k}]=...): channels {s.channels} differ from "
+                             f"samples[0]'s {samples[0].channels}")
+    n = max(s.n_samples for s in samples)
+    dtype = samples[0].values.dtype
+
+    def pad(a, fill, width):
+        a = np.asarray(a, dtype=np.float64)
+        extra = np.zeros((n - a.shape[0],) + a.shape[1:]) if width else np.zeros(n - a.shape[0])
+        if fill is not None:
+            extra[...] = fill
+        return np.concatenate([a, extra])
+
+    up = np.array([0.0, 0.0, 1.0])
+    wi = np.stack([pad(s.wi, up, True) for s in samples])
+    wo = np.stack([pad(s.wo, up, True) for s in samples])
+    values = np.stack([pad(s.values, None, True) for s in samples])
+    weights = np.stack([pad(s.weights, None, False) for s in samples])
+    first = samples[0]
+    prov = dataclasses.replace(first.provenance, notes=first.provenance.notes + (f"stacked batch of {len(samples)}",))
+    # Validation already ran per element: fill the fields directly, as a pytree unflatten would.
+    out = object.__new__(cls)
+    for name, value in (("wi", wi), ("wo", wo), ("values", values), ("weights", weights)):
+        object.__setattr__(out, name, jnp.asarray(value, dtype=dtype))
+    object.__setattr__(out, "channels", first.channels)
+    object.__setattr__(out, "provenance", prov)
+    return out

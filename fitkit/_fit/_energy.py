@@ -1,0 +1,48 @@
+"""The albedo bound A_l of each lobe, used to make energy conservation hold by construction.
+
+With scale_{l,c} = t_{l,c} / A_l and Σ_l t_{l,c} < 1 (``_params``), every channel has
+max_θi Σ_l scale_{l,c} a_l(θi) ≤ Σ_l t_{l,c} · max_θi a_l(θi) / A_l ≤ 1 as soon as A_l is
+an upper bound of the lobe's maximum directional albedo over incidence.
+
+- Lobes in N·H or R·V without Fresnel (Lambert, Phong, Blinn, Schlick, Lyon and the
+  polynomial lobes) reach their maximum at normal incidence, so A_l is the core's
+  closed-form ``normal_albedo`` (exact; verified against ``fitkit.max_albedo`` in
+  tests/test_fit.py).
+- Microfacet lobes (GGX, PolyNDF) and Fresnel products have no closed form and the
+  maximum can sit away from the normal. A_l is then a reduced-order version of
+  fitkit's peak-following quadrature (``fitkit._albedo``), evaluated inside jit on
+  ``_THETA_GRID`` incidence angles, maximised, and inflated by ``MARGIN``; it is
+  differentiable in the lobe parameters. The final model is re-checked with the dense
+  ``fitkit.max_albedo`` by :func:`fitkit.fit`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._albedo import _lobe_albedo_one
+
+MARGIN = 1.02
+RADIAL_ORDER = 4
+AZIMUTH_ORDER = 16
+# cos-spaced, dense towards grazing where Fresnel growth happens
+_THETA_GRID = tuple(float(t) for t in np.arcsin(np.linspace(0.0, math.sin(math.radians(89.0)), 12)))
+
+
+def quadrature_max_albedo(lobe, dtype, *, grid=_THETA_GRID, radial_order=RADIAL_ORDER,
+                          azimuth_order=AZIMUTH_ORDER):
+    """max over a fixed θi grid of the reduced-order quadrature albedo (traceable)."""
+    theta = jnp.asarray(grid, dtype)
+    curve = jax.vmap(lambda t: _lobe_albedo_one(lobe, t, radial_order, azimuth_order))(theta)
+    return jnp.max(curve)
+
+
+def albedo_bound(term, lobe, dtype):
+    """A_l for one spec term and its lobe (traceable)."""
+    if term.closed_form_max:
+        return jnp.asarray(lobe.normal_albedo(), dtype)
+    return MARGIN * quadrature_max_albedo(lobe, dtype)

@@ -1,0 +1,344 @@
+"""fitkit.fit: one energy-conserving lobe fit with optimistix.
+
+The whole fit (data checks, data-driven initial guess, multi-start solve, diagnostics)
+is one pure function of arrays, ``fit_core``, jitted with the spec and options
+static; :func:`fit` wraps it for one material and ``fit_batch`` vmaps it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._albedo import max_albedo as dense_max_albedo
+from .._geometry import halfway
+from .._model import Model
+from .._samples import Samples
+from .._spec import ModelSpec, parse_spec
+from ._energy import albedo_bound, quadrature_max_albedo
+from ._losses import get_loss, get_robust, robustify
+from ._params import (
+    at_bound,
+    check_energy,
+    lobes_and_scales,
+    natural_names,
+    natural_vector,
+    raw_scales_from_fractions,
+)
+from ._result import RESULTS, FitResult, result_message
+from ._solvers import check_solver, solve
+
+PRECISIONS = {"float64": jnp.float64, "float32": jnp.float32}
+_TOL = {"float64": (1e-8, 1e-10), "float32": (1e-5, 1e-7)}
+_SINGLE_INCIDENCE_RAD = math.radians(0.5)
+_ENERGY_TOL = 1e-6
+
+
+@dataclasses.dataclass(frozen=True)
+class FitOptions:
+    """Static (hashable) options of a fit; validated once at the boundary."""
+
+    loss: str = "l2"
+    robust: str | None = None
+    robust_scale: float | None = None
+    solver: str = "levenberg_marquardt"
+    energy: str = "strict"
+    restarts: int = 0
+    precision: str = "float64"
+    max_steps: int = 256
+    rtol: float | None = None
+    atol: float | None = None
+
+    def __post_init__(self):
+        get_loss(self.loss)
+        get_robust(self.robust)
+        check_solver(self.solver)
+        check_energy(self.energy)
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"fit(precision={self.precision!r}) must be one of {tuple(PRECISIONS)}")
+        if not isinstance(self.restarts, int) or self.restarts < 0:
+            raise ValueError(f"fit(restarts={self.restarts!r}) must be an integer ≥ 0")
+        if not isinstance(self.max_steps, int) or self.max_steps < 1:
+            raise ValueError(f"fit(max_steps={self.max_steps!r}) must be an integer ≥ 1")
+        if self.robust_scale is not None and not self.robust_scale > 0:
+            raise ValueError(f"fit(robust_scale={self.robust_scale!r}) must be positive")
+
+    @property
+    def dtype(self):
+        return PRECISIONS[self.precision]
+
+    @property
+    def tolerances(self):
+        rtol, atol = _TOL[self.precision]
+        return (self.rtol or rtol, self.atol or atol)
+
+
+def _restart_factor(s: int) -> float:
+    """Exponent multipliers of the starts: 1, 4, 1/4, 16, 1/16, …"""
+    if s == 0:
+        return 1.0
+    k = (s + 1) // 2
+    return 4.0 ** (k if s % 2 else -k)
+
+
+def data_code(wi, wo, y, w):
+    """(cleaned weights, RESULTS code) of the data checks (traceable, per element)."""
+    finite = jnp.all(jnp.isfinite(y), axis=-1) & jnp.all(jnp.isfinite(wi), axis=-1) & jnp.all(jnp.isfinite(wo), axis=-1)
+    nonfinite = jnp.any(~finite & (w > 0))
+    w = jnp.where(finite, w, 0.0)
+    valid = w > 0
+    y0 = jnp.where(finite[:, None], y, 0.0)
+    zero = jnp.sum(jnp.where(valid[:, None], jnp.abs(y0), 0.0)) <= 0
+    theta = jnp.arccos(jnp.clip(jnp.where(finite, wi[:, 2], 1.0), -1.0, 1.0))
+    spread = jnp.max(jnp.where(valid, theta, -jnp.inf)) - jnp.min(jnp.where(valid, theta, jnp.inf))
+    single = ~(spread >= _SINGLE_INCIDENCE_RAD)
+    code = RESULTS.successful
+    code = RESULTS.where(single, RESULTS.single_incidence, code)
+    code = RESULTS.where(zero, RESULTS.all_zero_data, code)
+    code = RESULTS.where(nonfinite, RESULTS.nonfinite_data, code)
+    return w, code
+
+
+def initial_guess(spec: ModelSpec, opts: FitOptions, wi, wo, y, w, start: int):
+    """Data-driven starting point (traceable).
+
+    Diffuse floor: the 10th percentile of each channel (ρ_d = π · floor). Peak: the
+    brightest sample above the floor; width: the widest halfway angle whose value is
+    above half the peak, giving a Blinn exponent n = ln ½ / ln cos θh. Each further
+    specular term starts 4× wider at half the height. Start ``start`` multiplies
+    every exponent by ``_restart_factor(start)``.
+    """
+    dtype = y.dtype
+    C = y.shape[-1]
+    valid = w > 0
+    masked = jnp.where(valid[:, None], y, jnp.nan)
+    floor = jnp.nan_to_num(jnp.nanquantile(masked, 0.1, axis=0), nan=0.0)
+    excess = jnp.where(valid[:, None], y - floor, -jnp.inf)
+    lum = jnp.mean(excess, axis=-1)
+    k = jnp.argmax(lum)
+    peak = jnp.maximum(excess[k], 1e-6 * jnp.maximum(jnp.max(jnp.abs(floor)), 1e-12))
+    u = halfway(wi, wo)[..., 2]
+    above = valid & (lum >= 0.5 * lum[k])
+    u_half = jnp.clip(jnp.min(jnp.where(above, u, 1.0)), 0.05, 1.0 - 1e-6)
+    n0 = jnp.clip(jnp.log(0.5) / jnp.log(u_half), 1.0, 1e4) * _restart_factor(start)
+    shapes, t_rows = [], []
+    j = 0
+    for term in spec.terms:
+        if term.name == "lambert":
+            raw = term.init_raw(n0, dtype)
+            shapes.append(raw)
+            t_rows.append(jnp.maximum(math.pi * floor, 1e-4 * jnp.max(peak)))
+            continue
+        raw = term.init_raw(n0 / 4.0**j, dtype)
+        shapes.append(raw)
+        lobe = term.lobe_from_natural(term.natural(raw))
+        z = jnp.array([0.0, 0.0, 1.0], dtype)
+        top = jnp.maximum(lobe(z, z), 1e-12)
+        scale = peak / top / 2.0**j
+        t_rows.append(scale * albedo_bound(term, lobe, dtype))
+        j += 1
+    t = jnp.maximum(jnp.stack(t_rows), 1e-6)
+    r = raw_scales_from_fractions(t, opts.energy)
+    return jnp.concatenate(shapes + [r.reshape(-1)]).astype(dtype)
+
+
+def _residual_parts(spec, opts, raw, args):
+    wi, wo, y, w, delta = args
+    C = y.shape[-1]
+    lobes, _, _, weights = lobes_and_scales(spec, raw, C, opts.energy)
+    f = Model(lobes, weights)(wi, wo)
+    r = get_loss(opts.loss)(f, y, wi[:, 2], delta)
+    return f, r * jnp.sqrt(w)[:, None]
+
+
+def fit_core(spec: ModelSpec, opts: FitOptions, wi, wo, y, w):
+    """Pure, traceable fit of one material; returns a dict of arrays (see FitResult)."""
+    dtype = opts.dtype
+    wi, wo, y, w = (jnp.asarray(a, dtype) for a in (wi, wo, y, w))
+    w, dcode = data_code(wi, wo, y, w)
+    good = w > 0
+    up = jnp.array([0.0, 0.0, 1.0], dtype)
+    wi = jnp.where(good[:, None], wi, up)
+    wo = jnp.where(good[:, None], wo, up)
+    y = jnp.where(good[:, None], y, 0.0)
+    C = y.shape[-1]
+    P = spec.n_params(C)
+    n_valid = jnp.sum(good)
+    too_few = n_valid * C < P
+    mean_y = jnp.sum(jnp.abs(y) * w[:, None], axis=0) / jnp.maximum(jnp.sum(w), 1e-30)
+    delta = 1e-3 * mean_y + jnp.finfo(dtype).tiny
+    ratio = get_robust(opts.robust)
+    rtol, atol = opts.tolerances
+
+    def make_residual(scale):
+        def residual(raw, args):
+            _, r = _residual_parts(spec, opts, raw, args)
+            return robustify(r, ratio, scale).reshape(-1)
+        return residual
+
+    args = (wi, wo, y, w, delta)
+
+    def one_start(start):
+        raw0 = initial_guess(spec, opts, wi, wo, y, w, start)
+        if ratio is not None and opts.robust_scale is None:
+            _, r0 = _residual_parts(spec, opts, raw0, args)
+            mad = 1.4826 * jnp.nanmedian(jnp.where(good[:, None], jnp.abs(r0), jnp.nan))
+            scale = jnp.maximum(mad, 1e-12 * jnp.max(jnp.abs(r0)) + jnp.finfo(dtype).tiny)
+        else:
+            scale = jnp.asarray(opts.robust_scale or 1.0, dtype)
+        residual = make_residual(scale)
+        sol = solve(opts.solver, residual, raw0, args, rtol=rtol, atol=atol, max_steps=opts.max_steps)
+        raw = sol.value
+        r = residual(raw, args)
+        loss = 0.5 * jnp.sum(r * r)
+        loss = jnp.where(jnp.isfinite(loss), loss, jnp.inf)
+        return raw, loss, RESULTS.promote(sol.result)._value, sol.stats["num_steps"], scale
+
+    starts = [one_start(s) for s in range(opts.restarts + 1)]
+    losses = jnp.stack([s[1] for s in starts])
+    best = jnp.argmin(losses)
+    pick = lambda i: jnp.stack([s[i] for s in starts])[best]  # noqa: E731
+    raw, loss, solver_code, steps, scale = (pick(i) for i in range(5))
+    residual = make_residual(scale)
+
+    # Diagnostics.
+    f, _ = _residual_parts(spec, opts, raw, args)
+    err = (f - y) * good[:, None]
+    sw = jnp.sum(w)
+    rmse = jnp.sqrt(jnp.sum(w[:, None] * err**2) / jnp.maximum(C * sw, 1e-30))
+    c2 = wi[:, 2] ** 2
+    rel_rmse = jnp.sqrt(jnp.sum((w * c2)[:, None] * err**2) / jnp.maximum(jnp.sum((w * c2)[:, None] * y**2), 1e-300))
+    J = jax.jacfwd(residual)(raw, args)
+    s = jnp.linalg.svd(J, compute_uv=False)
+    cond = (s[0] / jnp.maximum(s[-1], jnp.finfo(dtype).tiny)) ** 2
+    dof = jnp.maximum(n_valid * C - P, 1)
+    sigma2 = 2.0 * loss / dof
+    JtJ = J.T @ J
+    cov = sigma2 * jnp.linalg.pinv(JtJ, rtol=jnp.finfo(dtype).eps * P, hermitian=True)
+    G = jax.jacfwd(lambda q: natural_vector(spec, q, C, opts.energy))(raw)
+    stderr = jnp.sqrt(jnp.maximum(jnp.diag(G @ cov @ G.T), 0.0))
+    natural = natural_vector(spec, raw, C, opts.energy)
+    lobes, _, _, weights = lobes_and_scales(spec, raw, C, opts.energy)
+    per_lobe = jnp.stack([
+        jnp.asarray(lobe.normal_albedo(), dtype) if term.closed_form_max else quadrature_max_albedo(lobe, dtype)
+        for term, lobe in zip(spec.terms, lobes)
+    ])
+    max_alb = jnp.sum(per_lobe[:, None] * weights, axis=0)
+
+    bound = at_bound(spec, raw)
+    nonfinite = ~jnp.all(jnp.isfinite(raw)) | ~jnp.isfinite(loss)
+    code_v = jnp.asarray(RESULTS.successful._value)
+    code_v = jnp.where(bound, RESULTS.parameter_at_bound._value, code_v)
+    code_v = jnp.where(solver_code != 0, solver_code, code_v)
+    code_v = jnp.where(nonfinite, RESULTS.nonfinite._value, code_v)
+    code_v = jnp.where(too_few, RESULTS.too_few_samples._value, code_v)
+    code_v = jnp.where(dcode._value != 0, dcode._value, code_v)
+    return dict(params=raw, result=code_v, iterations=steps, loss=loss, rmse=rmse, rel_rmse=rel_rmse,
+                max_albedo=max_alb, stderr=stderr, natural=natural, condition_number=cond)
+
+
+_fit_core_jit = jax.jit(fit_core, static_argnums=(0, 1))
+_data_code_jit = jax.jit(lambda wi, wo, y, w: data_code(wi, wo, y, w)[1]._value)
+
+
+def _hash_samples(samples: Samples) -> str:
+    h = hashlib.sha256()
+    for a in (samples.wi, samples.wo, samples.values, samples.weights):
+        h.update(np.ascontiguousarray(np.asarray(a, dtype=np.float64)).tobytes())
+    return "sha256:" + h.hexdigest()
+
+
+def _spec_of(spec_or_model) -> ModelSpec:
+    if isinstance(spec_or_model, (str, ModelSpec)):
+        return parse_spec(spec_or_model)
+    if isinstance(spec_or_model, Model):
+        spec = getattr(spec_or_model, "spec", None)
+        from .._model_file import spec_of_model
+
+        return spec_of_model(spec_or_model)
+    raise TypeError(f"fit(spec_or_model=...) must be a spec string, a ModelSpec or a fitkit.Model, "
+                    f"got {type(spec_or_model).__name__}")
+
+
+def fit(spec_or_model, samples: Samples, *, loss: str = "l2", robust: str | None = None,
+        robust_scale: float | None = None, solver: str = "levenberg_marquardt", energy: str = "strict",
+        restarts: int = 0, precision: str = "float64", max_steps: int = 256, rtol: float | None = None,
+        atol: float | None = None, throw: bool = True, check_energy: bool = True) -> FitResult:
+    """Fit a sum of lobes to BRDF samples under the energy constraint.
+
+    Parameters
+    ----------
+    spec_or_model : str, ModelSpec or Model
+        ``"lambert+blinn"`` etc. (grammar in docs/fitting.md); a Model whose lobe types
+        map to a spec (its values are not used as a start: the start is data-driven).
+    samples : fitkit.Samples
+    loss : {"l2", "cosine", "cbrt", "log", "relative"}
+    robust : {None, "huber", "cauchy"}, robust_scale : float, optional
+    solver : {"levenberg_marquardt", "dogleg", "gauss_newton", "bfgs"}
+    energy : {"strict", "none"}
+        ``"strict"``: max albedo over incidence ≤ 1 per channel, by construction.
+    restarts : int
+        Extra starts with exponents ×4, ×¼, ×16, …; the lowest loss wins.
+    precision : {"float64", "float32"}
+        Needs ``jax_enable_x64`` for float64 (the library never flips it).
+    max_steps : int
+    throw : bool
+        Raise ``ValueError`` for bad data and ``RuntimeError`` for a failed fit; with
+        ``throw=False`` the result carries the code and ``converged=False``.
+    check_energy : bool
+        Re-check the fitted model with the dense ``fitkit.max_albedo`` (≈ 0.5 s).
+
+    Returns
+    -------
+    FitResult
+
+    References
+    ----------
+    Ngan, Durand & Matusik (2005), Experimental analysis of BRDF models, EGSR.
+    Moré (1978), The Levenberg–Marquardt algorithm: implementation and theory.
+    """
+    t0 = time.perf_counter()
+    spec = _spec_of(spec_or_model)
+    opts = FitOptions(loss=loss, robust=robust, robust_scale=robust_scale, solver=solver, energy=energy,
+                      restarts=restarts, precision=precision, max_steps=max_steps, rtol=rtol, atol=atol)
+    if not isinstance(samples, Samples):
+        raise TypeError(f"fit(samples=...) must be a fitkit.Samples, got {type(samples).__name__}")
+    if samples.values.ndim != 2:
+        raise ValueError(f"fit(samples=...): expected one material (values of shape (N, C)), got shape "
+                         f"{samples.values.shape}; use fitkit.fit_batch for a batch")
+    if precision == "float64" and not jax.config.jax_enable_x64:
+        raise ValueError("fit(precision='float64') needs jax.config.update('jax_enable_x64', True); "
+                         "or pass precision='float32'")
+    src = samples.provenance.source
+    if throw:
+        code = int(_data_code_jit(samples.wi, samples.wo, samples.values, samples.weights))
+        if code != 0:
+            raise ValueError(f"fit(samples={src!r}): {result_message(code)}")
+    out = _fit_core_jit(spec, opts, samples.wi, samples.wo, samples.values, samples.weights)
+    out = {k: np.asarray(v) for k, v in out.items()}
+    C = samples.n_channels
+    model = spec.model(out["params"], C, channels=samples.channels, energy=energy)
+    code = int(out["result"])
+    max_alb = out["max_albedo"]
+    if check_energy and energy == "strict" and np.all(np.isfinite(out["params"])):
+        max_alb = np.asarray(dense_max_albedo(model).value)
+        if code == 0 and np.any(max_alb > 1.0 + _ENERGY_TOL):
+            code = int(RESULTS.energy_violation._value)
+    result = FitResult(
+        model=model, spec=spec, params=out["params"], converged=code == 0, result=code,
+        iterations=int(out["iterations"]), loss=float(out["loss"]), rmse=float(out["rmse"]),
+        rel_rmse=float(out["rel_rmse"]), max_albedo=max_alb, stderr=out["stderr"], natural=out["natural"],
+        natural_names=natural_names(spec, C), condition_number=float(out["condition_number"]),
+        wall_time=time.perf_counter() - t0, energy=energy, loss_name=loss, source=src,
+        source_hash=_hash_samples(samples),
+    )
+    if throw and code != 0:
+        raise RuntimeError(f"fit('{spec}', samples={src!r}) did not converge: {result.message} "
+                           "(pass throw=False to get the result with its code)")
+    return result

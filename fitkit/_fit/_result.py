@@ -1,0 +1,167 @@
+"""Result codes and the FitResult / BatchFitResult containers."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+import optimistix as optx
+
+
+class RESULTS(optx.RESULTS):  # pyright: ignore
+    """optimistix's result codes plus fitkit's data and parameter checks."""
+
+    nonfinite_data = "The samples contain non-finite values (NaN or inf) in values or directions."
+    all_zero_data = "All sample values are zero (or all weights are zero): there is nothing to fit."
+    single_incidence = (
+        "All samples share a single incidence angle (θi spread < 0.5°): the incidence "
+        "dependence, and so the energy bound, is not constrained by the data."
+    )
+    too_few_samples = "Fewer usable samples × channels than model parameters."
+    parameter_at_bound = (
+        "A shape parameter ran to the end of its range (an exponent running off to "
+        "infinity or zero, or a cutoff at its maximum): the spec does not suit the data."
+    )
+    energy_violation = "The dense quadrature check found a channel with max albedo above 1 + 1e-6."
+
+
+def result_name(code: int) -> str:
+    for name, item in RESULTS._name_to_item.items():
+        if int(item._value) == int(code):
+            return name
+    return f"<code {code}>"
+
+
+def result_message(code: int) -> str:
+    return RESULTS._index_to_message[int(code)] or "successful"
+
+
+@dataclasses.dataclass(frozen=True)
+class FitResult:
+    """The outcome of :func:`fitkit.fit` (concrete values, not traced).
+
+    Attributes
+    ----------
+    model : fitkit.Model
+        The fitted model; ``model.weights`` (L, C) are the per-channel coefficients.
+    spec : fitkit.ModelSpec
+    params : ndarray (P,)
+        Flat unconstrained parameter vector (``spec.model(params, C)`` rebuilds the model).
+    converged : bool
+        True when the solver succeeded and no check failed (``result == 0``).
+    result : int
+        Code of :class:`fitkit.RESULTS`; ``message`` is its text, ``result_name`` its name.
+    iterations : int
+    loss : float
+        ½ Σ w r² of the chosen loss at the solution (the quantity minimised).
+    rmse : float
+        sqrt(Σ w (f − y)² / (C Σ w)), 1/sr.
+    rel_rmse : float
+        Cosine-weighted relative RMSE sqrt(Σ w cos²θi (f − y)² / Σ w cos²θi y²).
+    max_albedo : ndarray (C,)
+        Max directional albedo over incidence per channel (dense ``fitkit.max_albedo``
+        in :func:`fit`; closed form or reduced quadrature in :func:`fit_batch`).
+    stderr : ndarray
+        Standard errors of ``natural`` from σ² (JᵀJ)⁻¹ by the delta method.
+    natural : ndarray, natural_names : tuple of str
+        The constrained parameters (exponents, Bernstein coefficients, cutoffs, f0,
+        scales) and their names.
+    condition_number : float
+        Of JᵀJ (in the unconstrained parameters).
+    wall_time : float
+        Seconds, including compilation on a first call.
+    """
+
+    model: Any
+    spec: Any
+    params: np.ndarray
+    converged: bool
+    result: int
+    iterations: int
+    loss: float
+    rmse: float
+    rel_rmse: float
+    max_albedo: np.ndarray
+    stderr: np.ndarray
+    natural: np.ndarray
+    natural_names: tuple
+    condition_number: float
+    wall_time: float
+    energy: str = "strict"
+    loss_name: str = "l2"
+    source: str = "<memory>"
+    source_hash: str = ""
+
+    @property
+    def message(self) -> str:
+        return result_message(self.result)
+
+    @property
+    def result_name(self) -> str:
+        return result_name(self.result)
+
+    @property
+    def coefficients(self) -> np.ndarray:
+        """Per-lobe, per-channel scales (L, C)."""
+        return np.asarray(self.model.weights)
+
+    def save(self, path) -> None:
+        """Write the versioned JSON model file (``fitkit.load_model`` reads it back)."""
+        from .._model_file import save_model
+
+        save_model(self, path)
+
+    def __repr__(self) -> str:
+        return (f"FitResult(spec='{self.spec}', converged={self.converged}, result={self.result_name}, "
+                f"iterations={self.iterations}, loss={self.loss:.6g}, rel_rmse={self.rel_rmse:.4g}, "
+                f"max_albedo={np.round(self.max_albedo, 6).tolist()}, wall_time={self.wall_time:.3g}s)")
+
+
+@dataclasses.dataclass(frozen=True)
+class BatchFitResult:
+    """The outcome of :func:`fitkit.fit_batch`: one entry per material along axis 0.
+
+    ``result`` holds a :class:`fitkit.RESULTS` code per element; ``messages()`` gives
+    their text. ``fit_result(i)`` / ``model(i)`` give one element.
+    """
+
+    spec: Any
+    channels: tuple
+    params: np.ndarray
+    result: np.ndarray
+    iterations: np.ndarray
+    loss: np.ndarray
+    rmse: np.ndarray
+    rel_rmse: np.ndarray
+    max_albedo: np.ndarray
+    stderr: np.ndarray
+    natural: np.ndarray
+    natural_names: tuple
+    condition_number: np.ndarray
+    wall_time: float
+    energy: str = "strict"
+    loss_name: str = "l2"
+
+    @property
+    def converged(self) -> np.ndarray:
+        return self.result == 0
+
+    def __len__(self) -> int:
+        return self.params.shape[0]
+
+    def messages(self) -> list[str]:
+        return [result_message(c) for c in self.result]
+
+    def model(self, i: int):
+        return self.spec.model(self.params[i], len(self.channels), channels=self.channels, energy=self.energy)
+
+    def fit_result(self, i: int) -> FitResult:
+        return FitResult(
+            model=self.model(i), spec=self.spec, params=self.params[i], converged=bool(self.result[i] == 0),
+            result=int(self.result[i]), iterations=int(self.iterations[i]), loss=float(self.loss[i]),
+            rmse=float(self.rmse[i]), rel_rmse=float(self.rel_rmse[i]), max_albedo=self.max_albedo[i],
+            stderr=self.stderr[i], natural=self.natural[i], natural_names=self.natural_names,
+            condition_number=float(self.condition_number[i]), wall_time=self.wall_time / max(len(self), 1),
+            energy=self.energy, loss_name=self.loss_name,
+        )

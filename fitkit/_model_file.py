@@ -1,0 +1,226 @@
+"""Versioned JSON model files: ``fitkit.save_model`` / ``fitkit.load_model``.
+
+Layout (schema ``fitkit.model``, version 1)::
+
+    {"schema": "fitkit.model", "version": 1, "fitkit_version": "0.1.0",
+     "spec": "lambert+blinn" | null,
+     "channels": ["r", "g", "b"],
+     "normalization": "raw-lobes",
+     "lobes": [{"type": "Lambert", "params": {}},
+               {"type": "BlinnPhong", "params": {"n": 100.0}}, ...],
+     "weights": [[...C...], ...L rows...],
+     "diagnostics": {...} | null, "source": "...", "source_hash": "sha256:..."}
+
+``normalization = "raw-lobes"``: each lobe is the core's formula exactly as defined in
+``fitkit._lobes`` (BlinnPhong is (N·H)ⁿ with no factor) and ``weights[l][c]`` carries
+the whole per-channel scale, so f_c = Σ_l weights[l][c] · lobe_l. Nested lobes
+(``SchlickFresnel``, ``Scaled``) hold a ``"lobe"`` entry. The loader checks every field
+and raises ``ValueError("<file>: field '<name>': expected …, found …")``; no pickle,
+no eval. Writes go through ``fitkit._atomic``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+
+import numpy as np
+
+from ._atomic import write_text
+from ._lobes import (
+    GGX, BlinnPhong, CosCubic, CosQuadratic, Lambert, Lyon, Phong, PolyLobe, PolyNDF, Scaled, Schlick,
+    SchlickFresnel,
+)
+from ._model import Model
+
+SCHEMA = "fitkit.model"
+VERSION = 1
+NORMALIZATION = "raw-lobes"
+
+# type name -> (class, scalar fields, array fields, static fields)
+_LOBES = {
+    "Lambert": (Lambert, (), (), ()),
+    "Phong": (Phong, ("n",), (), ()),
+    "BlinnPhong": (BlinnPhong, ("n",), (), ()),
+    "Schlick": (Schlick, ("n",), (), ()),
+    "Lyon": (Lyon, ("n",), (), ("gamma",)),
+    "CosQuadratic": (CosQuadratic, ("x", "y", "z"), (), ()),
+    "CosCubic": (CosCubic, ("a", "b", "c", "d"), (), ()),
+    "PolyLobe": (PolyLobe, ("cutoff",), ("coeffs",), ()),
+    "PolyNDF": (PolyNDF, ("cutoff",), ("coeffs",), ("masking",)),
+    "GGX": (GGX, ("alpha",), (), ()),
+    "SchlickFresnel": (SchlickFresnel, ("f0",), (), ()),
+    "Scaled": (Scaled, ("scale",), (), ()),
+}
+_SPEC_NAMES = {"Lambert": "lambert", "Phong": "phong", "BlinnPhong": "blinn", "Schlick": "schlick",
+               "Lyon": "lyon", "CosQuadratic": "cosquad", "CosCubic": "coscubic", "GGX": "ggx"}
+
+
+def _fail(where, field, expected, found):
+    return ValueError(f"{where}: field '{field}': expected {expected}, found {found}")
+
+
+def _lobe_to_dict(lobe) -> dict:
+    name = type(lobe).__name__
+    if name not in _LOBES:
+        raise TypeError(f"model_to_dict: lobe type {name} has no model-file form; known: {sorted(_LOBES)}")
+    _, scalars, arrays, static = _LOBES[name]
+    params = {k: float(np.asarray(getattr(lobe, k))) for k in scalars}
+    params.update({k: [float(v) for v in np.asarray(getattr(lobe, k)).reshape(-1)] for k in arrays})
+    params.update({k: getattr(lobe, k) for k in static})
+    out = {"type": name, "params": params}
+    if name in ("SchlickFresnel", "Scaled"):
+        out["lobe"] = _lobe_to_dict(lobe.lobe)
+    return out
+
+
+def _finite(where, field, value):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise _fail(where, field, "a finite number", repr(value))
+    return float(value)
+
+
+def _lobe_from_dict(d, where, field):
+    if not isinstance(d, dict):
+        raise _fail(where, field, "an object", type(d).__name__)
+    name = d.get("type")
+    if name not in _LOBES:
+        raise _fail(where, f"{field}.type", f"one of {sorted(_LOBES)}", repr(name))
+    cls, scalars, arrays, static = _LOBES[name]
+    params = d.get("params")
+    if not isinstance(params, dict):
+        raise _fail(where, f"{field}.params", "an object", type(params).__name__)
+    expected = set(scalars) | set(arrays) | set(static)
+    if set(params) != expected:
+        raise _fail(where, f"{field}.params", f"keys {sorted(expected)}", f"{sorted(params)}")
+    kw = {k: _finite(where, f"{field}.params.{k}", params[k]) for k in scalars}
+    for k in arrays:
+        v = params[k]
+        if not isinstance(v, list) or not v:
+            raise _fail(where, f"{field}.params.{k}", "a non-empty list of numbers", repr(v)[:60])
+        kw[k] = np.array([_finite(where, f"{field}.params.{k}[{i}]", x) for i, x in enumerate(v)])
+    for k in static:
+        kw[k] = params[k]
+    args = []
+    if name in ("SchlickFresnel", "Scaled"):
+        args.append(_lobe_from_dict(d.get("lobe"), where, f"{field}.lobe"))
+    try:
+        return cls(*args, **kw)
+    except (ValueError, TypeError) as e:
+        raise _fail(where, field, f"valid {name} parameters", str(e)) from None
+
+
+def spec_of_model(model: Model):
+    """The ModelSpec a Model's lobes correspond to (ValueError when there is none)."""
+    from ._spec import parse_spec
+
+    terms = []
+    for k, lobe in enumerate(model.lobes):
+        fresnel = isinstance(lobe, SchlickFresnel)
+        base = lobe.lobe if fresnel else lobe
+        name = type(base).__name__
+        if name in _SPEC_NAMES:
+            t = _SPEC_NAMES[name]
+        elif name == "PolyLobe":
+            t = f"poly{base.degree}"
+        elif name == "PolyNDF":
+            t = f"ndfpoly{base.coeffs.shape[-1] - 1}"
+        else:
+            raise ValueError(f"Model.lobes[{k}] ({name}) has no model-spec name")
+        terms.append(t + (":fresnel" if fresnel else ""))
+    return parse_spec("+".join(terms))
+
+
+def model_to_dict(model_or_result, *, diagnostics=None) -> dict:
+    """The JSON-ready dict of a Model or FitResult (schema in the module docstring)."""
+    from . import __version__
+    from ._fit._result import FitResult
+
+    spec, source, source_hash = None, "<memory>", ""
+    if isinstance(model_or_result, FitResult):
+        r = model_or_result
+        model, spec, source, source_hash = r.model, str(r.spec), r.source, r.source_hash
+        diagnostics = {
+            "converged": r.converged, "result": r.result_name, "message": r.message, "iterations": r.iterations,
+            "loss": r.loss, "loss_name": r.loss_name, "rmse": r.rmse, "rel_rmse": r.rel_rmse,
+            "max_albedo": [float(v) for v in np.asarray(r.max_albedo)], "condition_number": r.condition_number,
+            "energy": r.energy, "natural_names": list(r.natural_names),
+            "natural": [float(v) for v in r.natural], "stderr": [float(v) for v in r.stderr],
+            "wall_time": r.wall_time, **(diagnostics or {}),
+        }
+    elif isinstance(model_or_result, Model):
+        model = model_or_result
+        try:
+            spec = str(spec_of_model(model))
+        except ValueError:
+            spec = None
+    else:
+        raise TypeError(f"model_to_dict(model_or_result=...) must be a Model or FitResult, "
+                        f"got {type(model_or_result).__name__}")
+    weights = np.asarray(model.weights, dtype=np.float64)
+    return {
+        "schema": SCHEMA, "version": VERSION, "fitkit_version": __version__, "spec": spec,
+        "channels": list(model.channels), "normalization": NORMALIZATION,
+        "lobes": [_lobe_to_dict(lobe) for lobe in model.lobes],
+        "weights": [[float(v) for v in row] for row in weights],
+        "diagnostics": diagnostics, "source": source, "source_hash": source_hash,
+    }
+
+
+def model_from_dict(d, *, where: str = "<dict>") -> Model:
+    """Validate a model dict and build the Model (errors name ``where`` and the field)."""
+    if not isinstance(d, dict):
+        raise _fail(where, "<root>", "a JSON object", type(d).__name__)
+    if d.get("schema") != SCHEMA:
+        raise _fail(where, "schema", repr(SCHEMA), repr(d.get("schema")))
+    if d.get("version") != VERSION:
+        raise _fail(where, "version", f"{VERSION} (this fitkit reads version {VERSION})", repr(d.get("version")))
+    if d.get("normalization") != NORMALIZATION:
+        raise _fail(where, "normalization", repr(NORMALIZATION), repr(d.get("normalization")))
+    lobes = d.get("lobes")
+    if not isinstance(lobes, list) or not lobes:
+        raise _fail(where, "lobes", "a non-empty list", repr(lobes)[:60])
+    lobes = [_lobe_from_dict(x, where, f"lobes[{k}]") for k, x in enumerate(lobes)]
+    channels = d.get("channels")
+    if not isinstance(channels, list) or not channels or not all(isinstance(c, str) for c in channels):
+        raise _fail(where, "channels", "a non-empty list of strings", repr(channels)[:60])
+    weights = d.get("weights")
+    if not isinstance(weights, list) or len(weights) != len(lobes):
+        raise _fail(where, "weights", f"{len(lobes)} rows (one per lobe)", repr(weights)[:60])
+    rows = []
+    for k, row in enumerate(weights):
+        if not isinstance(row, list) or len(row) != len(channels):
+            raise _fail(where, f"weights[{k}]", f"{len(channels)} numbers (one per channel)", repr(row)[:60])
+        rows.append([_finite(where, f"weights[{k}][{c}]", v) for c, v in enumerate(row)])
+    spec = d.get("spec")
+    if spec is not None:
+        from ._spec import parse_spec
+
+        if not isinstance(spec, str):
+            raise _fail(where, "spec", "a spec string or null", repr(spec))
+        try:
+            parse_spec(spec)
+        except ValueError as e:
+            raise _fail(where, "spec", "a valid model spec", str(e)) from None
+    return Model(lobes, np.array(rows), channels=tuple(channels))
+
+
+def save_model(model_or_result, path) -> None:
+    """Write a Model or FitResult as a versioned JSON model file (atomically)."""
+    text = json.dumps(model_to_dict(model_or_result), indent=1, allow_nan=False)
+    write_text(path, text + "\n")
+
+
+def load_model(path) -> Model:
+    """Read and validate a model file written by :func:`save_model`."""
+    path = pathlib.Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise ValueError(f"{path}: cannot read model file: {e}") from None
+    try:
+        d = json.loads(text, parse_constant=lambda c: (_ for _ in ()).throw(ValueError(f"non-finite {c}")))
+    except ValueError as e:
+        raise ValueError(f"{path}: not a valid JSON model file: {e}") from None
+    return model_from_dict(d, where=str(path))
