@@ -36,6 +36,20 @@ from ._lobes import (
     SchlickFresnel as SchlickFresnel,
 )
 from ._model import Model as Model
+from ._fit import (
+    RESULTS as RESULTS,
+    BatchFitResult as BatchFitResult,
+    FitResult as FitResult,
+    fit as fit,
+    fit_batch as fit_batch,
+)
+from ._model_file import (
+    load_model as load_model,
+    model_from_dict as model_from_dict,
+    model_to_dict as model_to_dict,
+    save_model as save_model,
+)
+from ._spec import LobeSpec as LobeSpec, ModelSpec as ModelSpec, parse_spec as parse_spec
 from ._samples import Provenance as Provenance, Samples as Samples
 
 try:
