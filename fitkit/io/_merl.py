@@ -243,8 +243,14 @@ def read_merl(path, *, subsample=None, seed: int = 0) -> Samples:
 
 
 def _evaluate(brdf, wi, wo, chunk=1 << 17):
+    import jax
     import jax.numpy as jnp
 
+    from .._lobes import AbstractLobe
+    from .._model import Model
+
+    if isinstance(brdf, (Model, AbstractLobe)):  # one-sample functions: batch with vmap
+        brdf = jax.jit(jax.vmap(brdf))
     out = []
     for start in range(0, wi.shape[0], chunk):
         a = jnp.asarray(wi[start:start + chunk])
@@ -272,7 +278,7 @@ def write_merl(path, brdf) -> pathlib.Path:
           (:func:`merl_cell_index`); two samples in one cell are an error; cells without
           a sample are written as unmeasured (−1).
         - a Model / lobe / callable ``f(wi, wo)`` taking (N, 3) arrays and returning
-          (N,), (N, 1) or (N, 3): evaluated at the cell centres
+          (N,), (N, 1) or (N, 3) (fitkit Models and lobes are vmapped): evaluated at the cell centres
           (:func:`merl_cell_directions`), so :func:`read_merl` gives back exactly those
           values (to one ulp of the scale round trip). Cells with a centre below the
           horizon are written as unmeasured (−1). Evaluated in float64 when JAX's x64
