@@ -1,8 +1,9 @@
 """Cost of an exported model: instructions per evaluation of the generated C, by callgrind.
 
 The exported header is compiled (``gcc -std=c99 -O2``) into a driver that evaluates it
-on ``N`` fixed directions above the horizon; the same driver with an empty evaluator
-is the baseline. ``valgrind --tool=callgrind`` counts the instructions executed
+on ``N`` fixed direction pairs above the horizon, wo near the mirror direction of wi
+(so polynomial lobes are measured inside their support, where they cost the most);
+the same driver with an empty evaluator is the baseline. ``valgrind --tool=callgrind`` counts the instructions executed
 (``Ir``, libm's ``powf``/``sqrtf`` included); the difference divided by ``N`` is the
 cost. A deterministic, machine-independent proxy for shader cost, used to rank models
 (Nethercote & Seward 2007, Valgrind).
@@ -35,12 +36,14 @@ int main(void)
 {{
     unsigned s = 12345u;
     for (int i = 0; i < N; ++i) {{
+        float v[6];
+        for (int j = 0; j < 6; ++j) {{ s = s * 1664525u + 1013904223u; v[j] = (float)(s >> 8) / 16777216.0f * 2.0f - 1.0f; }}
+        v[2] = fabsf(v[2]) + 0.05f;
+        /* wo near the mirror direction of wi, so that every lobe is evaluated inside its support */
+        v[3] = -v[0] + 0.1f * v[3]; v[4] = -v[1] + 0.1f * v[4]; v[5] = v[2] + 0.1f * fabsf(v[5]);
         for (int k = 0; k < 6; k += 3) {{
-            float v[3];
-            for (int j = 0; j < 3; ++j) {{ s = s * 1664525u + 1013904223u; v[j] = (float)(s >> 8) / 16777216.0f * 2.0f - 1.0f; }}
-            v[2] = fabsf(v[2]) + 0.05f;
-            float r = sqrtf(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
-            for (int j = 0; j < 3; ++j) dirs[i][k + j] = v[j] / r;
+            float r = sqrtf(v[k] * v[k] + v[k + 1] * v[k + 1] + v[k + 2] * v[k + 2]);
+            for (int j = 0; j < 3; ++j) dirs[i][k + j] = v[k + j] / r;
         }}
     }}
     volatile float sink = 0.0f;
