@@ -1,1 +1,1 @@
-"""(placeholder: filled in by its issue)."""
+"""The ``fitkit`` command line (installed as the ``fitkit_cli`` package). Thin: parse, call, print."""

@@ -35,6 +35,8 @@ from ._lobes import (
     Schlick as Schlick,
     SchlickFresnel as SchlickFresnel,
 )
+from ._energy_report import albedo_report as albedo_report, load_brdf as load_brdf
+from ._lobe_string import lobe_from_string as lobe_from_string
 from ._model import Model as Model
 from ._fit import (
     RESULTS as RESULTS,

@@ -1,0 +1,51 @@
+"""Output conventions shared by every subcommand: human text on stderr, ``--json`` on stdout."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+
+
+class Output:
+    def __init__(self, *, json_mode: bool, quiet: bool, verbose: bool):
+        self.json_mode = json_mode
+        self.quiet = quiet
+        self.verbose = verbose
+
+    def info(self, text: str) -> None:
+        """Human-readable text (stderr), silenced by --quiet."""
+        if not self.quiet:
+            print(text, file=sys.stderr)
+
+    def debug(self, text: str) -> None:
+        if self.verbose:
+            print(text, file=sys.stderr)
+
+    def result(self, obj) -> None:
+        """The machine-readable result: printed as JSON on stdout with --json."""
+        if self.json_mode:
+            json.dump(to_jsonable(obj), sys.stdout, indent=2, sort_keys=True)
+            sys.stdout.write("\n")
+
+
+def to_jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if hasattr(obj, "__array__"):
+        arr = np.asarray(obj)
+        return arr.tolist() if arr.ndim else arr.item()
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj
+
+
+def table(rows: list[list], header: list[str]) -> str:
+    cells = [header] + [[str(c) for c in r] for r in rows]
+    widths = [max(len(r[k]) for r in cells) for k in range(len(header))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in cells]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)

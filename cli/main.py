@@ -1,0 +1,87 @@
+"""``fitkit`` entry point: global options, subcommand registry, one-line errors and exit codes.
+
+Exit codes: 0 success; 1 usage or input error (bad file, bad spec, unwritable output); 2 a fit did not
+converge or violated a constraint; 130 interrupted (Ctrl-C; no half-written file is left, every writer
+writes to a temporary file and renames).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import traceback
+
+from . import _commands
+from ._output import Output
+
+EXIT_OK, EXIT_INPUT, EXIT_FIT, EXIT_INTERRUPT = 0, 1, 2, 130
+
+
+class FitFailed(Exception):
+    """Raised by a subcommand when a fit did not converge or broke a constraint (exit code 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit code 1 (argparse's default is 2, our fit-failure code)
+        self.print_usage(sys.stderr)
+        print(f"fitkit: error: {message}", file=sys.stderr)
+        raise SystemExit(EXIT_INPUT)
+
+
+def _version() -> str:
+    import fitkit
+
+    return fitkit.__version__
+
+
+def build_parser() -> argparse.ArgumentParser:
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--json", action="store_true", help="machine-readable result on stdout")
+    common.add_argument("-q", "--quiet", action="store_true", help="no human-readable output")
+    common.add_argument("-v", "--verbose", action="store_true", help="more output; tracebacks on errors")
+    parser = _Parser(
+        prog="fitkit",
+        description="Fit normalized, energy-conserving reflectance lobes to gonioreflectometer data "
+                    "and export them to engines.",
+        epilog="Exit codes: 0 ok, 1 usage or input error, 2 fit did not converge or violated a constraint. "
+               "Run 'fitkit COMMAND --help' for examples.",
+        parents=[common],
+    )
+    parser.add_argument("--version", action="version", version=f"fitkit {_version()}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name, (summary, example, add_arguments, _run) in _commands.COMMANDS.items():
+        p = sub.add_parser(name, help=summary, description=summary, parents=[common],
+                           epilog=f"Example:\n  {example}", formatter_class=argparse.RawDescriptionHelpFormatter)
+        add_arguments(p)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help(sys.stderr)
+        return EXIT_INPUT
+    out = Output(json_mode=args.json, quiet=args.quiet, verbose=args.verbose)
+    _commands.configure_jax()
+    run = _commands.COMMANDS[args.command][3]
+    try:
+        return run(args, out) or EXIT_OK
+    except FitFailed as err:
+        print(f"fitkit {args.command}: {err}", file=sys.stderr)
+        return EXIT_FIT
+    except KeyboardInterrupt:
+        print(f"fitkit {args.command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPT
+    except (ValueError, TypeError, OSError, KeyError) as err:
+        if args.verbose:
+            traceback.print_exc()
+        msg = str(err).splitlines()[0] if str(err) else type(err).__name__
+        if isinstance(err, OSError) and err.filename and str(err.filename) not in msg:
+            msg = f"{err.filename}: {msg}"
+        print(f"fitkit {args.command}: error: {msg}", file=sys.stderr)
+        return EXIT_INPUT
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
