@@ -66,7 +66,8 @@ class Model(eqx.Module):
     def __call__(self, wi, wo) -> ChannelValues:
         total = 0.0
         for k, lobe in enumerate(self.lobes):
-            total = total + lobe(wi, wo)[..., None] * self.weights[k]
+            value = lobe(wi, wo)[..., None]
+            total = total + value * jnp.reshape(self.weights[k], (1,) * (value.ndim - 1) + (-1,))
         return total
 
     def normal_albedo(self):
