@@ -14,6 +14,7 @@ per-sample weights.
 
 from __future__ import annotations
 
+import io
 import math
 import pathlib
 
@@ -192,21 +193,32 @@ def read_csv(path, *, degrees: bool = True, columns=None, delimiter=None, negati
     if not body:
         raise FormatError(path, "end of file", "at least one data row after the header", "none")
     ncol = len(header)
-    rows = []
-    for number, raw in body:
-        cells = _split(raw, sep)
-        if len(cells) != ncol:
+    counts = ([raw.count(sep) + 1 for _, raw in body] if sep is not None
+              else [len(raw.split()) for _, raw in body])
+    for (number, _), count in zip(body, counts):
+        if count != ncol:
             raise FormatError(path, f"line {number}",
                               f"{ncol} columns" + (f" (as in the header on line {first_line})" if has_header else ""),
-                              f"{len(cells)}")
-        rows.append(cells)
+                              f"{count}")
     needed = [index[r] for r in ANGLE_ROLES] + chan
     extra = [index[r] for r in ("weight", "sigma") if r in index]
     needed += extra
     label = {k: (header[k] if has_header else f"#{k}") for k in range(ncol)}
-    try:
-        data = np.array([[row[k] for k in needed] for row in rows], dtype=np.float64)
+    rows = None
+    try:  # fast path (NumPy's C parser); any failure is diagnosed cell by cell below
+        data = np.loadtxt(io.StringIO("\n".join(raw for _, raw in body)), dtype=np.float64, delimiter=sep,
+                          usecols=needed, ndmin=2, comments=None)
+        if data.shape != (len(body), len(needed)):
+            raise ValueError("shape")
     except ValueError:
+        data = None
+    if data is None:
+        rows = [_split(raw, sep) for _, raw in body]
+        try:
+            data = np.array([[row[k] for k in needed] for row in rows], dtype=np.float64)
+        except ValueError:
+            data = None
+    if data is None:
         for (number, _), row in zip(body, rows):
             for k in needed:
                 try:
@@ -214,13 +226,16 @@ def read_csv(path, *, degrees: bool = True, columns=None, delimiter=None, negati
                 except ValueError:
                     raise FormatError(path, f"line {number}, column '{label[k]}' ({k + 1})", "a number",
                                       repr(row[k])) from None
-        raise  # pragma: no cover - numpy and float() disagree
+        raise AssertionError("unreachable: numpy and float() disagree")  # pragma: no cover
+
+    def cell(r, k):
+        return (rows[r] if rows is not None else _split(body[r][1], sep))[k]
     bad = ~np.isfinite(data)
     if bad.any():
         r, c = np.argwhere(bad)[0]
         k = needed[c]
         raise FormatError(path, f"line {body[r][0]}, column '{label[k]}' ({k + 1})", "a finite number",
-                          repr(rows[r][k]))
+                          repr(cell(r, k)))
     unit = "degrees" if degrees else "radians"
     full = 90.0 if degrees else math.pi / 2
     turn = 360.0 if degrees else 2 * math.pi
@@ -238,7 +253,7 @@ def read_csv(path, *, degrees: bool = True, columns=None, delimiter=None, negati
             bounds = f"[0, 90] degrees" if degrees and sym == "θ" else (
                 "[0, π/2] radians" if sym == "θ" else f"[{-turn:g}, {turn:g}] {unit}")
             raise FormatError(path, f"line {body[r][0]}, column '{label[k]}' ({k + 1})",
-                              f"{role} ({sym}) in {bounds}", repr(rows[r][k]), hint=hint)
+                              f"{role} ({sym}) in {bounds}", repr(cell(r, k)), hint=hint)
     values = data[:, 4:4 + len(chan)]
     weights = None
     if "weight" in index:
@@ -248,7 +263,7 @@ def read_csv(path, *, degrees: bool = True, columns=None, delimiter=None, negati
             r = int(np.argmax(badw))
             k = index["weight"]
             raise FormatError(path, f"line {body[r][0]}, column '{label[k]}' ({k + 1})", "a non-negative weight",
-                              repr(rows[r][k]))
+                              repr(cell(r, k)))
     elif "sigma" in index:
         sigma = data[:, -1]
         bads = sigma <= 0
@@ -256,7 +271,7 @@ def read_csv(path, *, degrees: bool = True, columns=None, delimiter=None, negati
             r = int(np.argmax(bads))
             k = index["sigma"]
             raise FormatError(path, f"line {body[r][0]}, column '{label[k]}' ({k + 1})",
-                              "a positive sigma (weight = 1/sigma^2)", repr(rows[r][k]))
+                              "a positive sigma (weight = 1/sigma^2)", repr(cell(r, k)))
         weights = 1.0 / sigma**2
     if negative == "error":
         neg = values < 0
@@ -264,7 +279,7 @@ def read_csv(path, *, degrees: bool = True, columns=None, delimiter=None, negati
             r, c = np.argwhere(neg)[0]
             k = chan[c]
             raise FormatError(path, f"line {body[r][0]}, column '{label[k]}' ({k + 1})", "a non-negative BRDF value",
-                              repr(rows[r][k]))
+                              repr(cell(r, k)))
     notes = [f"format: csv ({'comma' if sep == ',' else 'tab' if sep == chr(9) else 'whitespace'}-separated)",
              f"angles: {unit}", "units: 1/sr (BRDF, no cosine factor)"]
     if "sigma" in index:
