@@ -58,3 +58,30 @@ COMMANDS = {
                "fitkit albedo 'blinn(100)' --theta 0,45,80 --json",
                _albedo_args, _albedo_run),
 }
+
+
+# --- export -------------------------------------------------------------------------------------------------
+
+def _export_args(p):
+    p.add_argument("model", help="a fitted model file (.json), or a lobe string such as 'blinn(100)'")
+    p.add_argument("--format", choices=["c", "glsl", "hlsl", "json", "exr"], default=None,
+                   help="output format (default: from the output file's extension)")
+    p.add_argument("--name", default="fitkit_brdf", help="prefix of the generated symbols (a C identifier)")
+    p.add_argument("-o", "--output", required=True, help="output file (.h, .glsl, .hlsl, .json, .exr)")
+
+
+def _export_run(args, out):
+    import fitkit
+    import fitkit.export
+
+    model = fitkit.load_brdf(args.model)
+    path = fitkit.export.write(model, args.output, args.format, name=args.name)
+    out.info(f"wrote {path}")
+    out.result({"output": str(path), "format": args.format or path.suffix.lstrip("."), "name": args.name})
+    return 0
+
+
+COMMANDS["export"] = (
+    "Export a fitted model as a C header, GLSL/HLSL snippet, EXR coefficient table or JSON model file.",
+    "fitkit export model.json --format c --name paint -o paint.h",
+    _export_args, _export_run)

@@ -19,7 +19,7 @@ import pathlib
 
 from .._atomic import write_text
 from ._c import export_c as export_c
-from ._codegen import check_name
+from ._codegen import as_model, check_name
 from ._cost import instruction_count as instruction_count
 from ._exr import (
     read_exr_table as read_exr_table,
@@ -34,7 +34,7 @@ from ._hlsl import export_hlsl as export_hlsl
 FORMATS = {"c": export_c, "glsl": export_glsl, "hlsl": export_hlsl}
 
 #: File extension → format name, for :func:`write`.
-EXTENSIONS = {".h": "c", ".glsl": "glsl", ".hlsl": "hlsl", ".exr": "exr"}
+EXTENSIONS = {".h": "c", ".glsl": "glsl", ".hlsl": "hlsl", ".exr": "exr", ".json": "json"}
 
 
 def export(model, format: str, *, name: str = "fitkit_brdf") -> str:
@@ -72,7 +72,7 @@ def write(model, path, format: str | None = None, *, name: str = "fitkit_brdf") 
     """Write ``model`` to ``path`` atomically; ``format`` defaults from the extension.
 
     Extensions: ``.h`` → C, ``.glsl`` → GLSL, ``.hlsl`` → HLSL, ``.exr`` → the model's
-    coefficient table (:func:`write_model_exr`). Nothing is written when generation
+    coefficient table (:func:`write_model_exr`), ``.json`` → the versioned model file. Nothing is written when generation
     fails, and an existing file is left untouched.
     """
     path = pathlib.Path(path)
@@ -81,12 +81,17 @@ def write(model, path, format: str | None = None, *, name: str = "fitkit_brdf") 
         if path.suffix.lower() not in EXTENSIONS:
             raise ValueError(
                 f"{path}: cannot infer the export format from extension {path.suffix!r}; "
-                f"use one of {sorted(EXTENSIONS)} or pass format= (one of {sorted(FORMATS) + ['exr']})"
+                f"use one of {sorted(EXTENSIONS)} or pass format= (one of {sorted(FORMATS) + ['exr', 'json']})"
             )
         format = EXTENSIONS[path.suffix.lower()]
     if format == "exr":
         return write_model_exr(model, path)
+    if format == "json":  # the versioned fitkit model file (fitkit.save_model)
+        from .._model_file import save_model
+
+        save_model(as_model(model), path)
+        return path
     if format not in FORMATS:
-        raise ValueError(f"write(format={format!r}) must be one of {sorted(FORMATS) + ['exr']}")
+        raise ValueError(f"write(format={format!r}) must be one of {sorted(FORMATS) + ['exr', 'json']}")
     text = FORMATS[format](model, name=name)  # generate fully before touching the file
     return write_text(path, text)

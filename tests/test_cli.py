@@ -1,0 +1,105 @@
+"""The command line, run in-process: exit codes, output files, --json schemas, one-line errors."""
+
+import json
+
+import pytest
+
+from fitkit_cli.main import main
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+class TestGlobal:
+    def test_version(self, capsys):
+        with pytest.raises(SystemExit) as exc:
+            main(["--version"])
+        assert exc.value.code == 0
+        assert capsys.readouterr().out.startswith("fitkit ")
+
+    def test_help_lists_commands(self, capsys):
+        with pytest.raises(SystemExit) as exc:
+            main(["--help"])
+        assert exc.value.code == 0
+        out = capsys.readouterr().out
+        for cmd in ("albedo", "export"):
+            assert cmd in out
+
+    @pytest.mark.parametrize("cmd", ["albedo", "export"])
+    def test_subcommand_help_has_example(self, capsys, cmd):
+        with pytest.raises(SystemExit):
+            main([cmd, "--help"])
+        assert "Example:" in capsys.readouterr().out
+
+    def test_unknown_command_is_usage_error(self, capsys):
+        with pytest.raises(SystemExit) as exc:
+            main(["frobnicate"])
+        assert exc.value.code == 1
+
+    def test_no_command(self, capsys):
+        assert main([]) == 1
+
+
+class TestAlbedo:
+    def test_json_schema(self, capsys):
+        code, out, _ = run(capsys, "albedo", "blinn(100)", "--theta", "0,45", "--json")
+        assert code == 0
+        doc = json.loads(out)
+        assert set(doc) >= {"theta_deg", "albedo", "normal_albedo", "max_albedo", "max_theta_deg", "conserves_energy"}
+        assert doc["albedo"][0] == pytest.approx(doc["normal_albedo"], rel=1e-9)
+        assert doc["conserves_energy"] is True
+
+    def test_human_text_on_stderr(self, capsys):
+        code, out, err = run(capsys, "albedo", "ggx(0.3):fresnel(0.04)")
+        assert code == 0 and out == ""
+        assert "max albedo" in err
+
+    def test_quiet(self, capsys):
+        code, out, err = run(capsys, "-q", "albedo", "lambert") if False else run(capsys, "albedo", "lambert", "-q")
+        assert code == 0 and err == ""
+
+    @pytest.mark.parametrize("arg,needle", [("foo(1)", "unknown lobe"), ("blinn(-3)", "n=-3"),
+                                            ("blinn(__import__('os'))", "expected a number")])
+    def test_bad_lobe_one_line_exit_1(self, capsys, arg, needle):
+        code, out, err = run(capsys, "albedo", arg)
+        assert code == 1
+        assert needle in err and len(err.strip().splitlines()) == 1
+
+    def test_missing_model_file(self, capsys, tmp_path):
+        code, _, err = run(capsys, "albedo", str(tmp_path / "nope.json"))
+        assert code == 1 and "nope.json" in err and len(err.strip().splitlines()) == 1
+
+    def test_bad_theta(self, capsys):
+        code, _, err = run(capsys, "albedo", "lambert", "--theta", "0,95")
+        assert code == 1 and "theta" in err
+
+
+class TestExport:
+    @pytest.mark.parametrize("ext", ["h", "glsl", "hlsl", "exr", "json"])
+    def test_writes_each_format(self, capsys, tmp_path, ext):
+        target = tmp_path / f"m.{ext}"
+        code, out, _ = run(capsys, "export", "blinn(20)", "-o", str(target), "--json")
+        assert code == 0 and target.is_file() and target.stat().st_size > 0
+        assert json.loads(out)["output"] == str(target)
+
+    def test_unwritable_output_leaves_nothing(self, capsys, tmp_path):
+        target = tmp_path / "missing-dir" / "m.h"
+        code, _, err = run(capsys, "export", "blinn(20)", "-o", str(target))
+        assert code == 1 and "does not exist" in err
+        assert not target.parent.exists()
+
+    def test_bad_name_leaves_nothing(self, capsys, tmp_path):
+        target = tmp_path / "m.h"
+        code, _, err = run(capsys, "export", "blinn(20)", "-o", str(target), "--name", "9bad name")
+        assert code == 1 and "name" in err
+        assert list(tmp_path.iterdir()) == []
+
+    def test_malformed_model_file(self, capsys, tmp_path):
+        bad = tmp_path / "model.json"
+        bad.write_text("{not json")
+        code, _, err = run(capsys, "export", str(bad), "-o", str(tmp_path / "m.h"))
+        assert code == 1 and "model.json" in err
+        assert not (tmp_path / "m.h").exists()
