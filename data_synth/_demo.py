@@ -64,7 +64,7 @@ def run_demo(out_dir, *, seed: int = 0, quick: bool = False) -> dict:
     samples = synthesize(DEMO["material"], geometry, noise=DEMO["noise"], seed=seed)
     campaign = write_campaign(samples, out / "campaign.csv")
     t1 = time.perf_counter()
-    result = fit(samples, DEMO["spec"])
+    result = fit(DEMO["spec"], samples)
     t2 = time.perf_counter()
     model_path = out / "model.json"
     save_model = getattr(fitkit, "save_model", None)
