@@ -85,3 +85,83 @@ COMMANDS["export"] = (
     "Export a fitted model as a C header, GLSL/HLSL snippet, EXR coefficient table or JSON model file.",
     "fitkit export model.json --format c --name paint -o paint.h",
     _export_args, _export_run)
+
+
+# --- fit ----------------------------------------------------------------------------------------------------
+
+def _fit_args(p):
+    p.add_argument("data", help="measured or synthetic samples: CSV/TSV, Cornell .brdf, MERL .binary")
+    p.add_argument("-m", "--model", dest="spec", required=True, help="model spec, e.g. 'lambert+poly4' "
+                   "or 'lambert+ndfpoly4:fresnel' (grammar: docs/fitting.md)")
+    p.add_argument("-o", "--output", required=True, help="fitted model file (.json)")
+    p.add_argument("--loss", default="l2", help="l2 | cosine | cbrt | log | relative")
+    p.add_argument("--robust", default=None, help="huber | cauchy (outlier weighting)")
+    p.add_argument("--solver", default="levenberg_marquardt", help="levenberg_marquardt | dogleg | gauss_newton | bfgs")
+    p.add_argument("--restarts", type=int, default=0, help="extra starting points (multi-start)")
+    p.add_argument("--energy", default="strict", help="strict (max albedo ≤ 1 per channel) | none")
+    p.add_argument("--rgb", action="store_true", help="convert spectral data to RGB (colour-science, D65) first")
+    p.add_argument("--export", action="append", metavar="FORMAT:PATH",
+                   help="also export, e.g. c:paint.h or glsl:paint.glsl (repeatable)")
+    p.add_argument("--name", default="fitkit_brdf", help="symbol prefix for --export")
+    p.add_argument("--report", metavar="DIR", default=None, help="also write the HTML fit report into DIR")
+
+
+def _fit_run(args, out):
+    import fitkit
+
+    from .main import FitFailed
+
+    out.info(f"fitting {args.spec} to {args.data} ...")
+    summary = fitkit.fit_file(args.data, args.spec, args.output, rgb=args.rgb, loss=args.loss,
+                              robust=args.robust, solver=args.solver, restarts=args.restarts, energy=args.energy,
+                              export=args.export, export_name=args.name, report=args.report)
+    from ._output import table
+
+    out.info(table([[summary["spec"], summary["loss"], f"{summary['rel_rmse']:.4g}",
+                     _fmt([round(a, 6) for a in summary["max_albedo"]]), summary["iterations"],
+                     f"{summary['wall_time']:.2f}s", summary["result"]]],
+                   ["spec", "loss", "rel-RMSE", "max albedo", "iterations", "time", "result"]))
+    for kind, path in summary["outputs"].items():
+        out.info(f"wrote {kind}: {path}")
+    out.result(summary)
+    if not summary["converged"]:
+        raise FitFailed(f"the fit did not converge: {summary['message']} (model saved to {args.output})")
+    return 0
+
+
+COMMANDS["fit"] = (
+    "Fit an energy-conserving model to a data file; save it, optionally export a header and write a report.",
+    "fitkit fit ../shared/data/cornell/cayman.brdf --rgb -m lambert+ndfpoly4:fresnel -o cayman.json --export c:cayman.h",
+    _fit_args, _fit_run)
+
+
+# --- synth --------------------------------------------------------------------------------------------------
+
+def _synth_args(p):
+    p.add_argument("--material", required=True, help="preset (plastic, painted_metal, near_mirror, rough_clay, "
+                                                     "car_paint, ggx_fresnel) or a model file (.json)")
+    p.add_argument("--geometry", default="hemisphere", help="NAME[:key=val,...], e.g. inplane or hemisphere:n=5000")
+    p.add_argument("--noise", default=None, help="e.g. 'mult:sigma=0.01,poisson:counts=1e4' (docs/synth.md)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--spectral", action="store_true", help="31 spectral bands (400-700 nm) instead of RGB")
+    p.add_argument("-o", "--output", required=True, help="output file: .csv, .tsv, .brdf (Cornell), .binary (MERL)")
+
+
+def _synth_run(args, out):
+    import data_synth
+
+    import fitkit
+
+    material = fitkit.load_model(args.material) if args.material.endswith(".json") else args.material
+    samples = data_synth.synthesize(material, args.geometry, noise=args.noise, seed=args.seed,
+                                    spectral=args.spectral)
+    path = data_synth.write_campaign(samples, args.output)
+    out.info(f"wrote {samples.n_samples} samples × {samples.n_channels} channels to {path}")
+    out.result({"output": str(path), "n_samples": int(samples.n_samples), "channels": list(samples.channels)})
+    return 0
+
+
+COMMANDS["synth"] = (
+    "Synthesise a gonioreflectometer campaign with known truth (geometry, noise, spectral output).",
+    "fitkit synth --material plastic --geometry inplane --noise mult:sigma=0.02 --seed 1 -o plastic.csv",
+    _synth_args, _synth_run)

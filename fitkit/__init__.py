@@ -13,6 +13,16 @@ from ._albedo import (
     normal_albedo as normal_albedo,
     normalized as normalized,
 )
+from ._approx import (
+    Approximation as Approximation,
+    Table as Table,
+    approximate as approximate,
+    approximation_table as approximation_table,
+    chart_error_vs_exponent as chart_error_vs_exponent,
+    chart_speed_accuracy as chart_speed_accuracy,
+    read_approximation_table as read_approximation_table,
+    write_approximation_tables as write_approximation_tables,
+)
 from ._checks import (
     CheckResult as CheckResult,
     check_nonnegative as check_nonnegative,
@@ -38,6 +48,7 @@ from ._lobes import (
 from ._energy_report import albedo_report as albedo_report, load_brdf as load_brdf
 from ._lobe_string import lobe_from_string as lobe_from_string
 from ._model import Model as Model
+from ._pipeline import fit_file as fit_file
 from ._fit import (
     RESULTS as RESULTS,
     BatchFitResult as BatchFitResult,

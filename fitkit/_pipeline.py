@@ -1,0 +1,86 @@
+"""End-to-end jobs behind the command line: read → fit → save → export → report, in one call each."""
+
+from __future__ import annotations
+
+import pathlib
+import time
+
+import numpy as np
+
+
+def _summary(result) -> dict:
+    return {
+        "spec": str(result.spec),
+        "loss": result.loss_name,
+        "converged": bool(result.converged),
+        "result": result.result_name,
+        "message": result.message,
+        "rel_rmse": float(result.rel_rmse),
+        "rmse": float(result.rmse),
+        "max_albedo": np.asarray(result.max_albedo).tolist(),
+        "iterations": int(result.iterations),
+        "wall_time": float(result.wall_time),
+        "channels": list(result.model.channels),
+    }
+
+
+def parse_export_target(text: str) -> tuple[str, pathlib.Path]:
+    """``"c:paint.h"`` → ("c", Path("paint.h")); a bare path takes its format from the extension."""
+    from .export import EXTENSIONS, FORMATS
+
+    fmt, sep, path = text.partition(":")
+    if sep and fmt in {*FORMATS, "exr", "json"}:
+        return fmt, pathlib.Path(path)
+    path = pathlib.Path(text)
+    if path.suffix.lower() not in EXTENSIONS:
+        raise ValueError(f"--export {text!r}: expected FORMAT:PATH (FORMAT one of "
+                         f"{sorted({*FORMATS, 'exr', 'json'})}) or a path ending in {sorted(EXTENSIONS)}")
+    return EXTENSIONS[path.suffix.lower()], path
+
+
+def read_samples(data, *, rgb: bool = False):
+    """Samples from a file (any format ``fitkit.io.read`` knows); ``rgb`` converts spectral data to RGB."""
+    from . import io
+
+    return io.read(data, rgb=True) if rgb else io.read(data)
+
+
+def fit_file(data, spec: str, output, *, rgb: bool = False, loss: str = "l2", robust=None,
+             solver: str = "levenberg_marquardt", restarts: int = 0, energy: str = "strict",
+             export=None, export_name: str = "fitkit_brdf", report=None) -> dict:
+    """Fit ``spec`` to the samples in ``data``, save the model to ``output`` and optionally export and report.
+
+    Every output is written atomically; nothing is written when reading or fitting fails, except that a
+    fit which ran but did not converge is still saved (with its result code) so it can be inspected.
+    Returns the summary dict that ``fitkit fit --json`` prints, with ``outputs`` (paths written).
+    """
+    from ._fit import fit
+    from ._model_file import save_model
+
+    from ._spec import parse_spec
+
+    parse_spec(spec)  # a bad spec fails before any work
+    targets = [parse_export_target(t) for t in (export or [])]
+    output = pathlib.Path(output)
+    if not output.parent.is_dir():
+        raise FileNotFoundError(f"{output}: output folder '{output.parent}' does not exist")
+    t0 = time.perf_counter()
+    samples = read_samples(data, rgb=rgb)
+    t_read = time.perf_counter() - t0
+    result = fit(spec, samples, loss=loss, robust=robust, solver=solver, restarts=restarts, energy=energy,
+                 throw=False)
+    save_model(result, output)
+    outputs = {"model": str(output)}
+    if targets:
+        from .export import write
+
+        for fmt, path in targets:
+            outputs[f"export:{fmt}"] = str(write(result.model, path, fmt, name=export_name))
+    if report is not None:
+        from ._report import write_report
+
+        outputs["report"] = str(write_report(result.model, samples, report, fit_result=result))
+    summary = _summary(result)
+    summary.update({"data": str(data), "n_samples": int(samples.n_samples), "read_time": t_read,
+                    "outputs": outputs})
+    return summary
