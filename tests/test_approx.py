@@ -1,0 +1,193 @@
+"""Polynomial approximations of cosⁿ lobes, their tables and charts (issue 4)."""
+
+import json
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+import fitkit
+from fitkit._approx._minimax import monomial_albedos
+
+# Measured limits (docs/approximation.md): the issue's bounds for degrees 3–5; degree 2
+# cannot reach the issue's 6 % with the exact-energy constraint (7.57 % at n = 1000;
+# 5.77 % without it, checked below), so its bound here is the measured optimum.
+BOUNDS = {2: 0.0760, 3: 0.020, 4: 0.009, 5: 0.003}
+
+
+@pytest.fixture(scope="module")
+def fits():
+    return {(k, n): fitkit.approximate(("blinn", n), k) for k in BOUNDS for n in (1.0, 10.0, 100.0, 1000.0)}
+
+
+class TestApproximate:
+    def test_error_bounds(self, fits):
+        for (k, n), a in fits.items():
+            assert a.metrics.max_error <= BOUNDS[k], (k, n, a.metrics.max_error)
+        # near the minimax limit for large n, not just below the bound
+        assert 0.015 < fits[(3, 1000.0)].metrics.max_error < 0.0172
+        assert 0.006 < fits[(4, 1000.0)].metrics.max_error < 0.0082
+
+    def test_energy_exact(self, fits):
+        for (k, n), a in fits.items():
+            target = float(fitkit.normal_albedo(fitkit.BlinnPhong(n)))
+            got = float(fitkit.normal_albedo(a.lobe))
+            assert abs(got - target) <= 1e-12 * target, (k, n)
+            assert a.metrics.energy_error <= 1e-12
+            assert abs(a.normalization * got - 1.0) <= 1e-12
+
+    def test_nonnegative_and_continuous(self, fits):
+        for (k, n), a in fits.items():
+            assert isinstance(a.lobe, fitkit.PolyLobe)
+            assert a.lobe.min_on_support() >= -1e-12, (k, n)
+            assert a.coeffs[0] == 0.0  # value 0 at the cutoff
+            assert a.coeffs[1] >= 0.0
+            assert 0.0 <= a.cutoff < 1.0
+        # cutoffs grow with n like ε^{1/n}
+        assert fits[(3, 10.0)].cutoff < fits[(3, 100.0)].cutoff < fits[(3, 1000.0)].cutoff
+
+    def test_lobe_evaluates_like_profile(self, fits):
+        a = fits[(4, 100.0)]
+        theta = np.array([0.0, 0.05, 0.1, 0.2])
+        h = np.stack([np.sin(theta), 0 * theta, np.cos(theta)], -1)  # wi = wo = H
+        got = np.asarray(a.lobe(h, h))
+        np.testing.assert_allclose(got, a.profile(np.cos(theta)), rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(a.profile(np.cos(theta)), np.cos(theta) ** 100, atol=0.0075)
+
+    def test_c1(self):
+        a = fitkit.approximate(("blinn", 100.0), 4, c1=True)
+        assert a.coeffs[0] == 0.0 and a.coeffs[1] == 0.0
+        assert a.lobe.min_on_support() >= -1e-12
+        assert a.metrics.max_error < 0.02
+        assert a.metrics.energy_error < 1e-12
+
+    def test_without_energy_constraint_reaches_issue_bound(self):
+        free = fitkit.approximate(("blinn", 1000.0), 2, match_energy=False)
+        assert free.metrics.max_error < 0.06
+
+    def test_seed_forms_break_down(self):
+        low = fitkit.approximate(("blinn", 5.0), form="coscubic")
+        high = fitkit.approximate(("blinn", 50.0), form="coscubic", method="lstsq")
+        assert isinstance(low.lobe, fitkit.CosCubic) and low.cutoff == 0.0
+        assert low.metrics.max_error < 0.04
+        assert high.metrics.max_error > 0.40  # the issue's statement, measured
+        assert low.lobe.min_on_support() >= -1e-12
+        assert abs(low.metrics.energy_error) < 1e-12
+        quad = fitkit.approximate(("blinn", 10.0), form="cosquad")
+        assert isinstance(quad.lobe, fitkit.CosQuadratic)
+
+    def test_schlick_heavy_tail(self):
+        m = fitkit._approx.lobe_metrics(("blinn", 100.0), fitkit.Schlick(100.0))
+        assert m.tail_error > 1e-2  # leaks where cosⁿ is < 1e-3 of its peak
+        assert m.max_error > 0.3
+
+    def test_other_targets(self):
+        ph = fitkit.approximate(fitkit.Phong(30.0), 3)
+        assert abs(float(fitkit.normal_albedo(ph.lobe)) - 2 * np.pi / 32) < 1e-12
+        assert ph.metrics.max_error < 0.02
+        gg = fitkit.approximate(("ggx", 0.3), 4, max_albedo=True)
+        assert gg.metrics.energy_error < 1e-12
+        # unit albedo at normal incidence; an N·H lobe fitted to GGX gains energy at grazing
+        assert gg.metrics.max_albedo >= 1.0 - 1e-9
+        assert gg.metrics.max_albedo_theta > 1.0
+
+    def test_monomial_albedos_match_closed_form(self):
+        for u0 in (0.0, 0.3, 0.9):
+            a = monomial_albedos(3, u0)
+            for k in range(4):
+                c = np.zeros(4)
+                c[k] = 1.0
+                assert a[k] == pytest.approx(float(fitkit.normal_albedo(fitkit.PolyLobe(c, u0))), rel=1e-13)
+
+    @pytest.mark.parametrize("kw, match", [
+        (dict(form="spline"), "form"), (dict(method="remez"), "method"), (dict(form="coscubic", c1=True), "c1"),
+    ])
+    def test_bad_arguments(self, kw, match):
+        with pytest.raises(ValueError, match=match):
+            fitkit.approximate(("blinn", 10.0), 3 if "form" not in kw else None, **kw)
+        with pytest.raises(ValueError, match="kind must be one of"):
+            fitkit.approximate(("cook", 10.0), 3)
+
+
+@pytest.fixture(scope="module")
+def table():
+    return fitkit.approximation_table(np.geomspace(4.0, 400.0, 5), 3)
+
+
+class TestTables:
+    def test_rows_match_fresh_fit(self, table):
+        for i in (0, 2, 4):
+            fresh = fitkit.approximate(("blinn", float(table.exponents[i])), 3)
+            np.testing.assert_allclose(table.coeffs[i], fresh.coeffs, atol=1e-9)
+            assert table.cutoffs[i] == pytest.approx(fresh.cutoff, abs=1e-12)
+            assert table.normalization[i] == pytest.approx(fresh.normalization, rel=1e-12)
+            assert table.max_error[i] == pytest.approx(fresh.metrics.max_error, rel=1e-9)
+
+    def test_interpolation_error_in_metadata(self, table):
+        it = table.metadata["interpolation"]
+        assert it["midpoints"] == 4
+        assert 0.0 < it["max_error"] < 0.05 and np.isfinite(it["energy_error"])
+        c, u0, norm = table.interpolate(table.exponents[2])
+        np.testing.assert_allclose(c, table.coeffs[2], atol=1e-15)
+        assert fitkit.normal_albedo(table.lobe(table.exponents[3])) == pytest.approx(1.0, rel=1e-12)
+
+    def test_json_round_trip(self, table, tmp_path):
+        p = table.write(tmp_path / "t.json")
+        back = fitkit.read_approximation_table(p)
+        np.testing.assert_array_equal(back.coeffs, table.coeffs)
+        np.testing.assert_array_equal(back.cutoffs, table.cutoffs)
+        assert back.metadata["degree"] == 3
+        doc = json.loads(p.read_text())
+        doc["magic"] = "nope"
+        (tmp_path / "bad.json").write_text(json.dumps(doc))
+        with pytest.raises(ValueError, match="magic"):
+            fitkit.read_approximation_table(tmp_path / "bad.json")
+
+    def test_exr_round_trip(self, table, tmp_path):
+        p = table.write(tmp_path / "t.exr")
+        back = fitkit.read_approximation_table(p)
+        np.testing.assert_array_equal(back.coeffs, table.coeffs.astype(np.float32))
+        np.testing.assert_array_equal(back.log1m_cutoffs, table.log1m_cutoffs.astype(np.float32))
+        assert back.metadata == json.loads(json.dumps(table.metadata))
+
+    def test_c_header_compiles_and_matches(self, table, tmp_path):
+        if shutil.which("gcc") is None:
+            pytest.skip("gcc not on PATH")
+        table.write(tmp_path / "tab.h")
+        (tmp_path / "m.c").write_text(
+            '#include <stdio.h>\n#include "tab.h"\nint main(void){ printf("%.9g %.9g %.9g\\n",'
+            " fitkit_approx_deg3_eval(0.99f, 30.0f), fitkit_approx_deg3_eval(0.9f, 7.5f),"
+            " fitkit_approx_deg3_eval(0.2f, 30.0f)); return 0; }\n")
+        subprocess.run(["gcc", "-std=c99", "-O2", "-Wall", "-Werror", "-I", str(tmp_path), str(tmp_path / "m.c"),
+                        "-o", str(tmp_path / "m"), "-lm"], check=True, capture_output=True)
+        out = [float(x) for x in subprocess.run([str(tmp_path / "m")], check=True, capture_output=True,
+                                                text=True).stdout.split()]
+        for (u, n), got in zip(((0.99, 30.0), (0.9, 7.5), (0.2, 30.0)), out):
+            c, u0, norm = table.interpolate(n)
+            want = norm * np.polynomial.polynomial.polyval((u - u0) / (1 - u0), c) if u >= u0 else 0.0
+            assert got == pytest.approx(want, rel=2e-5, abs=1e-7)
+
+    def test_glsl_validates(self, table, tmp_path):
+        if shutil.which("glslangValidator") is None:
+            pytest.skip("glslangValidator not on PATH")
+        table.write(tmp_path / "tab.glsl")
+        src = ("#version 450\n" + (tmp_path / "tab.glsl").read_text()
+               + "layout(location=0) out vec4 o;\nvoid main(){ o = vec4(fitkit_approx_deg3_eval(0.99, 30.0)); }\n")
+        (tmp_path / "t.frag").write_text(src)
+        proc = subprocess.run(["glslangValidator", str(tmp_path / "t.frag")], capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+
+    def test_write_tables_prefix(self, tmp_path):
+        paths = fitkit.write_approximation_tables(tmp_path / "tab", exponents=(10, 100), count=2, degree=2)
+        assert sorted(p.suffix for p in paths) == [".exr", ".glsl", ".h", ".hlsl", ".json"]
+        assert "static const float fitkit_approx_deg2_coeffs" in (tmp_path / "tab.hlsl").read_text()
+        with pytest.raises(ValueError, match="extension"):
+            fitkit.read_approximation_table(tmp_path / "tab.json").write(tmp_path / "x.txt")
+
+
+def test_charts(tmp_path):
+    p = fitkit.chart_error_vs_exponent(tmp_path / "e.png", exponents=[10.0, 100.0], degrees=(3,), seed=False)
+    q = fitkit.chart_speed_accuracy(tmp_path / "s.png", exponents=(100.0,), cost_key="flops", degrees=(2, 3))
+    for f in (p, q):
+        assert f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
