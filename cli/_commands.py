@@ -165,3 +165,33 @@ COMMANDS["synth"] = (
     "Synthesise a gonioreflectometer campaign with known truth (geometry, noise, spectral output).",
     "fitkit synth --material plastic --geometry inplane --noise mult:sigma=0.02 --seed 1 -o plastic.csv",
     _synth_args, _synth_run)
+
+
+# --- demo ---------------------------------------------------------------------------------------------------
+
+def _demo_args(p):
+    p.add_argument("-o", "--output", default="fitkit-demo", help="output folder (created if missing)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--quick", action="store_true", help="fewer samples (for a smoke test)")
+
+
+def _demo_run(args, out):
+    import data_synth
+
+    out.info(f"synthesising a plastic campaign, fitting it, writing into {args.output}/ ...")
+    res = data_synth.run_demo(args.output, seed=args.seed, quick=args.quick)
+    fit = res["result"]
+    paths = {k: str(res[k]) for k in ("campaign", "model", "header", "report") if res.get(k) is not None}
+    out.info(f"fitted {fit.spec}: rel-RMSE {fit.rel_rmse:.4g}, max albedo {_fmt(list(map(float, fit.max_albedo)))}")
+    for kind, path in paths.items():
+        out.info(f"wrote {kind}: {path}")
+    out.result({"outputs": paths, "spec": str(fit.spec), "rel_rmse": float(fit.rel_rmse),
+                "converged": bool(fit.converged), "truth": res["truth_params"],
+                "max_albedo": [float(a) for a in fit.max_albedo]})
+    return 0
+
+
+COMMANDS["demo"] = (
+    "Synthesise a campaign with known truth, fit it, and write the model, a C header and the report.",
+    "fitkit demo -o fitkit-demo",
+    _demo_args, _demo_run)
