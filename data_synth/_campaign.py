@@ -146,9 +146,10 @@ def _fallback_csv(path, samples) -> pathlib.Path:
 def write_campaign(samples: fitkit.Samples, path, **kwargs) -> pathlib.Path:
     """Write a campaign with fitkit's writers (format from the extension: CSV, Cornell, MERL).
 
-    Calls ``fitkit.io.write(path, samples, **kwargs)``; while fitkit.io has no
-    dispatcher, ``.csv`` files go through ``fitkit.io.write_csv`` (or a minimal
-    local CSV writer) and other extensions raise. Writes are atomic.
+    Calls ``fitkit.io.write(path, samples, **kwargs)``: ``.csv``/``.tsv``, ``.brdf``
+    (Cornell spectral text; channels ``"400nm"``…), ``.binary`` (MERL; 3 channels, one
+    sample per cell, e.g. the ``merl`` geometry). Installs without ``fitkit.io.write``
+    fall back to a CSV writer for ``.csv``. Writes are atomic.
     """
     if not isinstance(samples, fitkit.Samples):
         raise TypeError(f"write_campaign(samples=...) must be a fitkit.Samples, got {type(samples).__name__}")

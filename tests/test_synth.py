@@ -186,6 +186,29 @@ class TestSynthesize:
         assert np.array_equal(np.asarray(back.values), np.asarray(s.values))
         np.testing.assert_allclose(np.asarray(back.wo), np.asarray(s.wo), atol=1e-13)
 
+    def test_cornell_round_trip(self, tmp_path):
+        import fitkit.io as fio
+
+        s = ds.synthesize("car_paint", "inplane", spectral=True, noise="mult:0.01", seed=1)
+        back = fio.read(ds.write_campaign(s, tmp_path / "paint.brdf"))
+        assert back.channels == s.channels and back.n_samples == s.n_samples == 648
+        assert np.array_equal(np.asarray(back.values), np.asarray(s.values))
+        np.testing.assert_allclose(np.asarray(back.wo), np.asarray(s.wo), atol=1e-13)
+
+    def test_merl_round_trip(self, tmp_path):
+        import fitkit.io as fio
+
+        s = ds.synthesize("plastic", "merl:step_h=9,step_d=9,step_phi=18")
+        back = fio.read(ds.write_campaign(s, tmp_path / "plastic.binary"))
+        assert back.n_samples == s.n_samples > 500
+        ci = fio.merl_cell_index(np.asarray(s.wi), np.asarray(s.wo))
+        cb = fio.merl_cell_index(np.asarray(back.wi), np.asarray(back.wo))
+        assert np.unique(ci).size == ci.size  # one sample per MERL cell
+        o1, o2 = np.argsort(ci), np.argsort(cb)
+        assert np.array_equal(ci[o1], cb[o2])
+        np.testing.assert_allclose(np.asarray(back.values)[o2], np.asarray(s.values)[o1], rtol=1e-14)
+        np.testing.assert_allclose(np.asarray(back.wi)[o2], np.asarray(s.wi)[o1], atol=1e-14)
+
     def test_bad_inputs(self):
         with pytest.raises(ValueError, match="preset"):
             ds.synthesize("velvet", "inplane")
