@@ -97,10 +97,13 @@ def _softmax_last_fixed(raw):
 def _bernstein_init(L, degree, dtype):
     """Raw softmax parameters of the Bernstein coefficients of exp(L (s − 1)), exact.
 
-    exp(L s) = (1 − s + s e^{L/K})^K, so bₖ ∝ e^{L k / K}: raw_k = L (k/K − 1).
+    exp(L s) = (1 − s + s e^{L/K})^K, so bₖ ∝ e^{L k / K}: raw_k = L (k/K − 1), here
+    mixed with a flat 0.05 so that no coefficient starts in the flat tail of the softmax.
     """
     k = jnp.arange(degree, dtype=dtype)
-    return L * (k / degree - 1.0)
+    # mixed with 5% of a flat polynomial: a coefficient that starts near zero would sit
+    # where the softmax has no gradient
+    return jnp.log(jnp.exp(L * (k / degree - 1.0)) + 0.05)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -119,7 +119,7 @@ def initial_guess(spec: ModelSpec, opts: FitOptions, wi, wo, y, w, start: int):
     valid = w > 0
     masked = jnp.where(valid[:, None], y, jnp.nan)
     floor = jnp.nan_to_num(jnp.nanquantile(masked, 0.1, axis=0), nan=0.0)
-    excess = jnp.where(valid[:, None], y - floor, -jnp.inf)
+    excess = jnp.where(valid[:, None], y - floor[None], -jnp.inf)
     lum = jnp.mean(excess, axis=-1)
     k = jnp.argmax(lum)
     peak = jnp.maximum(excess[k], 1e-6 * jnp.maximum(jnp.max(jnp.abs(floor)), 1e-12))
@@ -292,7 +292,9 @@ def fit(spec_or_model, samples: Samples, *, loss: str = "l2", robust: str | None
         Raise ``ValueError`` for bad data and ``RuntimeError`` for a failed fit; with
         ``throw=False`` the result carries the code and ``converged=False``.
     check_energy : bool
-        Re-check the fitted model with the dense ``fitkit.max_albedo`` (≈ 0.5 s).
+        For specs with microfacet or Fresnel terms, measure the fitted model's max
+        albedo with the dense ``fitkit.max_albedo`` (≈ 1 s) and flag
+        ``energy_violation`` above 1 + 1e-6. Other specs use the exact closed form.
 
     Returns
     -------
@@ -320,13 +322,22 @@ def fit(spec_or_model, samples: Samples, *, loss: str = "l2", robust: str | None
         code = int(_data_code_jit(samples.wi, samples.wo, samples.values, samples.weights))
         if code != 0:
             raise ValueError(f"fit(samples={src!r}): {result_message(code)}")
-    out = _fit_core_jit(spec, opts, samples.wi, samples.wo, samples.values, samples.weights)
+    if precision == "float32" and jax.config.jax_enable_x64:
+        # optimistix mixes float64 constants into float32 solves when x64 is on; run the
+        # float32 fit in float32 mode (scoped: the global setting is left as it is).
+        with jax.enable_x64(False):
+            out = _fit_core_jit(spec, opts, *(np.asarray(a, np.float32) for a in
+                                              (samples.wi, samples.wo, samples.values, samples.weights)))
+            out = {k: np.asarray(v) for k, v in out.items()}
+    else:
+        out = _fit_core_jit(spec, opts, samples.wi, samples.wo, samples.values, samples.weights)
     out = {k: np.asarray(v) for k, v in out.items()}
     C = samples.n_channels
     model = spec.model(out["params"], C, channels=samples.channels, energy=energy)
     code = int(out["result"])
     max_alb = out["max_albedo"]
-    if check_energy and energy == "strict" and np.all(np.isfinite(out["params"])):
+    closed = all(t.closed_form_max for t in spec.terms)
+    if check_energy and not closed and np.all(np.isfinite(out["params"])):
         max_alb = np.asarray(dense_max_albedo(model).value)
         if code == 0 and np.any(max_alb > 1.0 + _ENERGY_TOL):
             code = int(RESULTS.energy_violation._value)

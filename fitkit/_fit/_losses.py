@@ -32,7 +32,7 @@ def residual_cosine_Ngan2005(f, y, cos_i, delta):
 
 
 def residual_cbrt_Low2012(f, y, cos_i, delta):
-    return jnp.cbrt(jnp.maximum(f, 0.0) + delta) - jnp.cbrt(jnp.maximum(y, 0.0) + delta)
+    return jnp.cbrt(jnp.maximum(f, 0.0) + delta[None]) - jnp.cbrt(jnp.maximum(y, 0.0) + delta[None])
 
 
 def residual_log_Low2012(f, y, cos_i, delta):
@@ -40,7 +40,7 @@ def residual_log_Low2012(f, y, cos_i, delta):
 
 
 def residual_relative(f, y, cos_i, delta):
-    return (f - y) / (jnp.abs(y) + delta)
+    return (f - y) / (jnp.abs(y) + delta[None])
 
 
 LOSS_METHODS = {

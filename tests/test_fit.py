@@ -1,0 +1,245 @@
+"""Fitting engine: recovery on synthetic data, energy, solvers, losses, bad input, batches, float32."""
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import fitkit
+from fitkit import RESULTS
+
+N = 900
+RHO = np.array([0.5, 0.3, 0.2])
+
+
+def gonio(rng, n=N, width=0.3, thetas=(10, 20, 30, 40, 50, 60, 70)):
+    """Gonioreflectometer-like directions: fixed θi, half of wo uniform, half near the mirror."""
+    ti = np.radians(rng.choice(thetas, n))
+    wi = np.stack([np.sin(ti), np.zeros(n), np.cos(ti)], axis=-1)
+    m = n // 2
+    ct = rng.uniform(0.05, 1.0, m)
+    po = rng.uniform(0, 2 * np.pi, m)
+    wo1 = np.stack([np.sqrt(1 - ct**2) * np.cos(po), np.sqrt(1 - ct**2) * np.sin(po), ct], axis=-1)
+    th = rng.uniform(0, 3 * width, 4 * (n - m))
+    ph = rng.uniform(0, 2 * np.pi, th.size)
+    h = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], axis=-1)
+    wi_r = np.repeat(wi[m:], 4, axis=0)
+    wo2 = 2 * np.sum(wi_r * h, axis=-1, keepdims=True) * h - wi_r
+    ok = np.flatnonzero(wo2[:, 2] > 0.05)[: n - m]
+    assert ok.size == n - m
+    return wi, np.concatenate([wo1, wo2[ok]])
+
+
+def synth(rng, model, width, noise=0.01, **kw):
+    wi, wo = gonio(rng, width=width, **kw)
+    v = np.asarray(model(jnp.asarray(wi), jnp.asarray(wo)))
+    v = v * (1 + noise * rng.standard_normal(v.shape))
+    return fitkit.Samples(wi, wo, v, channels=("r", "g", "b"))
+
+
+def blinn_truth(n, ks=(0.05, 0.06, 0.07)):
+    lobe = fitkit.BlinnPhong(float(n))
+    weights = np.stack([RHO, np.asarray(ks) / float(lobe.normal_albedo())])
+    return fitkit.Model([fitkit.Lambert(), lobe], weights)
+
+
+def assert_energy(model):
+    value = np.asarray(fitkit.max_albedo(model).value)
+    assert np.all(value <= 1 + 1e-6), value
+    return value
+
+
+@pytest.mark.parametrize("n", [5.0, 100.0, 1000.0])
+def test_recover_lambert_blinn(n):
+    rng = np.random.default_rng(int(n))
+    truth = blinn_truth(n)
+    s = synth(rng, truth, width=1 / math.sqrt(n))
+    r = fitkit.fit("lambert+blinn", s)
+    assert r.converged and r.result == 0, r
+    assert float(r.model.lobes[1].n) == pytest.approx(n, rel=0.02)
+    np.testing.assert_allclose(np.asarray(r.model.weights), np.asarray(truth.weights), rtol=0.02)
+    assert r.rel_rmse < 0.02
+    dense = assert_energy(r.model)
+    np.testing.assert_allclose(r.max_albedo, dense, rtol=1e-8)  # closed form = dense quadrature
+    assert np.all(r.stderr > 0) and np.isfinite(r.condition_number) and r.wall_time > 0
+
+
+def test_recover_lambert_polylobe():
+    rng = np.random.default_rng(1)
+    b = np.array([0.0, 0.35, 0.65])  # continuous at the cutoff, as fitted lobes are
+    coeffs = fitkit._spec.bernstein_to_power(2) @ b
+    lobe = fitkit.PolyLobe(coeffs, 0.95)
+    spec_w = np.array([0.05, 0.04, 0.03]) / float(lobe.normal_albedo())
+    truth = fitkit.Model([fitkit.Lambert(), lobe], np.stack([RHO, spec_w]))
+    s = synth(rng, truth, width=0.13)
+    r = fitkit.fit("lambert+poly2", s)
+    assert r.converged, r
+    fitted = r.model.lobes[1]
+    assert float(fitted.cutoff) == pytest.approx(0.95, rel=0.02)
+    nat = dict(zip(r.natural_names, r.natural))
+    np.testing.assert_allclose([nat[f"1:poly2.b{k}"] for k in range(3)], b, atol=0.02)
+    np.testing.assert_allclose(np.asarray(r.model.weights), truth.weights, rtol=0.02)
+    assert fitted.min_on_support() >= 0
+    assert_energy(r.model)
+
+
+def test_lambert_ggx_fitted_by_polynomial_lobe():
+    rng = np.random.default_rng(2)
+    ggx = fitkit.GGX(0.15)
+    truth = fitkit.Model([fitkit.Lambert(), ggx], np.stack([RHO, [0.06, 0.06, 0.06]]))
+    s = synth(rng, truth, width=0.15, thetas=(10, 20, 30, 40))
+    r = fitkit.fit("lambert+poly3", s)
+    assert r.converged, r
+    # A cut-off N·H polynomial cannot follow GGX's Smith and 1/(4 cos θi cos θo) factors, so
+    # the Lambert term absorbs part of the tails: measured 4.6–11 % off (2 % is not reached).
+    np.testing.assert_allclose(np.asarray(r.model.weights[0]), RHO, rtol=0.12)
+    assert r.rel_rmse < 0.1
+    assert r.model.lobes[1].min_on_support() >= 0
+    assert_energy(r.model)
+
+
+def test_energy_is_a_constraint_of_the_fit():
+    """Data with albedo 1.3 (unphysical): strict keeps every channel ≤ 1, 'none' follows the data."""
+    rng = np.random.default_rng(3)
+    truth = blinn_truth(50.0, ks=(0.3, 0.3, 0.3))
+    truth = fitkit.Model(truth.lobes, truth.weights * np.array([[2.6], [1.0]]))
+    s = synth(rng, truth, width=0.15)
+    strict = fitkit.fit("lambert+blinn", s, throw=False)
+    free = fitkit.fit("lambert+blinn", s, energy="none", throw=False)
+    assert np.all(assert_energy(strict.model) <= 1 + 1e-6)
+    assert np.asarray(fitkit.max_albedo(free.model).value)[0] > 1.2
+    assert free.loss < strict.loss
+
+
+def test_fresnel_spec_energy_by_dense_quadrature():
+    rng = np.random.default_rng(4)
+    lobe = fitkit.SchlickFresnel(fitkit.BlinnPhong(80.0), 0.1)
+    truth = fitkit.Model([fitkit.Lambert(), lobe], np.stack([RHO, [2.0, 2.0, 2.0]]))
+    s = synth(rng, truth, width=0.12)
+    r = fitkit.fit("lambert+blinn:fresnel", s, throw=False)
+    assert r.rel_rmse < 0.03, r
+    dense = assert_energy(r.model)
+    np.testing.assert_allclose(r.max_albedo, dense)
+    assert float(r.model.lobes[1].lobe.n) == pytest.approx(80.0, rel=0.05)
+
+
+@pytest.fixture(scope="module")
+def blinn100():
+    return synth(np.random.default_rng(100), blinn_truth(100.0), width=0.1)
+
+
+@pytest.fixture(scope="module")
+def reference(blinn100):
+    return fitkit.fit("lambert+blinn", blinn100)
+
+
+@pytest.mark.parametrize("solver", ["dogleg", "gauss_newton", "bfgs"])
+def test_solvers_agree(blinn100, reference, solver):
+    r = fitkit.fit("lambert+blinn", blinn100, solver=solver, max_steps=2000)
+    assert r.converged, r
+    assert r.loss == pytest.approx(reference.loss, rel=1e-4)
+    assert float(r.model.lobes[1].n) == pytest.approx(float(reference.model.lobes[1].n), rel=1e-3)
+
+
+@pytest.mark.parametrize("loss", ["cosine", "cbrt", "log", "relative"])
+def test_losses(blinn100, loss):
+    r = fitkit.fit("lambert+blinn", blinn100, loss=loss)
+    assert r.converged and r.loss_name == loss
+    assert float(r.model.lobes[1].n) == pytest.approx(100.0, rel=0.03)
+
+
+def test_robust_rejects_outliers(blinn100):
+    v = np.asarray(blinn100.values).copy()
+    v[::25] *= 8.0  # 4% of the rows are gross outliers
+    s = fitkit.Samples(blinn100.wi, blinn100.wo, v)
+    plain = fitkit.fit("lambert+blinn", s)
+    huber = fitkit.fit("lambert+blinn", s, robust="cauchy")
+    err = lambda r: abs(float(r.model.weights[0, 0]) - RHO[0])  # noqa: E731
+    assert err(huber) < 0.02 * RHO[0] < err(plain)
+
+
+def test_restarts_and_names(blinn100, reference):
+    r = fitkit.fit("lambert+blinn", blinn100, restarts=2)
+    assert r.loss <= reference.loss * (1 + 1e-9)
+    with pytest.raises(ValueError, match="levenberg_marquardt"):
+        fitkit.fit("lambert+blinn", blinn100, solver="newton")
+    with pytest.raises(ValueError, match="cbrt"):
+        fitkit.fit("lambert+blinn", blinn100, loss="l1")
+    with pytest.raises(ValueError, match="strict"):
+        fitkit.fit("lambert+blinn", blinn100, energy="clip")
+
+
+def test_float32(blinn100):
+    s32 = fitkit.Samples(blinn100.wi, blinn100.wo, blinn100.values, dtype=jnp.float32)
+    r = fitkit.fit("lambert+blinn", s32, precision="float32")
+    assert r.converged, r
+    assert r.params.dtype == np.float32
+    assert float(r.model.lobes[1].n) == pytest.approx(100.0, rel=0.02)
+    np.testing.assert_allclose(np.asarray(r.model.weights[0]), RHO, rtol=0.02)
+
+
+# --- bad input --------------------------------------------------------------------------------
+
+
+def test_bad_input_errors(blinn100):
+    wi, wo = np.asarray(blinn100.wi), np.asarray(blinn100.wo)
+    v = np.asarray(blinn100.values).copy()
+    v[3, 1] = np.nan
+    with pytest.raises(ValueError, match="non-finite value at row 3"):
+        fitkit.Samples(wi, wo, v)
+    dropped = fitkit.Samples(wi, wo, v, invalid="drop")
+    assert dropped.provenance.n_dropped == 1 and dropped.n_samples == N - 1
+    with pytest.raises(ValueError, match="at least one sample"):
+        fitkit.Samples(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)))
+    zero = fitkit.Samples(wi, wo, np.zeros_like(v))
+    with pytest.raises(ValueError, match="All sample values are zero"):
+        fitkit.fit("lambert+blinn", zero)
+    r = fitkit.fit("lambert+blinn", zero, throw=False)
+    assert not r.converged and r.result_name == "all_zero_data"
+
+
+def test_single_incidence_angle():
+    rng = np.random.default_rng(5)
+    s = synth(rng, blinn_truth(100.0), width=0.1, thetas=(30,))
+    with pytest.raises(ValueError, match="single incidence angle"):
+        fitkit.fit("lambert+blinn", s)
+    r = fitkit.fit("lambert+blinn", s, throw=False)
+    assert not r.converged and r.result == RESULTS.single_incidence._value
+
+
+def test_exponent_running_off():
+    """A mirror-like spike (n = 10⁷) drives the exponent to its bound: flagged, not silent."""
+    rng = np.random.default_rng(6)
+    s = synth(rng, blinn_truth(1e7, ks=(0.5, 0.5, 0.5)), width=3e-4, noise=0.0)
+    with pytest.raises(RuntimeError, match="ran to the end of its range"):
+        fitkit.fit("lambert+blinn", s)
+    r = fitkit.fit("lambert+blinn", s, throw=False)
+    assert not r.converged and r.result_name == "parameter_at_bound"
+
+
+# --- batches --------------------------------------------------------------------------------
+
+
+def test_fit_batch_matches_single_and_survives_poison(blinn100):
+    rng = np.random.default_rng(7)
+    items = [synth(rng, blinn_truth(n), width=0.1) for n in (60.0, 150.0)]
+    items.insert(1, blinn100)
+    batch = fitkit.Samples.stack(items)
+    wi, wo, v, w = (np.asarray(a).copy() for a in (batch.wi, batch.wo, batch.values, batch.weights))
+    poisoned = v[0].copy()
+    poisoned[10] = np.nan
+    v = np.concatenate([v, poisoned[None]])
+    big = fitkit.Samples.stack(items + items[:1])
+    object.__setattr__(big, "values", jnp.asarray(v))  # a NaN element, as raw texel data can hold
+    res = fitkit.fit_batch("lambert+blinn", big, chunk_size=3)
+    assert res.result.tolist() == [0, 0, 0, RESULTS.nonfinite_data._value]
+    assert res.converged.tolist() == [True, True, True, False]
+    assert "non-finite" in res.messages()[3]
+    for i, s in enumerate(items):
+        single = fitkit.fit("lambert+blinn", s)
+        np.testing.assert_allclose(res.natural[i], single.natural, rtol=1e-6)
+        assert res.loss[i] == pytest.approx(single.loss, rel=1e-8)
+        np.testing.assert_allclose(res.max_albedo[i], single.max_albedo, rtol=1e-10)
+    one = res.fit_result(1)
+    assert one.converged and float(one.model.lobes[1].n) == pytest.approx(100.0, rel=0.02)

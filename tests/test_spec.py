@@ -1,0 +1,67 @@
+"""Model specs: grammar, round trip, parametrisation constraints, closed-form energy bounds."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import fitkit
+from fitkit._fit._params import model_from_params
+
+
+@pytest.mark.parametrize("text", ["lambert", "lambert+blinn", "lambert+poly4+poly2", "lambert+ndfpoly4:fresnel",
+                                  "phong+schlick+lyon+cosquad+coscubic+ggx:fresnel"])
+def test_round_trip(text):
+    spec = fitkit.parse_spec(text)
+    assert str(spec) == text and fitkit.parse_spec(str(spec)) == spec
+
+
+def test_normalises_case_and_spaces():
+    assert str(fitkit.parse_spec(" Lambert + Poly3:Fresnel ")) == "lambert+poly3:fresnel"
+
+
+@pytest.mark.parametrize("bad", ["", "lambert+", "lamb", "poly", "poly0", "poly99", "blinn7", "blinn:fres",
+                                 "lambert:fresnel"])
+def test_bad_specs_list_valid_names(bad):
+    with pytest.raises(ValueError, match="parse_spec"):
+        fitkit.parse_spec(bad)
+    if bad in ("lamb", "poly"):
+        with pytest.raises(ValueError, match="lambert, phong, blinn"):
+            fitkit.parse_spec(bad)
+
+
+def test_bernstein_to_power_is_exact():
+    b = np.array([0.2, 0.0, 0.5, 0.3])
+    s = np.linspace(0, 1, 11)
+    bern = sum(b[k] * np.math.comb(3, k) * s**k * (1 - s) ** (3 - k) for k in range(4)) if hasattr(np, "math") else None
+    import math
+
+    bern = sum(b[k] * math.comb(3, k) * s**k * (1 - s) ** (3 - k) for k in range(4))
+    power = np.polynomial.polynomial.polyval(s, fitkit._spec.bernstein_to_power(3) @ b)
+    np.testing.assert_allclose(power, bern, atol=1e-14)
+
+
+def test_random_parameters_give_physical_models():
+    """Any raw vector gives non-negative polynomial lobes and normal albedo < 1 per channel."""
+    rng = np.random.default_rng(0)
+    spec = fitkit.parse_spec("lambert+poly4+blinn")
+    for _ in range(5):
+        raw = jnp.asarray(3 * rng.standard_normal(spec.n_params(3)))
+        model = model_from_params(spec, raw, 3)
+        assert model.lobes[1].min_on_support() >= -1e-12
+        assert np.all(np.asarray(model.normal_albedo()) < 1.0)
+        assert 0 <= float(model.lobes[1].cutoff) <= fitkit._spec.CUTOFF_MAX
+
+
+@pytest.mark.parametrize("lobe", [fitkit.BlinnPhong(3.0), fitkit.Phong(20.0), fitkit.PolyLobe([0.0, 0.3, 1.0], 0.8),
+                                  fitkit.CosCubic(0.5, 0.1, 0.2, 0.1)])
+def test_closed_form_is_the_max_over_incidence(lobe):
+    """The energy bound uses normal_albedo for these families: normal incidence must be the max."""
+    assert float(fitkit.max_albedo(lobe).value) <= float(lobe.normal_albedo()) * (1 + 1e-9)
+
+
+def test_quadrature_bound_covers_fresnel_max():
+    from fitkit._fit._energy import MARGIN, quadrature_max_albedo
+
+    lobe = fitkit.SchlickFresnel(fitkit.BlinnPhong(40.0), 0.05)
+    dense = float(fitkit.max_albedo(lobe).value)
+    assert MARGIN * float(quadrature_max_albedo(lobe, jnp.float64)) >= dense
