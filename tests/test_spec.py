@@ -1,5 +1,7 @@
 """Model specs: grammar, round trip, parametrisation constraints, closed-form energy bounds."""
 
+import math
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -32,9 +34,6 @@ def test_bad_specs_list_valid_names(bad):
 def test_bernstein_to_power_is_exact():
     b = np.array([0.2, 0.0, 0.5, 0.3])
     s = np.linspace(0, 1, 11)
-    bern = sum(b[k] * np.math.comb(3, k) * s**k * (1 - s) ** (3 - k) for k in range(4)) if hasattr(np, "math") else None
-    import math
-
     bern = sum(b[k] * math.comb(3, k) * s**k * (1 - s) ** (3 - k) for k in range(4))
     power = np.polynomial.polynomial.polyval(s, fitkit._spec.bernstein_to_power(3) @ b)
     np.testing.assert_allclose(power, bern, atol=1e-14)
