@@ -195,3 +195,81 @@ COMMANDS["demo"] = (
     "Synthesise a campaign with known truth, fit it, and write the model, a C header and the report.",
     "fitkit demo -o fitkit-demo",
     _demo_args, _demo_run)
+
+
+# --- approx -------------------------------------------------------------------------------------------------
+
+def _range(text: str, what: str):
+    lo, sep, hi = text.partition(":")
+    if not sep:
+        raise ValueError(f"{what}: expected LO:HI, e.g. 1:1000, got {text!r}")
+    return tuple(_csv_floats(f"{lo},{hi}", what))
+
+
+def _approx_args(p):
+    p.add_argument("--exponents", default="1:1000", help="LO:HI, log-spaced (default 1:1000)")
+    p.add_argument("--count", type=int, default=64, help="rows (exponents) in the table")
+    p.add_argument("--degree", default="3", help="polynomial degree, or a comma-separated list (2,3,4)")
+    p.add_argument("--target", default="blinn", help="blinn | phong")
+    p.add_argument("--c1", action="store_true", help="C¹ continuity at the cutoff (default: C⁰)")
+    p.add_argument("--formats", default="json,c,glsl,hlsl,exr", help="formats when -o is a prefix")
+    p.add_argument("-o", "--output", required=True,
+                   help="a file (.json/.h/.glsl/.hlsl/.exr) or a prefix: PREFIX.json, PREFIX.h, ...")
+
+
+def _approx_run(args, out):
+    import fitkit
+
+    degrees = [int(d) for d in _csv_floats(args.degree, "--degree")]
+    paths = fitkit.write_approximation_tables(
+        args.output, exponents=_range(args.exponents, "--exponents"), count=args.count,
+        degree=degrees[0] if len(degrees) == 1 else degrees, formats=tuple(args.formats.split(",")),
+        target=args.target, c1=args.c1, progress=out.progress("fitting rows"))
+    for p in paths:
+        out.info(f"wrote {p}")
+    out.result({"outputs": [str(p) for p in paths]})
+    return 0
+
+
+COMMANDS["approx"] = (
+    "Coefficient tables of energy-exact minimax polynomial approximations of cosⁿ lobes, for engines.",
+    "fitkit approx --exponents 1:1000 --count 64 --degree 3 -o blinn_deg3",
+    _approx_args, _approx_run)
+
+
+# --- chart --------------------------------------------------------------------------------------------------
+
+def _chart_args(p):
+    p.add_argument("kind", choices=["speed-accuracy", "error-vs-exponent", "solvers"],
+                   help="speed-accuracy: cost vs error per lobe form; error-vs-exponent: where each form "
+                        "breaks down; solvers: fit time vs fit error per solver")
+    p.add_argument("--cost", default="callgrind", help="speed-accuracy cost axis: callgrind | sass | flops")
+    p.add_argument("--data", default=None, help="solvers chart: a data file to fit (default: a synthetic campaign)")
+    p.add_argument("-m", "--model", dest="spec", default="lambert+blinn", help="solvers chart: model spec")
+    p.add_argument("-o", "--output", required=True, help="PNG file")
+
+
+def _chart_run(args, out):
+    import fitkit
+
+    if args.kind == "speed-accuracy":
+        path = fitkit.chart_speed_accuracy(args.output, cost_key=args.cost)
+    elif args.kind == "error-vs-exponent":
+        path = fitkit.chart_error_vs_exponent(args.output)
+    else:
+        if args.data:
+            samples = fitkit.read_samples(args.data)
+        else:
+            import data_synth
+
+            samples = data_synth.synthesize("plastic", "hemisphere:n=2000", noise="mult:0.02", seed=0)
+        path = fitkit.chart_solvers(args.output, samples, spec=args.spec)
+    out.info(f"wrote {path}")
+    out.result({"output": str(path)})
+    return 0
+
+
+COMMANDS["chart"] = (
+    "Charts: speed against accuracy of lobe forms, error against exponent, fit time against error per solver.",
+    "fitkit chart speed-accuracy -o speed_accuracy.png",
+    _chart_args, _chart_run)

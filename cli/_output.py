@@ -23,6 +23,25 @@ class Output:
         if self.verbose:
             print(text, file=sys.stderr)
 
+    def progress(self, label: str):
+        """A ``progress(done, total)`` callback drawing a bar on stderr (silent with --quiet or --json)."""
+        if self.quiet or self.json_mode:
+            return None
+        from tqdm import tqdm
+
+        state = {}
+
+        def update(done, total):
+            bar = state.get("bar")
+            if bar is None:
+                bar = state["bar"] = tqdm(total=total, desc=label, file=sys.stderr, leave=False, unit="step")
+            bar.update(done - bar.n)
+            if done >= total:
+                bar.close()
+                state.pop("bar")
+
+        return update
+
     def result(self, obj) -> None:
         """The machine-readable result: printed as JSON on stdout with --json."""
         if self.json_mode:

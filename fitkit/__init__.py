@@ -48,10 +48,12 @@ from ._lobes import (
 from ._energy_report import albedo_report as albedo_report, load_brdf as load_brdf
 from ._lobe_string import lobe_from_string as lobe_from_string
 from ._model import Model as Model
-from ._pipeline import fit_file as fit_file
+from ._pipeline import fit_file as fit_file, read_samples as read_samples
+from ._solver_chart import chart_solvers as chart_solvers, solver_timings as solver_timings
 from ._fit import (
     RESULTS as RESULTS,
     BatchFitResult as BatchFitResult,
+    enable_compilation_cache as enable_compilation_cache,
     FitResult as FitResult,
     fit as fit,
     fit_batch as fit_batch,

@@ -185,7 +185,7 @@ def _interp_check(table_rows, target_kind: str, **kw) -> dict:
 
 
 def approximation_table(exponents, degree: int, *, target: str = "blinn", c1: bool = False,
-                        check_interpolation: bool = True, **kw) -> Table:
+                        check_interpolation: bool = True, progress=None, **kw) -> Table:
     """Fit one PolyLobe per exponent and collect a :class:`Table`.
 
     Parameters
@@ -201,6 +201,8 @@ def approximation_table(exponents, degree: int, *, target: str = "blinn", c1: bo
         C¹ at the cutoff.
     check_interpolation : bool
         Measure the interpolation error at the midpoints (one metric per pair).
+    progress : callable(done, total), optional
+        Called after each row (the command line draws a progress bar with it).
     **kw
         Passed to :func:`fitkit.approximate` (e.g. ``samples``).
     """
@@ -211,7 +213,11 @@ def approximation_table(exponents, degree: int, *, target: str = "blinn", c1: bo
         raise ValueError("approximation_table(exponents=...) must be strictly increasing")
     if target not in ("blinn", "phong"):
         raise ValueError(f"approximation_table(target={target!r}) must be one of ['blinn', 'phong']")
-    fits = [approximate((target, float(n)), degree, c1=c1, **kw) for n in ex]
+    fits = []
+    for k, n in enumerate(ex):
+        fits.append(approximate((target, float(n)), degree, c1=c1, **kw))
+        if progress is not None:
+            progress(k + 1, ex.size)
     u0 = np.array([f.cutoff for f in fits])
     lu = np.array([math.log1p(-f.cutoff) for f in fits])
     norm = np.array([f.normalization for f in fits])
