@@ -66,6 +66,17 @@ from ._model_file import (
 )
 from ._spec import LobeSpec as LobeSpec, ModelSpec as ModelSpec, parse_spec as parse_spec
 from ._samples import Provenance as Provenance, Samples as Samples
+from ._scene import SCENES as SCENES, Scene as Scene, load_scene as load_scene
+from ._render import (
+    ReferenceRender as ReferenceRender,
+    TabulatedBRDF as TabulatedBRDF,
+    render_sphere as render_sphere,
+    render_sphere_from_samples as render_sphere_from_samples,
+    sphere_alpha as sphere_alpha,
+    tabulate_samples as tabulate_samples,
+)
+from ._imagemetrics import image_difference as image_difference
+from ._report import write_report as write_report
 
 try:
     __version__ = importlib.metadata.version("fitkit")

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["TONEMAPS", "tonemap", "to_srgb8", "image_difference"]
+__all__ = ["TONEMAPS", "tonemap", "to_srgb8", "image_difference", "delta_e_map"]
 
 _WHITE = 4.0  # extended Reinhard white point: radiance × exposure of 4 maps to display 1
 
@@ -132,3 +132,16 @@ def image_difference(a, b, mask=None, exposure: float = 1.0, *, tonemap_method: 
     de = np.asarray(colour.delta_E(lab[0], lab[1], method="CIE 2000"), dtype=float)
     return {"ssim": ssim, "delta_e_mean": float(de.mean()), "delta_e_p95": float(np.percentile(de, 95)),
             "delta_e_max": float(de.max()), "n_pixels": n}
+
+
+def delta_e_map(a, b, exposure: float = 1.0, *, tonemap_method: str = "reinhard") -> np.ndarray:
+    """Per-pixel CIEDE2000 (H, W) between two linear-RGB images, as in :func:`image_difference`."""
+    import colour
+
+    a, b = _check("a", a), _check("b", b)
+    if a.shape != b.shape:
+        raise ValueError(f"delta_e_map: images differ in shape, {a.shape} vs {b.shape}")
+    white = colour.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"]
+    lab = [colour.XYZ_to_Lab(colour.RGB_to_XYZ(tonemap(x, exposure, tonemap_method), "sRGB",
+                                               apply_cctf_decoding=False), white) for x in (a, b)]
+    return np.asarray(colour.delta_E(lab[0], lab[1], method="CIE 2000"), dtype=float)

@@ -1,0 +1,473 @@
+"""The fit report: a static HTML page with PNG figures, EXR renders and the numbers.
+
+Figures (described in ``docs/report.md``), in the spirit of Disney's BRDF Explorer
+(Burley 2012): in-plane slices of data and model at several incidence angles (linear and
+log), residual maps over (θh, θd) and over the outgoing hemisphere, directional albedo
+against incidence with the energy limit 1, θh × θd images of model and data
+(Rusinkiewicz 1998, φd = 90°), and spheres rendered from the model and from the data
+(:func:`fitkit.render_sphere`, :func:`fitkit.render_sphere_from_samples`) under a point
+light and under an environment, compared with SSIM and CIEDE2000
+(:func:`fitkit.image_difference`).
+
+Every file goes through :mod:`fitkit._atomic`; ``index.html`` is written last, so a
+report folder with an ``index.html`` is complete. matplotlib is used through its
+object-oriented API on the Agg canvas (no pyplot state).
+
+References
+----------
+Burley, B. (2012). BRDF Explorer. Walt Disney Animation Studios (github.com/wdas/brdf).
+Rusinkiewicz, S. (1998). A new change of variables for efficient BRDF representation. EGWR.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import html
+import json
+import math
+import pathlib
+import re
+
+import numpy as np
+
+from ._atomic import atomic_path, write_text
+from ._imagemetrics import delta_e_map, image_difference, to_srgb8
+from ._lobes import AbstractLobe
+from ._render import render_sphere, render_sphere_from_samples, rgb_matrix_for, sphere_alpha, tabulate_samples
+from ._scene import load_scene
+
+__all__ = ["write_report"]
+
+_CHECK_SCRIPT = """<script>
+window.__fitkitErrors = [];
+window.addEventListener('error', function (e) { window.__fitkitErrors.push(String(e.message || e.type)); }, true);
+window.addEventListener('load', function () {
+  var imgs = Array.prototype.slice.call(document.images);
+  var broken = imgs.filter(function (i) { return !(i.complete && i.naturalWidth > 0); })
+                   .map(function (i) { return i.getAttribute('src'); });
+  document.body.setAttribute('data-images', String(imgs.length));
+  document.body.setAttribute('data-broken-images', broken.join(' '));
+  document.body.setAttribute('data-errors', window.__fitkitErrors.join(' | '));
+  document.body.setAttribute('data-checked', 'yes');
+});
+</script>"""
+
+_CSS = """body{font-family:system-ui,sans-serif;max-width:1200px;margin:1em auto;padding:0 1em;color:#222}
+table{border-collapse:collapse;margin:0.5em 0}td,th{border:1px solid #ccc;padding:2px 8px;text-align:right}
+th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}img{max-width:100%}
+figure{margin:1em 0}figcaption{color:#555;font-size:0.9em}code{background:#f5f5f5}"""
+
+
+def _fig(path, fig):
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, format="png", dpi=fig.dpi)
+    return path
+
+
+def _figure(w, h):
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(w, h), dpi=80, layout="constrained")
+
+
+def _png(path, rgba):
+    from matplotlib.image import imsave
+
+    with atomic_path(path, suffix=".png") as tmp:
+        imsave(tmp, rgba, format="png")
+    return path
+
+
+def _exr(path, image, alpha):
+    from .export import write_exr_table
+
+    cols = {"R": image[..., 0].astype(np.float32), "G": image[..., 1].astype(np.float32),
+            "B": image[..., 2].astype(np.float32), "A": np.asarray(alpha, np.float32)}
+    return write_exr_table(path, cols, attributes={"fitkit.content": "linear sRGB radiance, orthographic unit sphere"})
+
+
+def _display(values, matrix):
+    v = np.asarray(values, float)
+    return v if matrix is None else v @ matrix
+
+
+def _angles(wi, wo):
+    ti = np.arccos(np.clip(wi[:, 2], -1, 1))
+    to = np.arccos(np.clip(wo[:, 2], -1, 1))
+    cross = wi[:, 0] * wo[:, 1] - wi[:, 1] * wo[:, 0]
+    dot = wi[:, 0] * wo[:, 0] + wi[:, 1] * wo[:, 1]
+    pd = np.arctan2(np.abs(cross), dot)
+    h = wi + wo
+    h = h / np.linalg.norm(h, axis=-1, keepdims=True)
+    th = np.arccos(np.clip(h[:, 2], -1, 1))
+    td = np.arccos(np.clip(np.sum(wi * h, -1), -1, 1))
+    phi_rel = np.arctan2(wo[:, 1], wo[:, 0]) - np.arctan2(wi[:, 1], wi[:, 0])
+    return ti, to, pd, th, td, phi_rel
+
+
+def _half_diff_dirs(theta_h, theta_d, phi_d):
+    """(wi, wo) of Rusinkiewicz's half/difference angles with φh = 0."""
+    d = np.stack([np.sin(theta_d) * np.cos(phi_d), np.sin(theta_d) * np.sin(phi_d), np.cos(theta_d)], -1)
+
+    def rot(v):  # rotate by θh about y
+        c, s = np.cos(theta_h)[..., None], np.sin(theta_h)[..., None]
+        return np.concatenate([v[..., :1] * c + v[..., 2:] * s, v[..., 1:2], -v[..., :1] * s + v[..., 2:] * c], -1)
+
+    return rot(d), rot(d * np.array([-1.0, -1.0, 1.0]))
+
+
+def _line_colours(k):
+    return ["black"] if k == 1 else ["tab:red", "tab:green", "tab:blue"]
+
+
+def _pick_incidences(ti_deg):
+    levels, counts = np.unique(np.round(ti_deg), return_counts=True)
+    if len(levels) <= 16 and counts.min() >= 5:
+        idx = np.unique(np.round(np.linspace(0, len(levels) - 1, min(4, len(levels)))).astype(int))
+        return [(float(levels[i]), 0.6) for i in idx]
+    qs = np.quantile(ti_deg, [0.15, 0.4, 0.65, 0.9])
+    return [(float(np.round(q)), 4.0) for q in qs]
+
+
+@dataclasses.dataclass
+class _Ctx:
+    model: object
+    rgb_model: object
+    samples: object
+    matrix: object
+    k: int  # displayed channels: 1 or 3
+    y: np.ndarray  # displayed sample values (N, k)
+    f: np.ndarray  # displayed model values at the samples (N, k)
+    ang: tuple
+
+
+def _slices(ctx, out):
+    ti, to, pd, *_ = ctx.ang
+    ti_deg, to_deg, pd_deg = np.degrees(ti), np.degrees(to), np.degrees(pd)
+    levels = _pick_incidences(ti_deg)
+    fig = _figure(10, 2.3 * len(levels) + 0.4)
+    axes = fig.subplots(len(levels), 2, squeeze=False)
+    cols = _line_colours(ctx.k)
+    s = np.radians(np.linspace(-89.0, 89.0, 357))
+    for row, (level, tol) in enumerate(levels):
+        sel = np.abs(ti_deg - level) <= tol
+        t_i = float(np.mean(ti[sel])) if sel.any() else math.radians(level)
+        inplane = sel & ((pd_deg <= 5.0) | (pd_deg >= 175.0))
+        if inplane.sum() < 5:
+            inplane = sel & ((pd_deg <= 12.0) | (pd_deg >= 168.0))
+        signed = np.where(pd_deg[inplane] >= 90.0, to_deg[inplane], -to_deg[inplane])
+        wi = np.broadcast_to([math.sin(t_i), 0.0, math.cos(t_i)], (len(s), 3))
+        wo = np.stack([-np.sin(s), np.zeros_like(s), np.cos(s)], -1)
+        fm = np.asarray(ctx.rgb_model(wi, wo))[:, : ctx.k] if ctx.k == 3 else np.asarray(ctx.rgb_model(wi, wo))[:, :1]
+        for col, log in enumerate((False, True)):
+            ax = axes[row, col]
+            for c in range(ctx.k):
+                ax.plot(np.degrees(s), fm[:, c], color=cols[c], lw=1.2, label="model" if c == 0 else None)
+                ax.plot(signed, ctx.y[inplane, c], "o", ms=3, mfc="none", color=cols[c],
+                        label="measured" if c == 0 else None)
+            if log:
+                pos = np.concatenate([fm[fm > 0], ctx.y[inplane][ctx.y[inplane] > 0]])
+                ax.set_yscale("log")
+                if pos.size:
+                    ax.set_ylim(max(pos.min() * 0.5, pos.max() * 1e-5), pos.max() * 2.0)
+            ax.axvline(math.degrees(t_i), color="0.7", lw=0.8, ls=":")
+            ax.set_title(f"θi = {math.degrees(t_i):.1f}°, {int(inplane.sum())} in-plane samples"
+                         + (" (log)" if log else ""), fontsize=9)
+            ax.set_xlabel("signed θo (°): + toward the mirror direction", fontsize=8)
+            ax.set_ylabel("BRDF (1/sr)", fontsize=8)
+            ax.set_xlim(-90, 90)
+            if row == 0 and col == 0:
+                ax.legend(fontsize=8)
+    _fig(out / "slices.png", fig)
+    return [f"{lv:.0f}°" for lv, _ in levels]
+
+
+def _relative_residual(ctx):
+    y, f = ctx.y.mean(-1), ctx.f.mean(-1)
+    floor = 1e-3 * max(float(np.max(np.abs(y))), 1e-12)
+    return (f - y) / np.maximum(np.abs(y), floor)
+
+
+def _residuals(ctx, out):
+    _, to, _, th, td, phi_rel = ctx.ang
+    rel = _relative_residual(ctx)
+    fig = _figure(13, 4.2)
+    axes = fig.subplots(1, 3)
+    sc = axes[0].scatter(np.degrees(th), np.degrees(td), c=rel, cmap="RdBu_r", vmin=-1, vmax=1, s=6)
+    axes[0].set_xlabel("θh (°)")
+    axes[0].set_ylabel("θd (°)")
+    axes[0].set_title("relative residual (model − data)/data over (θh, θd)", fontsize=9)
+    x, yy = np.degrees(to) * np.cos(phi_rel), np.degrees(to) * np.sin(phi_rel)
+    axes[1].scatter(x, yy, c=rel, cmap="RdBu_r", vmin=-1, vmax=1, s=6)
+    axes[1].set_aspect("equal")
+    axes[1].set_xlim(-92, 92)
+    axes[1].set_ylim(-92, 92)
+    axes[1].set_xlabel("θo cos(φo − φi) (°)")
+    axes[1].set_ylabel("θo sin(φo − φi) (°)")
+    axes[1].set_title("over the outgoing hemisphere (mirror at left)", fontsize=9)
+    fig.colorbar(sc, ax=axes[:2], shrink=0.8, label="relative residual (clipped to ±1)")
+    axes[2].hist(np.clip(rel, -2, 2), bins=60, color="0.4")
+    axes[2].set_xlabel("relative residual (clipped to ±2)")
+    axes[2].set_ylabel("samples")
+    axes[2].set_title(f"median |rel| = {np.median(np.abs(rel)):.3g}", fontsize=9)
+    _fig(out / "residuals.png", fig)
+    return rel
+
+
+def _albedo(ctx, out):
+    from ._albedo import albedo
+
+    theta = np.radians(np.linspace(0.0, 89.0, 46))
+    a = np.asarray(albedo(ctx.model, theta))
+    if a.ndim == 1:
+        a = a[:, None]
+    names = (("value",) if isinstance(ctx.model, AbstractLobe) else tuple(ctx.model.channels))
+    fig = _figure(7, 4)
+    ax = fig.subplots()
+    if a.shape[1] == 3:
+        cols = _line_colours(3)
+    elif a.shape[1] == 1:
+        cols = ["black"]
+    else:
+        from matplotlib import colormaps
+
+        cols = [colormaps["turbo"](x) for x in np.linspace(0.05, 0.95, a.shape[1])]
+    for c in range(a.shape[1]):
+        ax.plot(np.degrees(theta), a[:, c], color=cols[c], lw=1.2,
+                label=names[c] if a.shape[1] <= 3 or c in (0, a.shape[1] - 1) else None)
+    ax.axhline(1.0, color="k", ls="--", lw=1, label="energy limit 1")
+    ax.set_ylim(0.0, max(1.08, float(a.max()) * 1.05))
+    ax.set_xlim(0, 90)
+    ax.set_xlabel("θi (°)")
+    ax.set_ylabel("directional albedo a(θi)")
+    ax.set_title("directional albedo of the model per channel (fitkit.albedo)", fontsize=9)
+    ax.legend(fontsize=8)
+    _fig(out / "albedo.png", fig)
+    return names, a.max(axis=0), np.degrees(theta[np.argmax(a, axis=0)])
+
+
+def _halfdiff(ctx, table, out):
+    n = 90
+    g = np.radians((np.arange(n) + 0.5) * 90.0 / n)
+    TH, TD = np.meshgrid(g, g, indexing="xy")  # rows: θd, columns: θh
+    wi, wo = _half_diff_dirs(TH.ravel(), TD.ravel(), np.full(TH.size, math.pi / 2))
+    above = (wi[:, 2] > 1e-9) & (wo[:, 2] > 1e-9)
+    fm = np.asarray(ctx.rgb_model(wi, wo)).mean(-1)
+    fd = np.asarray(table(wi, wo)).mean(-1)
+    cov = np.asarray(table.coverage(wi, wo)) >= 0.5
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lm = np.where(above & (fm > 0), np.log10(np.where(fm > 0, fm, 1.0)), np.nan)
+        ld = np.where(above & cov & (fd > 0), np.log10(np.where(fd > 0, fd, 1.0)), np.nan)
+    finite = np.concatenate([lm[np.isfinite(lm)], ld[np.isfinite(ld)]])
+    lo, hi = (np.percentile(finite, 1), finite.max()) if finite.size else (-3.0, 1.0)
+    fig = _figure(11, 4.6)
+    axes = fig.subplots(1, 2)
+    for ax, img, name in ((axes[0], lm, "model"), (axes[1], ld, "data (interpolated, covered only)")):
+        ax.set_facecolor("0.85")
+        im = ax.imshow(img.reshape(n, n), origin="lower", extent=(0, 90, 0, 90), cmap="magma", vmin=lo, vmax=hi)
+        ax.set_xlabel("θh (°)")
+        ax.set_ylabel("θd (°)")
+        ax.set_title(f"{name}: log10 BRDF at φd = 90°", fontsize=9)
+    fig.colorbar(im, ax=axes, shrink=0.85, label="log10 BRDF (1/sr), mean of channels")
+    _fig(out / "halfdiff.png", fig)
+
+
+def _safe(name):
+    return re.sub(r"[^A-Za-z0-9_-]+", "_", name) or "scene"
+
+
+def _renders(ctx, table, scenes, size, out):
+    rows = []
+    for label, sc in scenes:
+        tag = _safe(sc.name)
+        alpha = sphere_alpha(size, sc)
+        model_img = render_sphere(ctx.model, sc, size=size)
+        ref = render_sphere_from_samples(ctx.samples, sc, size=size, table=table)
+        _exr(out / f"render_{tag}_model.exr", model_img, alpha)
+        _exr(out / f"render_{tag}_measured.exr", ref.image, ref.covered)
+        _png(out / f"render_{tag}_model.png", to_srgb8(model_img, sc.exposure, alpha=alpha))
+        _png(out / f"render_{tag}_measured.png", to_srgb8(ref.image, sc.exposure, alpha=alpha))
+        metrics = image_difference(model_img, ref.image, ref.covered, sc.exposure)
+        metrics["covered_fraction"] = float(ref.covered.sum() / max(alpha.sum(), 1))
+        de = delta_e_map(model_img, ref.image, sc.exposure)
+        fig = _figure(12, 4.2)
+        axes = fig.subplots(1, 3)
+        axes[0].imshow(to_srgb8(model_img, sc.exposure, alpha=alpha))
+        axes[0].set_title("model", fontsize=9)
+        shown = to_srgb8(ref.image, sc.exposure, alpha=alpha).astype(float)
+        unc = alpha & ~ref.covered
+        shown[unc, :3] = 0.5 * shown[unc, :3] + 0.5 * np.array([255.0, 0.0, 255.0])
+        axes[1].imshow(shown.astype(np.uint8))
+        axes[1].set_title("measured (magenta tint: not covered by the data)", fontsize=9)
+        im = axes[2].imshow(np.where(ref.covered, de, np.nan), cmap="viridis", vmin=0, vmax=max(5.0, np.nanmax(
+            np.where(ref.covered, de, np.nan)) if ref.covered.any() else 5.0))
+        axes[2].set_title("ΔE2000 model vs measured (covered pixels)", fontsize=9)
+        fig.colorbar(im, ax=axes[2], shrink=0.8)
+        for ax in axes:
+            ax.set_axis_off()
+        _fig(out / f"spheres_{tag}.png", fig)
+        rows.append((label, sc, tag, metrics))
+    return rows
+
+
+def _fmt(x, digits=4):
+    if isinstance(x, (float, np.floating)):
+        return "nan" if not np.isfinite(x) else f"{x:.{digits}g}"
+    return html.escape(str(x))
+
+
+def _table(header, rows):
+    h = "".join(f"<th>{html.escape(c)}</th>" for c in header)
+    body = "".join("<tr>" + "".join(f"<td>{_fmt(v)}</td>" for v in r) + "</tr>" for r in rows)
+    return f"<table><tr>{h}</tr>{body}</table>"
+
+
+def _rel_rmse(samples, model_values):
+    y = np.asarray(samples.values, float)
+    w = np.asarray(samples.weights, float) * np.asarray(samples.wi[:, 2], float) ** 2
+    den = np.sum(w[:, None] * y**2)
+    return float(np.sqrt(np.sum(w[:, None] * (model_values - y) ** 2) / den)) if den > 0 else float("nan")
+
+
+def write_report(model, samples, out_dir, *, scene="studio", title: str | None = None, fit_result=None,
+                 size: int = 128) -> pathlib.Path:
+    """Write the HTML fit report of ``model`` against ``samples`` into ``out_dir``.
+
+    Parameters
+    ----------
+    model : fitkit.Model, fitkit lobe or fitkit.FitResult
+        A FitResult also provides the fit summary (``fit_result``).
+    samples : fitkit.Samples
+        The measured (or synthetic) data, with the model's channels (1, 3 or spectral).
+    out_dir : path-like
+        Created if absent (its parent must exist). Holds ``index.html``, PNG figures,
+        EXR renders and ``report.json`` (all numbers of the page).
+    scene : str, path or Scene
+        The environment scene of the second render (``"studio"`` by default); the first
+        render is always the ``"point"`` preset.
+    title : str, optional
+    fit_result : fitkit.FitResult, optional
+        Adds spec, loss, rel-RMSE, iterations and max albedo per channel.
+    size : int
+        Render size in pixels.
+
+    Returns
+    -------
+    pathlib.Path
+        ``out_dir / "index.html"``, written last.
+    """
+    from ._fit import FitResult
+
+    if isinstance(model, FitResult):
+        fit_result = model if fit_result is None else fit_result
+        model = model.model
+    if not isinstance(model, AbstractLobe) and not hasattr(model, "weights"):
+        raise TypeError(f"write_report(model=...) must be a fitkit Model, lobe or FitResult, got {type(model).__name__}")
+    m_channels = ("c0",) if isinstance(model, AbstractLobe) else tuple(model.channels)
+    if len(m_channels) != samples.n_channels:
+        raise ValueError(f"write_report: the model has {len(m_channels)} channels {m_channels[:4]}, the samples "
+                         f"{samples.n_channels} {tuple(samples.channels)[:4]}; they must match")
+    env_scene = load_scene(scene)
+    out = pathlib.Path(out_dir)
+    if not out.parent.is_dir():
+        raise FileNotFoundError(f"{out}: parent folder '{out.parent}' does not exist")
+    out.mkdir(exist_ok=True)
+
+    from ._render import rgb_view
+
+    matrix = rgb_matrix_for(m_channels, owner="write_report")
+    rgbm = rgb_view(model)
+    wi, wo = np.asarray(samples.wi, float), np.asarray(samples.wo, float)
+    raw_f = np.asarray(model(wi, wo), float)
+    raw_f = raw_f[:, None] if raw_f.ndim == 1 else raw_f
+    k = 1 if len(m_channels) == 1 else 3
+    y = np.asarray(samples.values, float) if k == 1 else _display(samples.values, matrix)
+    f = raw_f if k == 1 else _display(raw_f, matrix)
+    ctx = _Ctx(model, rgbm, samples, matrix, k, y, f, _angles(wi, wo))
+
+    levels = _slices(ctx, out)
+    rel = _residuals(ctx, out)
+    names, amax, amax_at = _albedo(ctx, out)
+    table = tabulate_samples(samples)
+    _halfdiff(ctx, table, out)
+    scenes = [("point light", load_scene("point"))]
+    if env_scene.name != "point":
+        scenes.append(("environment" if env_scene.environment is not None else "scene", env_scene))
+    renders = _renders(ctx, table, scenes, size, out)
+
+    rel_rmse = _rel_rmse(samples, raw_f)
+    numbers = {
+        "title": title, "source": samples.provenance.source, "n_samples": int(samples.n_samples),
+        "channels": list(m_channels), "rel_rmse": rel_rmse, "median_abs_relative_residual": float(np.median(np.abs(rel))),
+        "max_albedo": {"channels": list(names), "value": amax.tolist(), "theta_i_deg": amax_at.tolist()},
+        "renders": {tag: {"scene": sc.name, **m} for _, sc, tag, m in renders},
+    }
+    if fit_result is not None:
+        numbers["fit"] = {
+            "spec": str(fit_result.spec), "loss_name": fit_result.loss_name, "loss": float(fit_result.loss),
+            "rmse": float(fit_result.rmse), "rel_rmse": float(fit_result.rel_rmse),
+            "converged": bool(fit_result.converged), "result": fit_result.result_name,
+            "iterations": int(fit_result.iterations), "max_albedo": np.asarray(fit_result.max_albedo).tolist(),
+            "wall_time_s": float(fit_result.wall_time),
+        }
+    write_text(out / "report.json", json.dumps(numbers, indent=2, allow_nan=True) + "\n")
+
+    title = title or f"fitkit report: {pathlib.Path(samples.provenance.source).name}"
+    parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
+             f"<style>{_CSS}</style>{_CHECK_SCRIPT}</head><body>", f"<h1>{html.escape(title)}</h1>",
+             f"<p>Data: <code>{html.escape(samples.provenance.source)}</code>, {samples.n_samples} samples, "
+             f"{len(m_channels)} channel(s){' (shown as linear sRGB)' if matrix is not None and k == 3 else ''}. "
+             f"Model: <code>{html.escape(_model_text(model))}</code>.</p>", "<h2>Summary</h2>"]
+    if fit_result is not None:
+        fr = numbers["fit"]
+        parts.append(_table(["spec", "loss", "value", "rel-RMSE", "RMSE (1/sr)", "converged", "iterations", "time (s)"],
+                            [[fr["spec"], fr["loss_name"], fr["loss"], fr["rel_rmse"], fr["rmse"],
+                              f"{fr['converged']} ({fr['result']})", fr["iterations"], fr["wall_time_s"]]]))
+        parts.append(_table(["channel"] + [str(c) for c in _short(names)],
+                            [["max albedo (fit)"] + _short(np.asarray(fit_result.max_albedo).tolist())]))
+    parts.append(_table(["quantity", "value"], [["rel-RMSE (cosine-weighted)", rel_rmse],
+                                                 ["median |relative residual|", numbers["median_abs_relative_residual"]]]))
+    parts.append(_table(["channel"] + [str(c) for c in _short(names)],
+                        [["max albedo over θi ∈ [0°, 89°]"] + _short(amax.tolist()),
+                         ["at θi (°)"] + _short(amax_at.tolist())]))
+    parts.append("<h2>Renders: model vs measured</h2>")
+    parts.append(_table(["scene", "SSIM", "ΔE2000 mean", "ΔE2000 p95", "ΔE2000 max", "covered pixels"],
+                        [[f"{lab}: {sc.name}", m["ssim"], m["delta_e_mean"], m["delta_e_p95"], m["delta_e_max"],
+                          f"{m['n_pixels']} ({100 * m['covered_fraction']:.0f}%)"] for lab, sc, _, m in renders]))
+    for lab, sc, tag, _ in renders:
+        parts.append(_img(f"spheres_{tag}.png", f"{lab} ({html.escape(sc.name)}: {html.escape(sc.description)}); "
+                          f"exposure {sc.exposure:g}. Linear renders: <a href='render_{tag}_model.exr'>model EXR</a>, "
+                          f"<a href='render_{tag}_measured.exr'>measured EXR</a> (alpha: covered)."))
+        parts.append(f"<p><img src='render_{tag}_model.png' alt='model sphere' width='{size}'> "
+                     f"<img src='render_{tag}_measured.png' alt='measured sphere' width='{size}'></p>")
+    parts.append("<h2>In-plane slices</h2>")
+    parts.append(_img("slices.png", f"Measured (circles) and model (lines) in the incidence plane at θi ≈ "
+                                    f"{', '.join(levels)}; linear and log scale."))
+    parts.append("<h2>Residuals</h2>")
+    parts.append(_img("residuals.png", "Relative residual (model − data)/data of the channel mean at each sample."))
+    parts.append("<h2>Directional albedo</h2>")
+    parts.append(_img("albedo.png", "Directional albedo a(θi) = ∫ f cos θo dωo per channel; energy conservation "
+                                    "requires a ≤ 1 (dashed)."))
+    parts.append("<h2>θh × θd</h2>")
+    parts.append(_img("halfdiff.png", "Model and data in Rusinkiewicz's half/difference angles at φd = 90° "
+                                      "(grey: below the horizon or not covered)."))
+    parts.append("<p>Numbers: <a href='report.json'>report.json</a>. See docs/report.md.</p></body></html>\n")
+    return write_text(out / "index.html", "\n".join(parts))
+
+
+def _short(values, n=8):
+    values = list(values)
+    if len(values) <= n:
+        return values
+    idx = np.unique(np.round(np.linspace(0, len(values) - 1, n)).astype(int))
+    return [values[i] for i in idx]
+
+
+def _img(src, caption):
+    return f"<figure><img src='{src}' alt='{html.escape(src)}'><figcaption>{caption}</figcaption></figure>"
+
+
+def _model_text(model):
+    if isinstance(model, AbstractLobe):
+        return type(model).__name__
+    return " + ".join(type(lobe).__name__ for lobe in model.lobes)
