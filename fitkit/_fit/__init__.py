@@ -3,3 +3,4 @@
 from ._batch import fit_batch as fit_batch
 from ._fit import FitOptions as FitOptions, fit as fit
 from ._result import BatchFitResult as BatchFitResult, FitResult as FitResult, RESULTS as RESULTS
+from ._cache import enable_compilation_cache as enable_compilation_cache
