@@ -215,11 +215,11 @@ def fit_core(spec: ModelSpec, opts: FitOptions, wi, wo, y, w):
     c2 = wi[:, 2] ** 2
     rel_rmse = jnp.sqrt(jnp.sum((w * c2)[:, None] * err**2) / jnp.maximum(jnp.sum((w * c2)[:, None] * y**2), 1e-300))
     J = jax.jacfwd(residual)(raw, args)
-    s = jnp.linalg.svd(J, compute_uv=False)
-    cond = (s[0] / jnp.maximum(s[-1], jnp.finfo(dtype).tiny)) ** 2
+    JtJ = J.T @ J  # P × P only: an SVD of the M × P Jacobian may allocate M × M
+    ev = jnp.linalg.eigvalsh(JtJ)
+    cond = jnp.abs(ev[-1]) / jnp.maximum(jnp.abs(ev[0]), jnp.finfo(dtype).tiny)
     dof = jnp.maximum(n_valid * C - P, 1)
     sigma2 = 2.0 * loss / dof
-    JtJ = J.T @ J
     cov = sigma2 * jnp.linalg.pinv(JtJ, rtol=jnp.finfo(dtype).eps * P, hermitian=True)
     G = jax.jacfwd(lambda q: natural_vector(spec, q, C, opts.energy))(raw)
     stderr = jnp.sqrt(jnp.maximum(jnp.diag(G @ cov @ G.T), 0.0))
