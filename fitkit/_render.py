@@ -10,7 +10,8 @@ The environment integral uses one fixed, deterministic set of directions per pix
 (a rank-1 R2 lattice, Roberts 2018), drawn from a mixture of a cosine lobe about n and
 power-cosine lobes cos^k about the mirror direction (k = 8, 64, 512, 4096), combined
 with the balance heuristic over the whole mixture (Veach & Guibas 1995, the
-"deterministic mixture" estimator) — unbiased for any lobe and exact for Lambert. No
+"deterministic mixture" estimator) — unbiased for any lobe; a white furnace reproduces
+the directional albedo to about 1% (tests/test_render.py). No
 per-pixel Python: the shading is jitted and vmapped in pixel batches.
 
 :func:`render_sphere_from_samples` renders the *measured* material: the samples are
@@ -144,7 +145,7 @@ def _frame(n):
 
 
 def _local(w, t, b, n):
-    return jnp.stack([jnp.sum(w * t, -1), jnp.sum(w * b, -1), jnp.sum(w * n, -1)], axis=-1)
+    return jnp.stack([w @ t, w @ b, w @ n], axis=-1)
 
 
 # -- environment sampler ------------------------------------------------------------------
@@ -390,10 +391,13 @@ def tabulate_samples(samples, *, resolution=(46, 61), neighbours: int = 8, radiu
     dist, idx = dist.reshape(len(q), k), idx.reshape(len(q), k)
     w = 1.0 / (dist**2 + 1e-6)
     table = np.einsum("qk,qkc->qc", w, data[idx]) / np.sum(w, axis=1, keepdims=True)
-    covered = (dist[:, 0] <= radius).astype(float)
+    covered = (dist[:, 0] <= radius).astype(float).reshape(T, T, P)
+    table = table.reshape(T, T, P, -1)
+    # The chord metric is not exactly symmetric under wi ↔ wo: make the table reciprocal.
+    table = 0.5 * (table + table.transpose(1, 0, 2, 3))
+    covered = np.maximum(covered, covered.transpose(1, 0, 2))
     dtype = jnp.result_type(float)
-    return TabulatedBRDF(jnp.asarray(table.reshape(T, T, P, -1), dtype), jnp.asarray(covered.reshape(T, T, P), dtype),
-                         channels)
+    return TabulatedBRDF(jnp.asarray(table, dtype), jnp.asarray(covered, dtype), channels)
 
 
 class ReferenceRender(NamedTuple):

@@ -147,6 +147,11 @@ SCENES: dict[str, Scene] = {
 # -- environments -------------------------------------------------------------------------
 
 
+def _rgb_of(c, w, jnp):
+    """An RGB triple shaped (1, ..., 1, 3) to broadcast against directions ``w`` (..., 3)."""
+    return jnp.reshape(jnp.asarray(c, w.dtype), (1,) * (w.ndim - 1) + (3,))
+
+
 def _env_constant(env, w, jnp):
     return jnp.broadcast_to(jnp.asarray(env.radiance, w.dtype), w.shape[:-1] + (3,))
 
@@ -154,28 +159,28 @@ def _env_constant(env, w, jnp):
 def _env_sky(env, w, jnp):
     y = w[..., 1:2]
     up = jnp.sqrt(jnp.clip(y, 0.0, 1.0))
-    zen, hor, gnd = (jnp.asarray(c, w.dtype) for c in (env.zenith, env.horizon, env.ground))
+    zen, hor, gnd = (_rgb_of(c, w, jnp) for c in (env.zenith, env.horizon, env.ground))
     sky = hor + (zen - hor) * up
     return jnp.where(y > 0, sky, gnd * jnp.ones_like(y))
 
 
 def _env_overcast(env, w, jnp):
     y = w[..., 1:2]
-    zen, gnd = jnp.asarray(env.zenith, w.dtype), jnp.asarray(env.ground, w.dtype)
+    zen, gnd = _rgb_of(env.zenith, w, jnp), _rgb_of(env.ground, w, jnp)
     sky = zen * (1.0 + 2.0 * jnp.clip(y, 0.0, 1.0)) / 3.0  # Moon & Spencer (1942)
     return jnp.where(y > 0, sky, gnd * jnp.ones_like(y))
 
 
 def _env_studio(env, w, jnp):
     y = w[..., 1:2]
-    bg, gnd = jnp.asarray(env.background, w.dtype), jnp.asarray(env.ground, w.dtype)
+    bg, gnd = _rgb_of(env.background, w, jnp), _rgb_of(env.ground, w, jnp)
     out = jnp.where(y > 0, bg * (0.5 + 0.5 * jnp.clip(y, 0.0, 1.0)), gnd * jnp.ones_like(y))
     for box in env.softboxes:
-        c = jnp.sum(w * jnp.asarray(box.direction, w.dtype), axis=-1, keepdims=True)
+        c = (w @ jnp.asarray(box.direction, w.dtype))[..., None]
         edge = 0.15 * box.radius  # a soft edge: smoothstep over the outer 15% of the radius
         lo, hi = math.cos(box.radius + edge), math.cos(box.radius - edge)
         t = jnp.clip((c - lo) / (hi - lo), 0.0, 1.0)
-        out = out + jnp.asarray(box.rgb, w.dtype) * (t * t * (3.0 - 2.0 * t))
+        out = out + _rgb_of(box.rgb, w, jnp) * (t * t * (3.0 - 2.0 * t))
     return out
 
 

@@ -1,0 +1,188 @@
+"""Sphere renders against closed forms, the white furnace, the data-derived reference, metrics, scene files."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import data_synth
+import fitkit
+import fitkit.io
+from fitkit._render import sphere_normals
+from fitkit._scene import Light, Scene, scene_to_dict
+
+SIZE = 32
+
+
+def _lambert(rgb=(0.8, 0.5, 0.2)):
+    return fitkit.Model([fitkit.Lambert()], np.array([rgb]), channels=("r", "g", "b"))
+
+
+class TestLights:
+    def test_lambert_directional_is_albedo_over_pi_cos(self):
+        d = np.array([0.3, 0.5, 0.8])
+        d = d / np.linalg.norm(d)
+        scene = Scene("t", lights=(Light("directional", tuple(d), (2.0, 1.0, 0.5)),))
+        img = fitkit.render_sphere(_lambert(), scene, size=SIZE)
+        n, inside = sphere_normals(SIZE)
+        expect = (np.array([0.8, 0.5, 0.2]) * np.array([2.0, 1.0, 0.5]) / math.pi
+                  * np.clip(n @ d, 0.0, None)[..., None] * inside[..., None])
+        assert img.shape == (SIZE, SIZE, 3)
+        np.testing.assert_allclose(img, expect, rtol=1e-12, atol=1e-15)
+        assert np.all(img[~inside] == 0.0)
+
+    def test_point_light_inverse_square(self):
+        p = np.array([0.0, 0.0, 3.0])
+        scene = Scene("t", lights=(Light("point", tuple(p), (9.0, 9.0, 9.0)),))
+        img = fitkit.render_sphere(fitkit.Lambert(), scene, size=SIZE)  # a lobe renders grey
+        n, inside = sphere_normals(SIZE)
+        d = p - n
+        d2 = np.sum(d * d, -1)
+        cos = np.sum(n * d, -1) / np.sqrt(d2)
+        expect = 9.0 / math.pi * np.clip(cos, 0, None) / d2 * inside
+        np.testing.assert_allclose(img[..., 1], expect, rtol=1e-12, atol=1e-15)
+        np.testing.assert_array_equal(img[..., 0], img[..., 2])
+
+    def test_view_range_masks_pixels(self):
+        img = fitkit.render_sphere(_lambert(), "grazing", size=SIZE)
+        alpha = fitkit.sphere_alpha(SIZE, "grazing")
+        n, inside = sphere_normals(SIZE)
+        theta_o = np.degrees(np.arccos(np.clip(n[..., 2], -1, 1)))
+        assert np.all(img[~alpha] == 0)
+        assert np.all(theta_o[alpha] >= 60.0) and 0.2 < alpha.sum() / inside.sum() < 0.3  # 1 − sin²60° = 0.25
+
+
+class TestFurnace:
+    def test_white_furnace_is_directional_albedo(self):
+        lobe = fitkit.normalized(fitkit.BlinnPhong(100.0))
+        img = fitkit.render_sphere(lobe, "furnace", size=SIZE)
+        n, inside = sphere_normals(SIZE)
+        albedo = np.asarray(fitkit.albedo(lobe, np.arccos(n[..., 2][inside])))
+        err = np.abs(img[inside][:, 0] - albedo)
+        assert err.max() < 0.01, err.max()
+        assert img.max() <= 1.002
+
+    def test_white_furnace_lambert(self):
+        img = fitkit.render_sphere(fitkit.Lambert(), "furnace", size=16)
+        _, inside = sphere_normals(16)
+        err = np.abs(img[inside] - 1.0)
+        assert err.max() < 0.015 and err.mean() < 0.003, (err.max(), err.mean())
+
+
+class TestReference:
+    def test_reference_matches_model_where_covered(self):
+        model = fitkit.Model([fitkit.Lambert(), fitkit.normalized(fitkit.BlinnPhong(20.0))],
+                             np.array([[0.5, 0.3, 0.2], [0.3, 0.3, 0.3]]), channels=("r", "g", "b"))
+        samples = data_synth.synthesize(model, "hemisphere:n=20000", seed=1)
+        ref = fitkit.render_sphere_from_samples(samples, "point", size=SIZE)
+        img = fitkit.render_sphere(model, "point", size=SIZE)
+        alpha = fitkit.sphere_alpha(SIZE, "point")
+        c = ref.covered
+        assert c.sum() > 0.9 * alpha.sum() and not np.any(c & ~alpha)
+        rel = np.abs(ref.image - img).sum(-1)[c] / np.maximum(img.sum(-1)[c], 1e-3)
+        assert np.median(rel) < 5e-3 and np.percentile(rel, 95) < 0.03, (np.median(rel), np.percentile(rel, 95))
+        d = fitkit.image_difference(img, ref.image, c)
+        assert d["ssim"] > 0.99 and d["delta_e_mean"] < 0.5
+
+    def test_sparse_data_leaves_pixels_uncovered(self):
+        samples = data_synth.synthesize(_lambert(), "hemisphere:n=3000,max_theta=40", seed=2)
+        ref = fitkit.render_sphere_from_samples(samples, "front", size=SIZE)
+        n, inside = sphere_normals(SIZE)
+        theta = np.degrees(np.arccos(np.clip(n[..., 2], -1, 1)))
+        assert not ref.covered[inside & (theta > 55)].any()
+        assert ref.covered[inside & (theta < 30)].mean() > 0.9  # sparse only right at the pole
+
+    def test_tabulated_is_reciprocal_and_zero_below_horizon(self):
+        samples = data_synth.synthesize("rough_clay", "hemisphere:n=2000", seed=3)
+        table = fitkit.tabulate_samples(samples)
+        rng = np.random.default_rng(0)
+        w = rng.normal(size=(2, 50, 3))
+        w[..., 2] = np.abs(w[..., 2]) + 0.05
+        wi, wo = w / np.linalg.norm(w, axis=-1, keepdims=True)
+        np.testing.assert_allclose(np.asarray(table(wi, wo)), np.asarray(table(wo, wi)), rtol=1e-12)
+        below = wi * [1, 1, -1]
+        assert np.all(np.asarray(table(below, wo)) == 0)
+
+
+class TestSpectral:
+    def test_spectral_model_renders_as_its_rgb_conversion(self):
+        spec = data_synth.spectral_preset("rough_clay")
+        wl = np.array([float(c[:-2]) for c in spec.channels])
+        T = fitkit.io.spectral_to_rgb_matrix(wl)
+        rgb = fitkit.Model(spec.lobes, np.asarray(spec.weights) @ T, channels=("r", "g", "b"))
+        a = fitkit.render_sphere(spec, "point", size=16)
+        b = fitkit.render_sphere(rgb, "point", size=16)
+        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-14)
+
+    def test_unknown_channels_are_an_error(self):
+        m = fitkit.Model([fitkit.Lambert()], np.ones((1, 5)))
+        with pytest.raises(ValueError, match="wavelength channels named like '400nm'"):
+            fitkit.render_sphere(m, "point", size=16)
+
+
+class TestMetrics:
+    def test_identical_images(self):
+        img = fitkit.render_sphere(_lambert(), "point", size=SIZE)
+        d = fitkit.image_difference(img, img, fitkit.sphere_alpha(SIZE, "point"))
+        assert d["ssim"] == pytest.approx(1.0, abs=1e-12)
+        assert d["delta_e_mean"] == 0.0 and d["delta_e_p95"] == 0.0 and d["delta_e_max"] == 0.0
+
+    def test_uniform_shift(self):
+        a = np.full((16, 16, 3), 0.2)
+        b = a * [1.2, 1.0, 1.0]
+        d = fitkit.image_difference(a, b)
+        assert 1.0 < d["delta_e_mean"] < 20.0 and d["delta_e_p95"] == pytest.approx(d["delta_e_mean"])
+        assert d["ssim"] < 1.0
+        with pytest.raises(ValueError, match=r"a=\.\.\.\) must be a linear RGB image"):
+            fitkit.image_difference(a[..., 0], b)
+
+
+class TestScenes:
+    def test_presets_and_round_trip(self, tmp_path):
+        for name in ("studio", "sun", "overcast", "grazing", "point", "furnace"):
+            scene = fitkit.load_scene(name)
+            path = tmp_path / f"{name}.json"
+            path.write_text(json.dumps(scene_to_dict(scene)))
+            back = fitkit.load_scene(path)
+            assert back.lights == scene.lights and back.environment == scene.environment or (
+                back.environment.softboxes[0].radius == pytest.approx(scene.environment.softboxes[0].radius))
+            assert back.exposure == scene.exposure and back.max_angle == scene.max_angle
+
+    def test_unknown_preset(self):
+        with pytest.raises(ValueError, match=r"must be one of the presets \[.*'studio'"):
+            fitkit.load_scene("nope")
+
+    def test_missing_file(self, tmp_path):
+        with pytest.raises(FileNotFoundError, match="no such scene file"):
+            fitkit.load_scene(tmp_path / "missing.json")
+
+    @pytest.mark.parametrize("doc, field, expected", [
+        ({"lights": [{"type": "spot", "direction": [0, 0, 1]}]}, "lights[0].type", "one of"),
+        ({"lights": [{"type": "directional", "direction": [0, 0]}]}, "lights[0].direction", "a list of 3 numbers"),
+        ({"lights": [{"type": "directional", "direction": [0, 0, 0]}]}, "lights[0].direction", "a non-zero"),
+        ({"lights": [{"type": "point", "position": [0, 0, 0.5]}]}, "lights[0].position", "outside the unit sphere"),
+        ({"lights": [{"type": "directional", "direction": [0, 0, 1], "irradiance": -1}]},
+         "lights[0].irradiance[0]", "a number in"),
+        ({"environment": {"type": "sky", "radiance": 1}}, "environment.radiance", "one of the keys"),
+        ({"environment": {"type": "studio", "softboxes": [{"direction": [0, 1, 0], "radius": 0}]}},
+         "environment.softboxes[0].radius", "a number in"),
+        ({"environment": {"type": "constant", "samples": 3}}, "environment.samples", "an integer in"),
+        ({"environment": {"type": "constant"}, "view": {"min_angle": 50, "max_angle": 40}}, "view.max_angle", "above"),
+        ({"environment": {"type": "constant"}, "exposure": 0}, "exposure", "a number in"),
+        ({"name": "x"}, "lights", "at least one light"),
+        ({"lights": [], "colour": 1}, "colour", "one of the keys"),
+    ])
+    def test_malformed_fields(self, tmp_path, doc, field, expected):
+        path = tmp_path / "scene.json"
+        path.write_text(json.dumps(doc))
+        with pytest.raises(ValueError) as err:
+            fitkit.load_scene(path)
+        msg = str(err.value)
+        assert msg.startswith(f"{path}: field '{field}': expected") and expected in msg, msg
+
+    def test_not_json(self, tmp_path):
+        path = tmp_path / "scene.json"
+        path.write_text("{lights: ")
+        with pytest.raises(ValueError, match="not a JSON scene file"):
+            fitkit.load_scene(path)
