@@ -104,7 +104,10 @@ def _lobe_albedo_one(lobe: AbstractLobe, theta_i, radial_order: int, azimuth_ord
     dtype = jnp.result_type(theta_i)
     hint = lobe.quadrature_hint()
     wi, rho_c, rho_max, directions, limit = _frame(hint.frame, theta_i, dtype)
-    edges = _breakpoints(jnp.asarray(hint.width, dtype), hint.kinks, rho_c, rho_max, dtype)
+    # The grid follows the lobe, but only the integrand is differentiated (the derivative of the
+    # quadrature rule): the node positions go through stop_gradient, which also keeps the infinite slope
+    # of the azimuth limit's arccos at ±1 out of parameter gradients (the fitter differentiates this).
+    edges = jax.lax.stop_gradient(_breakpoints(jnp.asarray(hint.width, dtype), hint.kinks, rho_c, rho_max, dtype))
     xr, wr = _leggauss(radial_order, dtype)
     lo, hi = edges[:-1], edges[1:]
     rho = (0.5 * (hi - lo))[:, None] * (xr + 1.0)[None, :] + lo[:, None]  # (panels, order)

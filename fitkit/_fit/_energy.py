@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._albedo import _breakpoints, _frame, _leggauss
+from .._albedo import _lobe_albedo_one
 
 MARGIN = 1.02
 RADIAL_ORDER = 4
@@ -33,40 +33,11 @@ AZIMUTH_ORDER = 16
 _THETA_GRID = tuple(float(t) for t in np.arcsin(np.linspace(0.0, math.sin(math.radians(89.0)), 12)))
 
 
-def _lobe_albedo_fixed_grid(lobe, theta_i, radial_order, azimuth_order):
-    """``fitkit._albedo._lobe_albedo_one`` with the grid held fixed under differentiation.
-
-    The panel layout follows the lobe's width, but its derivative is not wanted (and the
-    azimuth limit arccos has an infinite slope at ±1, giving NaN gradients): the nodes
-    go through ``stop_gradient`` and only the integrand is differentiated, which is the
-    derivative of the quadrature rule itself.
-    """
-    dtype = jnp.result_type(theta_i)
-    hint = lobe.quadrature_hint()
-    wi, rho_c, rho_max, directions, limit = _frame(hint.frame, theta_i, dtype)
-    edges = jax.lax.stop_gradient(
-        _breakpoints(jnp.asarray(hint.width, dtype), tuple(jnp.asarray(k, dtype) for k in hint.kinks),
-                     rho_c, rho_max, dtype))
-    xr, wr = _leggauss(radial_order, dtype)
-    lo, hi = edges[:-1], edges[1:]
-    rho = ((0.5 * (hi - lo))[:, None] * (xr[None] + 1.0) + lo[:, None]).reshape(-1)
-    w_rho = ((0.5 * (hi - lo))[:, None] * wr[None]).reshape(-1)
-    a, b = limit(rho)
-    ratio = jnp.where(a > 1e-300, b / jnp.where(a > 1e-300, a, 1.0), jnp.where(b < 0, -2.0, 2.0))
-    beta_max = jnp.arccos(jnp.clip(ratio, -1.0, 1.0))
-    xb, wb = _leggauss(azimuth_order, dtype)
-    beta = 0.5 * beta_max[:, None] * (xb[None] + 1.0)
-    w_beta = 0.5 * beta_max[:, None] * wb[None]
-    wo, jac = directions(rho[:, None], beta)
-    integrand = lobe(jnp.broadcast_to(wi, wo.shape), wo) * jnp.maximum(wo[..., 2], 0.0) * jac
-    return 2.0 * jnp.sum(w_rho * jnp.sum(w_beta * integrand, axis=1))
-
-
 def quadrature_max_albedo(lobe, dtype, *, grid=_THETA_GRID, radial_order=RADIAL_ORDER,
                           azimuth_order=AZIMUTH_ORDER):
     """max over a fixed θi grid of the reduced-order quadrature albedo (traceable)."""
     theta = jnp.asarray(grid, dtype)
-    curve = jax.vmap(lambda t: _lobe_albedo_fixed_grid(lobe, t, radial_order, azimuth_order))(theta)
+    curve = jax.vmap(lambda t: _lobe_albedo_one(lobe, t, radial_order, azimuth_order))(theta)
     return jnp.max(curve)
 
 
