@@ -273,3 +273,48 @@ COMMANDS["chart"] = (
     "Charts: speed against accuracy of lobe forms, error against exponent, fit time against error per solver.",
     "fitkit chart speed-accuracy -o speed_accuracy.png",
     _chart_args, _chart_run)
+
+
+# --- bench --------------------------------------------------------------------------------------------------
+
+BENCHMARKS = {
+    "fit-batch": ("bench_fit_batch.py", "fit_batch against a scipy least_squares loop, same problems, same process"),
+    "lobe-cost": ("bench_lobe_cost.py", "instructions per evaluation (callgrind), JAX throughput, GPU SASS counts"),
+    "stability": ("stability.py", "the stability study: where each method fails (writes docs/stability.md)"),
+    "cornell": ("cornell_heldout.py", "held-out error on the Cornell measurements against a scipy peer"),
+    "approx-docs": ("make_approx_docs.py", "regenerate the approximation tables and charts in docs/"),
+}
+
+
+def _bench_args(p):
+    p.add_argument("name", choices=sorted(BENCHMARKS), help="; ".join(f"{k}: {v[1]}" for k, v in BENCHMARKS.items()))
+    p.add_argument("args", nargs="*", help="arguments passed to the benchmark script (after --)")
+
+
+def _bench_run(args, out):
+    import pathlib
+    import runpy
+    import sys
+
+    import fitkit
+
+    script = pathlib.Path(fitkit.__file__).resolve().parents[1] / "benchmarks" / BENCHMARKS[args.name][0]
+    if not script.is_file():
+        raise FileNotFoundError(f"{script}: benchmark scripts ship with the source tree; "
+                                "run fitkit bench from a clone installed with 'pip install -e .'")
+    out.info(f"running {script.name} {' '.join(args.args)}")
+    saved = sys.argv
+    sys.argv = [str(script), *args.args]
+    try:
+        runpy.run_path(str(script), run_name="__main__")
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    finally:
+        sys.argv = saved
+    return 0
+
+
+COMMANDS["bench"] = (
+    "Run a benchmark from benchmarks/ (each prints ratios against a baseline run in the same process).",
+    "fitkit bench fit-batch -- --B 200 --N 500",
+    _bench_args, _bench_run)
