@@ -244,18 +244,24 @@ def _chart_args(p):
                    help="speed-accuracy: cost vs error per lobe form; error-vs-exponent: where each form "
                         "breaks down; solvers: fit time vs fit error per solver")
     p.add_argument("--cost", default="callgrind", help="speed-accuracy cost axis: callgrind | sass | flops")
+    p.add_argument("--points", type=int, default=16, help="error-vs-exponent: exponents from 1 to 1000 (log-spaced)")
+    p.add_argument("--degrees", default="2,3,4,5,6", help="polynomial degrees to chart")
     p.add_argument("--data", default=None, help="solvers chart: a data file to fit (default: a synthetic campaign)")
     p.add_argument("-m", "--model", dest="spec", default="lambert+blinn", help="solvers chart: model spec")
     p.add_argument("-o", "--output", required=True, help="PNG file")
+
+
+def _degrees(text):
+    return tuple(int(d) for d in _csv_floats(text, "--degrees"))
 
 
 def _chart_run(args, out):
     import fitkit
 
     if args.kind == "speed-accuracy":
-        path = fitkit.chart_speed_accuracy(args.output, cost_key=args.cost)
+        path = fitkit.chart_speed_accuracy(args.output, cost_key=args.cost, degrees=_degrees(args.degrees))
     elif args.kind == "error-vs-exponent":
-        path = fitkit.chart_error_vs_exponent(args.output)
+        path = fitkit.chart_error_vs_exponent(args.output, points=args.points, degrees=_degrees(args.degrees))
     else:
         if args.data:
             samples = fitkit.read_samples(args.data)

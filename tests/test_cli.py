@@ -103,3 +103,100 @@ class TestExport:
         code, _, err = run(capsys, "export", str(bad), "-o", str(tmp_path / "m.h"))
         assert code == 1 and "model.json" in err
         assert not (tmp_path / "m.h").exists()
+
+
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory):
+    """A small synthetic campaign written by 'fitkit synth' (shared by the fit tests)."""
+    path = tmp_path_factory.mktemp("synth") / "plastic.csv"
+    assert main(["synth", "--material", "plastic", "--geometry", "inplane", "--noise", "mult:0.01",
+                 "--seed", "3", "-o", str(path), "-q"]) == 0
+    return path
+
+
+class TestSynth:
+    def test_same_seed_same_bytes(self, capsys, tmp_path, campaign):
+        again = tmp_path / "again.csv"
+        code, out, _ = run(capsys, "synth", "--material", "plastic", "--geometry", "inplane", "--noise",
+                           "mult:0.01", "--seed", "3", "-o", str(again), "--json")
+        assert code == 0 and json.loads(out)["n_samples"] > 100
+        assert again.read_bytes() == campaign.read_bytes()
+
+    def test_unknown_preset(self, capsys, tmp_path):
+        code, _, err = run(capsys, "synth", "--material", "unobtainium", "-o", str(tmp_path / "x.csv"))
+        assert code == 1 and "unobtainium" in err and not (tmp_path / "x.csv").exists()
+
+
+class TestFit:
+    def test_fit_export_json(self, capsys, tmp_path, campaign):
+        model, header = tmp_path / "m.json", tmp_path / "m.h"
+        code, out, err = run(capsys, "fit", str(campaign), "-m", "lambert+blinn", "-o", str(model),
+                             "--export", f"c:{header}", "--json")
+        assert code == 0, err
+        doc = json.loads(out)
+        assert doc["converged"] and doc["rel_rmse"] < 0.05
+        assert all(a <= 1 + 1e-6 for a in doc["max_albedo"])
+        assert model.is_file() and header.is_file()
+        assert set(doc) >= {"spec", "loss", "rel_rmse", "max_albedo", "iterations", "wall_time", "outputs"}
+        # the saved model is usable by the other commands
+        code, _, _ = run(capsys, "albedo", str(model), "-q")
+        assert code == 0
+
+    def test_unknown_spec_writes_nothing(self, capsys, tmp_path, campaign):
+        code, _, err = run(capsys, "fit", str(campaign), "-m", "lambert+frobnicate", "-o", str(tmp_path / "m.json"))
+        assert code == 1 and "frobnicate" in err and len(err.strip().splitlines()) == 2  # progress line + error
+        assert list(tmp_path.iterdir()) == []
+
+    def test_missing_data_file(self, capsys, tmp_path):
+        code, _, err = run(capsys, "fit", str(tmp_path / "nope.csv"), "-m", "lambert", "-o", str(tmp_path / "m.json"))
+        assert code == 1 and "nope.csv" in err
+        assert list(tmp_path.iterdir()) == []
+
+    def test_malformed_data_file(self, capsys, tmp_path):
+        bad = tmp_path / "bad.csv"
+        bad.write_text("theta_i,phi_i,theta_o,phi_o,value\n10,0,20,180,abc\n")
+        code, _, err = run(capsys, "fit", str(bad), "-m", "lambert", "-o", str(tmp_path / "m.json"))
+        assert code == 1 and "bad.csv" in err
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.csv"]
+
+    def test_unwritable_output(self, capsys, tmp_path, campaign):
+        code, _, err = run(capsys, "fit", str(campaign), "-m", "lambert", "-o", str(tmp_path / "no" / "m.json"))
+        assert code == 1 and "does not exist" in err
+
+
+class TestApprox:
+    def test_table_files(self, capsys, tmp_path):
+        code, out, _ = run(capsys, "approx", "--exponents", "10:100", "--count", "3", "--degree", "3",
+                           "-o", str(tmp_path / "t"), "--json")
+        assert code == 0
+        outputs = json.loads(out)["outputs"]
+        assert sorted(pathlib_suffixes(outputs)) == [".exr", ".glsl", ".h", ".hlsl", ".json"]
+
+    def test_bad_range(self, capsys, tmp_path):
+        code, _, err = run(capsys, "approx", "--exponents", "100", "-o", str(tmp_path / "t"))
+        assert code == 1 and "LO:HI" in err and list(tmp_path.iterdir()) == []
+
+
+def pathlib_suffixes(paths):
+    import pathlib
+
+    return [pathlib.Path(p).suffix for p in paths]
+
+
+class TestChart:
+    def test_error_vs_exponent(self, capsys, tmp_path):
+        target = tmp_path / "c.png"
+        code, _, _ = run(capsys, "chart", "error-vs-exponent", "--points", "2", "--degrees", "3", "-o", str(target), "-q")
+        assert code == 0 and target.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+    def test_unknown_chart(self, capsys, tmp_path):
+        with pytest.raises(SystemExit) as exc:
+            main(["chart", "pie", "-o", str(tmp_path / "c.png")])
+        assert exc.value.code == 1
+
+
+class TestBench:
+    def test_unknown_benchmark(self, capsys):
+        with pytest.raises(SystemExit) as exc:
+            main(["bench", "nope"])
+        assert exc.value.code == 1

@@ -132,7 +132,7 @@ def chart_speed_accuracy(path, *, exponents=(10, 100, 1000), costs=None, cost_ke
 
 
 def chart_error_vs_exponent(path, *, exponents=None, degrees=POLY_DEGREES, tables: dict | None = None,
-                            seed: bool = True, errors: dict | None = None) -> pathlib.Path:
+                            seed: bool = True, errors: dict | None = None, points: int = 16) -> pathlib.Path:
     """Max error relative to peak against n for every form: where each one breaks down.
 
     Parameters
@@ -140,7 +140,7 @@ def chart_error_vs_exponent(path, *, exponents=None, degrees=POLY_DEGREES, table
     path : path-like
         Output image (PNG), written atomically.
     exponents : array_like, optional
-        Default ``np.geomspace(1, 1000, 16)``.
+        Default ``np.geomspace(1, 1000, points)``.
     degrees : sequence of int
         PolyLobe degrees.
     tables : dict[int, Table], optional
@@ -150,7 +150,7 @@ def chart_error_vs_exponent(path, *, exponents=None, degrees=POLY_DEGREES, table
     errors : dict, optional
         Precomputed {(form, n): error}.
     """
-    ex = np.geomspace(1, 1000, 16) if exponents is None else np.asarray(exponents, float)
+    ex = np.geomspace(1, 1000, int(points)) if exponents is None else np.asarray(exponents, float)
     forms = [f"poly{k}" for k in degrees] + ["schlick", "lyon"]
     if seed:
         forms += ["seed_quadratic", "seed_cubic", "seed_cubic_lstsq"]
