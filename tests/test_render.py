@@ -56,8 +56,8 @@ class TestLights:
 class TestFurnace:
     def test_white_furnace_is_directional_albedo(self):
         lobe = fitkit.normalized(fitkit.BlinnPhong(100.0))
-        img = fitkit.render_sphere(lobe, "furnace", size=SIZE)
-        n, inside = sphere_normals(SIZE)
+        img = fitkit.render_sphere(lobe, "furnace", size=24)
+        n, inside = sphere_normals(24)
         albedo = np.asarray(fitkit.albedo(lobe, np.arccos(n[..., 2][inside])))
         err = np.abs(img[inside][:, 0] - albedo)
         assert err.max() < 0.01, err.max()

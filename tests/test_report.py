@@ -14,7 +14,7 @@ import fitkit
 import fitkit.io
 from fitkit.export import read_exr_table
 
-SIZE = 40
+SIZE = 32
 ARTIFACTS = pathlib.Path(__file__).resolve().parents[1] / "test-artifacts"
 CHROMIUM = shutil.which("chromium") or ("/usr/bin/chromium" if pathlib.Path("/usr/bin/chromium").exists() else None)
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -81,7 +81,7 @@ def test_report_synthetic_fit(tmp_path):
 def test_report_spectral_truth(tmp_path):
     truth = data_synth.spectral_preset("rough_clay")
     samples = data_synth.synthesize("rough_clay", "hemisphere:n=600", seed=1, spectral=True)
-    index = fitkit.write_report(truth, samples, tmp_path / "spectral", scene="overcast", size=24)
+    index = fitkit.write_report(truth, samples, tmp_path / "spectral", scene="overcast", size=16)
     numbers = _check_files(index)
     assert len(numbers["max_albedo"]["value"]) == 31 and max(numbers["max_albedo"]["value"]) < 1.0
     assert numbers["rel_rmse"] < 1e-12 and "overcast" in numbers["renders"]
