@@ -13,6 +13,16 @@ def configure_jax() -> None:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    # A second run of the same command does not recompile (FITKIT_CACHE_DIR or ~/.cache/fitkit/jax).
+    import os
+
+    if os.environ.get("FITKIT_NO_CACHE") != "1":
+        from fitkit import enable_compilation_cache
+
+        try:
+            enable_compilation_cache()
+        except OSError:  # an unwritable home is no reason to fail: run uncached
+            pass
 
 
 def _csv_floats(text: str, what: str) -> list[float]:
@@ -324,3 +334,32 @@ COMMANDS["bench"] = (
     "Run a benchmark from benchmarks/ (each prints ratios against a baseline run in the same process).",
     "fitkit bench fit-batch -- --B 200 --N 500",
     _bench_args, _bench_run)
+
+
+# --- report -------------------------------------------------------------------------------------------------
+
+def _report_args(p):
+    p.add_argument("model", help="a fitted model file (.json)")
+    p.add_argument("--data", required=True, help="the samples to compare with (CSV, Cornell .brdf, MERL .binary)")
+    p.add_argument("--rgb", action="store_true", help="convert spectral data to RGB first (as 'fitkit fit --rgb')")
+    p.add_argument("--scene", default="studio", help="scene preset (point, front, studio, sun, overcast, grazing, "
+                                                     "furnace) or a scene JSON file")
+    p.add_argument("--title", default=None)
+    p.add_argument("--size", type=int, default=128, help="sphere render size in pixels")
+    p.add_argument("-o", "--output", required=True, help="output folder (created; its parent must exist)")
+
+
+def _report_run(args, out):
+    import fitkit
+
+    page = fitkit.write_report(fitkit.load_model(args.model), fitkit.read_samples(args.data, rgb=args.rgb),
+                               args.output, scene=args.scene, title=args.title, size=args.size)
+    out.info(f"wrote {page}")
+    out.result({"output": str(page), "numbers": str(page.with_name("report.json"))})
+    return 0
+
+
+COMMANDS["report"] = (
+    "Write the HTML fit report: slices, residuals, albedo, θh×θd images, rendered spheres, SSIM and ΔE2000.",
+    "fitkit report cayman.json --data ../shared/data/cornell/cayman.brdf --rgb -o cayman-report",
+    _report_args, _report_run)

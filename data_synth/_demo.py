@@ -36,7 +36,7 @@ def run_demo(out_dir, *, seed: int = 0, quick: bool = False) -> dict:
     Parameters
     ----------
     out_dir : path-like
-        Created if missing. Receives ``campaign.csv``, ``model.json`` and ``brdf.h``.
+        Created if missing. Receives ``campaign.csv``, ``model.json``, ``brdf.h`` and ``report/index.html``.
     seed : int
         Campaign seed.
     quick : bool
@@ -80,6 +80,12 @@ def run_demo(out_dir, *, seed: int = 0, quick: bool = False) -> dict:
     if fexport is not None and hasattr(fexport, "write"):
         header = pathlib.Path(fexport.write(result.model, out / "brdf.h"))
     t3 = time.perf_counter()
+    report = None
+    write_report = getattr(fitkit, "write_report", None)
+    if write_report is not None:
+        report = pathlib.Path(write_report(result, samples, out / "report", title="fitkit demo: plastic",
+                                           size=64 if quick else 96))
+    t4 = time.perf_counter()
     return {
         "samples": samples,
         "truth": preset(DEMO["material"]),
@@ -88,7 +94,8 @@ def run_demo(out_dir, *, seed: int = 0, quick: bool = False) -> dict:
         "campaign": pathlib.Path(campaign),
         "model": model_path,
         "header": header,
+        "report": report,
         "settings": dict(DEMO, geometry=geometry, seed=seed),
-        "timings": {"synthesize": t1 - t0, "fit": t2 - t1, "write": t3 - t2, "total": t3 - t0},
+        "timings": {"synthesize": t1 - t0, "fit": t2 - t1, "write": t3 - t2, "report": t4 - t3, "total": t4 - t0},
     }
 
