@@ -1,0 +1,450 @@
+"""Model selection: the cheapest model whose error, as a scene shows it, is under a tolerance.
+
+:func:`select_model` fits a ladder of candidate specs (cheapest to richest), measures each
+candidate's
+
+- **cost**: instructions per evaluation of its exported C function
+  (:func:`fitkit.export.instruction_count`, gcc -O2 + callgrind), or — when gcc or
+  valgrind is absent — the arithmetic-operation estimate of :func:`estimate_cost`; the
+  ``cost_source`` of the :class:`Selection` says which;
+- **scene error**: CIEDE2000 (mean and 95th percentile) and SSIM between a render of the
+  fitted model and the data-derived reference render (:func:`fitkit.render_sphere`,
+  :func:`fitkit.render_sphere_from_samples`) under the scene's lights/environment, view
+  range and exposure, over the pixels the data cover (:func:`fitkit.image_difference`);
+- **information criteria**: AIC and BIC of the least-squares fit (Akaike 1974;
+  Schwarz 1978), with n = samples × channels and k = the spec's parameter count,
+
+and picks the cheapest candidate whose error is at most the tolerance. The information
+criteria are reported, not used, so that the perceptual choice can be checked against a
+purely statistical one (``Selection.aic_choice`` / ``bic_choice``).
+
+References
+----------
+Akaike, H. (1974), A new look at the statistical model identification, IEEE TAC 19(6).
+Schwarz, G. (1978), Estimating the dimension of a model, Ann. Statist. 6(2).
+Burnham, K. & Anderson, D. (2002), Model Selection and Multimodel Inference, §2.2 (AIC from
+the residual sum of squares).
+Sharma, G., Wu, W. & Dalal, E. (2005), The CIEDE2000 color-difference formula.
+Nethercote, N. & Seward, J. (2007), Valgrind: a framework for heavyweight dynamic binary
+instrumentation, PLDI.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import shutil
+import time
+from typing import Any
+
+import numpy as np
+
+from ._samples import Samples
+from ._scene import load_scene
+from ._spec import parse_spec
+
+__all__ = ["DEFAULT_LADDER", "DEFAULT_TOLERANCE", "METRICS", "Selection", "canonical_model", "estimate_cost",
+           "information_criteria", "select_model", "spec_cost"]
+
+#: Candidate specs, cheapest to richest (docs/select.md): a diffuse lobe; one specular lobe
+#: of increasing flexibility (a one-parameter Schlick lobe, polynomial lobes of degree 2–4);
+#: a Fresnel factor; two specular lobes; a microfacet lobe with Fresnel.
+DEFAULT_LADDER = (
+    "lambert",
+    "lambert+schlick",
+    "lambert+poly2",
+    "lambert+poly3",
+    "lambert+poly4",
+    "lambert+poly4:fresnel",
+    "lambert+poly4+poly2",
+    "lambert+ggx:fresnel",
+)
+
+#: Default tolerance on the default metric (mean CIEDE2000 over the covered pixels): 2.0,
+#: the upper end of the just-noticeable difference (ΔE2000 ≈ 1–2; Sharma et al. 2005).
+DEFAULT_TOLERANCE = 2.0
+
+
+def _err_delta_e_mean(m):
+    return float(m["delta_e_mean"])
+
+
+def _err_delta_e_p95(m):
+    return float(m["delta_e_p95"])
+
+
+def _err_delta_e_max(m):
+    return float(m["delta_e_max"])
+
+
+def _err_dssim(m):
+    return 1.0 - float(m["ssim"])
+
+
+#: Scene-error metrics by name: the error compared with the tolerance (lower is better).
+#: ``"dssim"`` is 1 − SSIM.
+METRICS = {
+    "delta_e_mean": _err_delta_e_mean,
+    "delta_e_p95": _err_delta_e_p95,
+    "delta_e_max": _err_delta_e_max,
+    "dssim": _err_dssim,
+}
+
+
+def _metric_function(metric: str):
+    if metric not in METRICS:
+        raise ValueError(f"select_model(metric={metric!r}) must be one of: {', '.join(METRICS)}")
+    return METRICS[metric]
+
+
+# -- cost -----------------------------------------------------------------------------------
+
+# Operation counts of the exported C (float32, RGB), from fitkit/export/_codegen.py's formulas,
+# with the weight of a libm call (powf ≈ 70 instructions, the Fresnel factor's powf included)
+# calibrated once against callgrind (gcc 12 -O2, x86-64) on the canonical models: a horizon
+# test, a halfway vector when any lobe needs one, per lobe its shape and 3 multiply-adds.
+_SETUP = 4
+_HALFWAY = 12
+_PER_LOBE_CHANNELS = 3
+_SHAPE = {
+    "lambert": 0,
+    "phong": 85,  # reflect, dot, clamp, powf
+    "blinn": 79,  # clamp, powf
+    "schlick": 10,  # u / (n − n u + u): one division
+    "lyon": 80,  # clamp, powf
+    "cosquad": 6,
+    "coscubic": 8,
+    "ggx": 65,  # D and the height-correlated Smith term: sqrt, divisions
+}
+_FRESNEL = 50  # wi·h and Schlick's (1 − c)^5 through powf
+
+
+def estimate_cost(spec) -> int:
+    """Operation-count estimate of the exported C function's cost (no compiler needed).
+
+    The fallback of :func:`select_model` when gcc or valgrind is absent: 4 for the horizon
+    test, 12 for the halfway vector when any lobe is specular, per lobe its shape (polyN:
+    cutoff test, rescaling and N Horner multiply-adds, 2N + 4; ndfpolyN: 2N + 71 for the
+    normalisation and masking; blinn 79, phong 85, lyon 80 — a powf; schlick 10; ggx 65),
+    50 for a Schlick Fresnel factor, and 3 per lobe for the RGB multiply-adds. The weights
+    were calibrated against callgrind counts of :func:`canonical_model` (docs/select.md),
+    so the estimate ranks like the measurement; it is not a measurement.
+    """
+    spec = parse_spec(spec)
+    total = _SETUP + (_HALFWAY if any(t.name != "lambert" for t in spec.terms) else 0)
+    for t in spec.terms:
+        if t.name == "poly":
+            shape = 2 * t.degree + 4
+        elif t.name == "ndfpoly":
+            shape = 2 * t.degree + 71
+        else:
+            shape = _SHAPE[t.name]
+        total += shape + (_FRESNEL if t.fresnel else 0) + _PER_LOBE_CHANNELS
+    return int(total)
+
+
+_COST_CACHE: dict[str, int] = {}
+
+# Natural shape parameters of the canonical instance whose C is measured: a polynomial's
+# cutoff at 0 (the Horner loop runs for every direction: the worst case, as a shader pays
+# for its slowest lane), flat Bernstein coefficients, moderate exponents and roughness.
+_CANONICAL = {"phong": (10.0,), "blinn": (10.0,), "schlick": (10.0,), "lyon": (10.0,), "ggx": (0.3,)}
+
+
+def canonical_model(spec):
+    """An RGB :class:`fitkit.Model` of ``spec``'s structure with fixed, representative values.
+
+    Its exported C is what :func:`select_model` measures: the cost of a spec, not of one
+    fit's parameter values (a fitted cutoff near 1 would let the driver skip the Horner
+    evaluation for most directions and make poly2 … poly12 look equally cheap).
+    """
+    import jax.numpy as jnp
+
+    from ._model import Model
+
+    spec = parse_spec(spec)
+    lobes = []
+    for t in spec.terms:
+        if t.name in ("poly", "ndfpoly", "cosquad", "coscubic"):
+            k = t.degree if t.name in ("poly", "ndfpoly") else t.n_base
+            nat = [1.0 / (k + 1)] * (k + 1) + ([0.0] if t.name in ("poly", "ndfpoly") else [])
+        else:
+            nat = list(_CANONICAL.get(t.name, ()))
+        if t.fresnel:
+            nat.append(0.04)
+        lobes.append(t.lobe_from_natural(jnp.asarray(nat, float)))
+    return Model(lobes, np.full((len(lobes), 3), 0.1), channels=("r", "g", "b"))
+
+
+def spec_cost(spec, *, source: str = "callgrind") -> int:
+    """Cost of a spec: callgrind instructions per evaluation of its exported C, or the estimate.
+
+    ``source="callgrind"`` measures :func:`canonical_model` with
+    :func:`fitkit.export.instruction_count` (cached per canonical spec string, ≈ 1 s on a
+    miss); ``"estimate"`` returns :func:`estimate_cost`.
+    """
+    spec = parse_spec(spec)
+    if source == "estimate":
+        return estimate_cost(spec)
+    if source != "callgrind":
+        raise ValueError(f"spec_cost(source={source!r}) must be one of: callgrind, estimate")
+    key = str(spec)
+    if key not in _COST_CACHE:
+        from .export import instruction_count
+
+        count = instruction_count(canonical_model(spec))
+        if count is None:
+            raise RuntimeError("spec_cost: gcc or valgrind not found on PATH")
+        _COST_CACHE[key] = int(count)
+    return _COST_CACHE[key]
+
+
+def _have_callgrind() -> bool:
+    return shutil.which("gcc") is not None and shutil.which("valgrind") is not None
+
+
+# -- information criteria -------------------------------------------------------------------
+
+
+def information_criteria(model, samples: Samples, n_params: int) -> tuple[float, float, float]:
+    """(rss, AIC, BIC) of a least-squares fit with Gaussian residuals.
+
+    RSS = Σ w (f − y)² over samples × channels (weights normalised to mean 1), n the number
+    of (sample, channel) values with non-zero weight, k = ``n_params``:
+    AIC = n ln(RSS/n) + 2k (Akaike 1974; Burnham & Anderson 2002, eq. 2.13),
+    BIC = n ln(RSS/n) + k ln n (Schwarz 1978). Lower is better; only differences between
+    candidates fitted to the same data mean anything.
+    """
+    f = np.asarray(model(samples.wi, samples.wo), float)
+    y = np.asarray(samples.values, float)
+    w = np.ones(y.shape[0]) if samples.weights is None else np.asarray(samples.weights, float)
+    live = w > 0
+    w = w / max(float(np.mean(w[live])), 1e-300) if live.any() else w
+    rss = float(np.sum(w[:, None] * (f - y) ** 2))
+    n = int(np.count_nonzero(live)) * y.shape[1]
+    k = int(n_params)
+    if n == 0:
+        return rss, math.nan, math.nan
+    ll = n * math.log(max(rss, 1e-300) / n)
+    return rss, ll + 2 * k, ll + k * math.log(n)
+
+
+# -- selection ------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Selection:
+    """The outcome of :func:`select_model`.
+
+    Attributes
+    ----------
+    chosen : str
+        Canonical spec string of the chosen candidate.
+    model : fitkit.Model
+        Its fitted model (``fit_result`` is its :class:`fitkit.FitResult`).
+    candidates : list of dict
+        One per ladder entry, in ladder order: ``spec``, ``cost``, ``error`` (the chosen
+        metric), ``ssim``, ``delta_e_mean``, ``delta_e_p95``, ``delta_e_max``, ``aic``,
+        ``bic``, ``rss``, ``n_params``, ``rel_rmse``, ``converged``, ``result``,
+        ``max_albedo`` (max over channels), ``under_tolerance``, ``chosen``, ``fit_time``.
+    tolerance : float
+    metric : str
+    scene : str
+        The scene's name.
+    cost_source : str
+        ``"callgrind"`` (instruction counts) or ``"estimate"`` (:func:`estimate_cost`).
+    met_tolerance : bool
+        False when no candidate was under the tolerance (then ``chosen`` is the one with
+        the lowest error).
+    n_covered : int
+        Pixels the scene error is computed over.
+    aic_choice, bic_choice : str
+        The candidates with the lowest AIC and BIC, for comparison.
+    """
+
+    chosen: str
+    model: Any
+    fit_result: Any
+    candidates: list
+    tolerance: float
+    metric: str
+    scene: str
+    cost_source: str
+    met_tolerance: bool
+    n_covered: int
+    aic_choice: str
+    bic_choice: str
+    size: int
+    wall_time: float
+
+    def to_dict(self) -> dict:
+        """A JSON-ready dict: ``chosen``, ``candidates`` and the settings (no model)."""
+        return {
+            "chosen": self.chosen,
+            "candidates": [dict(c) for c in self.candidates],
+            "tolerance": self.tolerance,
+            "metric": self.metric,
+            "scene": self.scene,
+            "cost_source": self.cost_source,
+            "met_tolerance": self.met_tolerance,
+            "n_covered": self.n_covered,
+            "aic_choice": self.aic_choice,
+            "bic_choice": self.bic_choice,
+            "size": self.size,
+            "wall_time": self.wall_time,
+        }
+
+    def table(self) -> str:
+        """The candidates as a Markdown table (the ``*`` row is the chosen one)."""
+        head = ("| spec | cost | ΔE mean | ΔE p95 | SSIM | AIC | BIC | rel-RMSE | converged | chosen |\n"
+                "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- |")
+        rows = [head]
+        for c in self.candidates:
+            rows.append(
+                f"| {c['spec']} | {c['cost']} | {c['delta_e_mean']:.2f} | {c['delta_e_p95']:.2f} | "
+                f"{c['ssim']:.3f} | {c['aic']:.0f} | {c['bic']:.0f} | {c['rel_rmse']:.3f} | "
+                f"{'yes' if c['converged'] else 'no'} | {'*' if c['chosen'] else ''} |")
+        return "\n".join(rows)
+
+
+def _check_tolerance(tolerance):
+    try:
+        t = float(tolerance)
+    except (TypeError, ValueError):
+        raise TypeError(f"select_model(tolerance={tolerance!r}) must be a number") from None
+    if not math.isfinite(t) or t < 0:
+        raise ValueError(f"select_model(tolerance={tolerance!r}) must be a finite number ≥ 0")
+    return t
+
+
+def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT_TOLERANCE,
+                 metric: str = "delta_e_mean", ladder=None, size: int = 64, output=None,
+                 cost: str = "auto", **fit_options) -> Selection:
+    """Fit a ladder of specs and pick the cheapest whose scene error is within ``tolerance``.
+
+    Parameters
+    ----------
+    samples : fitkit.Samples
+        The measured (or synthetic) material; spectral channels are rendered in linear sRGB.
+    scene : str, path or Scene
+        Preset name, JSON scene file or :class:`fitkit.Scene` (:func:`fitkit.load_scene`).
+    tolerance : float
+        Largest acceptable error in ``metric`` units (default 2.0 ΔE2000, docs/select.md).
+    metric : str
+        A key of :data:`METRICS`: ``"delta_e_mean"`` (default), ``"delta_e_p95"``,
+        ``"delta_e_max"`` or ``"dssim"`` (1 − SSIM).
+    ladder : sequence of str, optional
+        Candidate specs; default :data:`DEFAULT_LADDER`. Duplicates (same canonical spec)
+        are an error.
+    size : int
+        Render width/height in pixels (64: about 2 400 sphere pixels).
+    output : path, optional
+        Write the chosen model there (:func:`fitkit.save_model`, atomic).
+    cost : {"auto", "callgrind", "estimate"}
+        ``"auto"``: callgrind when gcc and valgrind are on PATH, else the estimate.
+    **fit_options
+        Passed to :func:`fitkit.fit` (``loss``, ``solver``, ``restarts``, …); ``throw`` is
+        forced to False: a candidate whose fit fails is kept with ``converged=False``.
+
+    Returns
+    -------
+    Selection
+
+    Notes
+    -----
+    The reference table (:func:`fitkit.tabulate_samples`) and reference render are built
+    once; each candidate is fitted and rendered once. Ties in cost keep ladder order.
+    A candidate whose render is not finite gets error = inf.
+    """
+    from ._fit import fit
+    from ._imagemetrics import image_difference
+    from ._model_file import save_model
+    from ._render import render_sphere, render_sphere_from_samples, tabulate_samples
+
+    t0 = time.perf_counter()
+    if not isinstance(samples, Samples):
+        raise TypeError(f"select_model(samples=...) must be a fitkit.Samples, got {type(samples).__name__}")
+    tolerance = _check_tolerance(tolerance)
+    error_of = _metric_function(metric)
+    if cost not in ("auto", "callgrind", "estimate"):
+        raise ValueError(f"select_model(cost={cost!r}) must be one of: auto, callgrind, estimate")
+    if not isinstance(size, int) or size < 8:
+        raise ValueError(f"select_model(size={size!r}) must be an integer ≥ 8")
+    if "throw" in fit_options:
+        raise TypeError("select_model: 'throw' is not a fit option here (failed candidates are kept and flagged)")
+    ladder = DEFAULT_LADDER if ladder is None else ladder
+    if isinstance(ladder, str) or len(ladder) == 0:
+        raise ValueError(f"select_model(ladder={ladder!r}) must be a non-empty sequence of spec strings")
+    specs = [parse_spec(s) for s in ladder]
+    names = [str(s) for s in specs]
+    if len(set(names)) != len(names):
+        raise ValueError(f"select_model(ladder=...): duplicate specs in {names}")
+    use_callgrind = {"auto": _have_callgrind(), "callgrind": True, "estimate": False}[cost]
+    if cost == "callgrind" and not _have_callgrind():
+        raise RuntimeError("select_model(cost='callgrind'): gcc or valgrind not found on PATH")
+
+    sc = load_scene(scene)
+    table = tabulate_samples(samples)
+    ref = render_sphere_from_samples(samples, sc, size=size, table=table)
+    n_covered = int(np.count_nonzero(ref.covered))
+    if n_covered == 0:
+        raise ValueError(f"select_model: the data cover no pixel of scene {sc.name!r} (view range "
+                         f"{sc.min_angle}–{sc.max_angle}°); pick a scene the measurement covers")
+
+    candidates, results = [], []
+    for spec, name in zip(specs, names):
+        t1 = time.perf_counter()
+        r = fit(spec, samples, throw=False, **fit_options)
+        img = render_sphere(r.model, sc, size=size)
+        if np.all(np.isfinite(img)):
+            m = image_difference(img, ref.image, ref.covered, sc.exposure)
+            err = error_of(m)
+        else:
+            m = {"ssim": math.nan, "delta_e_mean": math.inf, "delta_e_p95": math.inf, "delta_e_max": math.inf}
+            err = math.inf
+        k = spec.n_params(samples.n_channels)
+        rss, aic, bic = information_criteria(r.model, samples, k)
+        candidates.append({
+            "spec": name,
+            "cost": spec_cost(spec, source="callgrind" if use_callgrind else "estimate"),
+            "error": float(err),
+            "ssim": float(m["ssim"]),
+            "delta_e_mean": float(m["delta_e_mean"]),
+            "delta_e_p95": float(m["delta_e_p95"]),
+            "delta_e_max": float(m["delta_e_max"]),
+            "aic": float(aic),
+            "bic": float(bic),
+            "rss": rss,
+            "n_params": int(k),
+            "rel_rmse": float(r.rel_rmse),
+            "converged": bool(r.converged),
+            "result": r.result_name,
+            "max_albedo": float(np.max(np.asarray(r.max_albedo))),
+            "under_tolerance": bool(err <= tolerance),
+            "chosen": False,
+            "fit_time": time.perf_counter() - t1,
+        })
+        results.append(r)
+
+    order = sorted(range(len(candidates)), key=lambda i: (candidates[i]["cost"], i))
+    under = [i for i in order if candidates[i]["under_tolerance"]]
+    met = bool(under)
+    if met:
+        best = under[0]
+    else:
+        best = min(order, key=lambda i: (candidates[i]["error"], candidates[i]["cost"], i))
+    candidates[best]["chosen"] = True
+
+    def _argmin(key):
+        vals = [c[key] if math.isfinite(c[key]) else math.inf for c in candidates]
+        return candidates[int(np.argmin(vals))]["spec"]
+
+    sel = Selection(
+        chosen=names[best], model=results[best].model, fit_result=results[best], candidates=candidates,
+        tolerance=tolerance, metric=metric, scene=sc.name,
+        cost_source="callgrind" if use_callgrind else "estimate", met_tolerance=met, n_covered=n_covered,
+        aic_choice=_argmin("aic"), bic_choice=_argmin("bic"), size=size, wall_time=time.perf_counter() - t0,
+    )
+    if output is not None:
+        save_model(results[best], output)
+    return sel
