@@ -45,8 +45,11 @@ def _leggauss(order: int, dtype):
 
 def _breakpoints(width, kinks, rho_c, rho_max, dtype):
     """Sorted panel boundaries on [0, rho_max] (fixed count, traced values)."""
-    geo = width * 2.0 ** (jnp.arange(-14, 34, dtype=dtype) / 2.0)
-    uniform = rho_max * jnp.linspace(0.0, 1.0, 25, dtype=dtype)
+    # Geometric grading from 1/128 of the lobe width up to the end of the domain (ratio ≤ ~1.5 per panel
+    # for the sharpest lobes), so no breakpoint is wasted beyond rho_max; plus a uniform floor.
+    start = jnp.minimum(width / 128.0, rho_max / 256.0)
+    geo = start * (rho_max / start) ** jnp.linspace(0.0, 1.0, 24, dtype=dtype)
+    uniform = rho_max * jnp.linspace(0.0, 1.0, 13, dtype=dtype)
     refine = rho_max * 4.0 ** -jnp.arange(1, 7, dtype=dtype)
     special = jnp.concatenate(
         [rho_c - refine, rho_c + refine, rho_max - refine, jnp.stack([rho_c])]
@@ -190,6 +193,50 @@ class MaxAlbedo(eqx.Module):
     theta_i: jax.Array
 
 
+@eqx.filter_jit
+def _max_albedo_impl(brdf, grid_t, refine: int, radial_order: int, azimuth_order: int):
+    """Grid bracket plus golden-section refinement, per channel, in one compiled program."""
+    lobes, weights = _flatten(brdf)
+
+    def f(t):  # (T,) -> (T, C)
+        a = _albedo_curves(brdf, t, radial_order, azimuth_order)
+        return a if weights is not None else a[:, None]
+
+    curves = f(grid_t)  # (T, C)
+    n_grid = grid_t.shape[0]
+    k = jnp.argmax(curves, axis=0)  # (C,)
+    lo = grid_t[jnp.maximum(k - 1, 0)]
+    hi = grid_t[jnp.minimum(k + 1, n_grid - 1)]
+    value = jnp.max(curves, axis=0)
+    theta = grid_t[k]
+    golden = (math.sqrt(5.0) - 1.0) / 2.0
+    channel = jnp.arange(curves.shape[1])
+
+    def fc(t):  # one trial angle per channel -> that channel's albedo
+        return f(t)[channel, channel]
+
+    x1 = hi - golden * (hi - lo)
+    x2 = lo + golden * (hi - lo)
+    state = (lo, hi, x1, x2, fc(x1), fc(x2))
+
+    def step(_, s):
+        lo, hi, x1, x2, f1, f2 = s
+        left = f1 > f2  # the maximum is in [lo, x2]
+        hi = jnp.where(left, x2, hi)
+        lo = jnp.where(left, lo, x1)
+        x1n = hi - golden * (hi - lo)
+        x2n = lo + golden * (hi - lo)
+        fn = fc(jnp.where(left, x1n, x2n))
+        return (lo, hi, jnp.where(left, x1n, x2), jnp.where(left, x1, x2n),
+                jnp.where(left, fn, f2), jnp.where(left, f1, fn))
+
+    lo, hi, x1, x2, f1, f2 = jax.lax.fori_loop(0, refine, step, state)
+    best_refined = jnp.maximum(f1, f2)
+    t_refined = jnp.where(f1 > f2, x1, x2)
+    better = best_refined > value
+    return jnp.where(better, best_refined, value), jnp.where(better, t_refined, theta)
+
+
 def max_albedo(brdf, *, grid: int = 46, refine: int = 24, theta_max: float = _THETA_MAX,
                radial_order: int = 10, azimuth_order: int = 48) -> MaxAlbedo:
     """max over θi ∈ [0, θmax] of the directional albedo, measured, not assumed.
@@ -197,45 +244,13 @@ def max_albedo(brdf, *, grid: int = 46, refine: int = 24, theta_max: float = _TH
     Normal incidence is where the seed paper stops; with a Fresnel factor or a
     microfacet lobe the maximum can lie elsewhere. A grid of ``grid`` incidence
     angles (denser towards grazing) brackets the maximum, then golden-section search
-    refines it inside the bracket.
+    refines it inside the bracket, for each channel.
     """
-    lobes, weights = _flatten(brdf)
+    _, weights = _flatten(brdf)
     dtype = jnp.result_type(float)
-    # cos-spaced grid: denser towards grazing, where Fresnel growth happens.
+    # arcsin-spaced grid: denser towards grazing, where Fresnel growth happens.
     grid_t = jnp.asarray(np.arcsin(np.linspace(0.0, math.sin(theta_max), grid)), dtype=dtype)
-    curves = albedo(brdf, grid_t, radial_order=radial_order, azimuth_order=azimuth_order)
-    curves = curves if weights is not None else curves[:, None]  # (T, C)
-    k = jnp.argmax(curves, axis=0)  # (C,)
-    lo = grid_t[jnp.maximum(k - 1, 0)]
-    hi = grid_t[jnp.minimum(k + 1, grid - 1)]
-    value = jnp.max(curves, axis=0)
-    theta = grid_t[k]
-    golden = (math.sqrt(5.0) - 1.0) / 2.0
-
-    def f(t):
-        a = albedo(brdf, t, radial_order=radial_order, azimuth_order=azimuth_order)
-        return a if weights is not None else a[..., None]
-
-    channel = jnp.arange(curves.shape[1])
-    x1 = hi - golden * (hi - lo)
-    x2 = lo + golden * (hi - lo)
-    f1 = f(x1)[channel, channel]
-    f2 = f(x2)[channel, channel]
-    for _ in range(refine):
-        left = f1 > f2  # maximum in [lo, x2]
-        hi = jnp.where(left, x2, hi)
-        lo = jnp.where(left, lo, x1)
-        x1n = hi - golden * (hi - lo)
-        x2n = lo + golden * (hi - lo)
-        new = jnp.where(left, x1n, x2n)
-        fn = f(new)[channel, channel]
-        x2, f2, x1, f1 = (jnp.where(left, x1, x2n), jnp.where(left, f1, fn),
-                          jnp.where(left, x1n, x2), jnp.where(left, fn, f2))
-    best_refined = jnp.maximum(f1, f2)
-    t_refined = jnp.where(f1 > f2, x1, x2)
-    better = best_refined > value
-    value = jnp.where(better, best_refined, value)
-    theta = jnp.where(better, t_refined, theta)
+    value, theta = _max_albedo_impl(brdf, grid_t, refine, radial_order, azimuth_order)
     if weights is None:
         value, theta = value[0], theta[0]
     return MaxAlbedo(value=value, theta_i=theta)
