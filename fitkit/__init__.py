@@ -76,6 +76,13 @@ from ._render import (
     tabulate_samples as tabulate_samples,
 )
 from ._imagemetrics import image_difference as image_difference
+from ._select import (
+    DEFAULT_LADDER as DEFAULT_LADDER,
+    DEFAULT_TOLERANCE as DEFAULT_TOLERANCE,
+    Selection as Selection,
+    select_model as select_model,
+    spec_cost as spec_cost,
+)
 from ._report import write_report as write_report
 
 try:

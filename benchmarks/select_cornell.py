@@ -1,0 +1,62 @@
+"""Model selection on the five Cornell materials: the table in docs/select.md.
+
+    python benchmarks/select_cornell.py [--scene studio] [--tolerance 2.0] [--size 48] [--data DIR]
+
+Prints, per material, every candidate of the default ladder (cost, ΔE2000 mean/p95, SSIM,
+AIC, BIC, rel-RMSE, converged) and a summary table of what :func:`fitkit.select_model`
+picks, with the AIC and BIC choices beside it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+import time
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import fitkit  # noqa: E402
+import fitkit.io  # noqa: E402
+
+HERE = pathlib.Path(__file__).resolve().parent
+DEFAULT_DATA = HERE.parents[1] / "shared" / "data" / "cornell"
+NAMES = ("acryl_blue", "cayman", "garnet_red", "krylon_blue", "mystique")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=pathlib.Path, default=DEFAULT_DATA)
+    ap.add_argument("--scene", default="studio")
+    ap.add_argument("--tolerance", type=float, default=fitkit.DEFAULT_TOLERANCE)
+    ap.add_argument("--size", type=int, default=48)
+    ap.add_argument("--json", type=pathlib.Path, default=None, help="also write all selections to this file")
+    args = ap.parse_args(argv)
+    fitkit.enable_compilation_cache()
+    rows, out = [], {}
+    for name in NAMES:
+        t0 = time.perf_counter()
+        samples = fitkit.io.read_cornell(args.data / f"{name}.brdf", rgb=True)
+        sel = fitkit.select_model(samples, scene=args.scene, tolerance=args.tolerance, size=args.size)
+        print(f"## {name} ({time.perf_counter() - t0:.0f} s, cost from {sel.cost_source})\n\n{sel.table()}\n",
+              flush=True)
+        c = next(c for c in sel.candidates if c["chosen"])
+        rows.append(f"| {name} | {sel.chosen} | {c['cost']} | {c['delta_e_mean']:.2f} | {c['delta_e_p95']:.2f} | "
+                    f"{c['ssim']:.3f} | {'yes' if sel.met_tolerance else 'no'} | {sel.aic_choice} | {sel.bic_choice} |")
+        out[name] = sel.to_dict()
+    print(f"scene {args.scene}, tolerance ΔE2000 mean ≤ {args.tolerance}, size {args.size}\n")
+    print("| material | chosen | cost | ΔE mean | ΔE p95 | SSIM | met | AIC choice | BIC choice |")
+    print("| --- | --- | ---: | ---: | ---: | ---: | --- | --- | --- |")
+    print("\n".join(rows))
+    if args.json is not None:
+        from fitkit._atomic import write_text
+
+        write_text(args.json, json.dumps(out, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
