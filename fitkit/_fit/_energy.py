@@ -8,7 +8,15 @@ an upper bound of the lobe's maximum directional albedo over incidence.
   polynomial lobes) reach their maximum at normal incidence, so A_l is the core's
   closed-form ``normal_albedo`` (exact; verified against ``fitkit.max_albedo`` in
   tests/test_fit.py).
-- Microfacet lobes (GGX, PolyNDF) and Fresnel products have no closed form and the
+- Microfacet lobes without Fresnel (GGX with Smith masking, PolyNDF with V-cavity
+  masking): A_l = 1. Both masking functions satisfy the projected-area normalization
+  ∫ G1(wi, h) D(h) ⟨wi·h⟩ dωh = cos θi for any normalized D (Heitz 2014, "Understanding
+  the masking-shadowing function in microfacet-based BRDFs", eqs. 2 and 6, §5.3 for the
+  V-cavity), and G2 ≤ G1(wi), so a(θi) = ∫ D G2 (wi·h)/cos θi dωh ≤ 1 for every θi.
+  The bound is tight: dense ``fitkit.max_albedo`` gives 0.979–1.0 for GGX α ∈ [0.01, 2]
+  and 0.9987–1.0 for PolyNDF shapes (tests/test_fit_ndf.py), tighter than the 1.02 margin
+  of the quadrature bound below, and it costs nothing to compile or evaluate.
+- Fresnel products have no closed form and the
   maximum can sit away from the normal. A_l is then a reduced-order version of
   fitkit's peak-following quadrature (``fitkit._albedo``), evaluated inside jit on
   ``_THETA_GRID`` incidence angles, maximised, and inflated by ``MARGIN``; it is
@@ -41,8 +49,15 @@ def quadrature_max_albedo(lobe, dtype, *, grid=_THETA_GRID, radial_order=RADIAL_
     return jnp.max(curve)
 
 
+def unit_bound(term) -> bool:
+    """True for microfacet terms without Fresnel, whose max albedo is ≤ 1 by the masking normalization."""
+    return term.name in ("ggx", "ndfpoly") and not term.fresnel
+
+
 def albedo_bound(term, lobe, dtype):
     """A_l for one spec term and its lobe (traceable)."""
     if term.closed_form_max:
         return jnp.asarray(lobe.normal_albedo(), dtype)
+    if unit_bound(term):
+        return jnp.ones((), dtype)
     return MARGIN * quadrature_max_albedo(lobe, dtype)

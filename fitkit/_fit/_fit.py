@@ -21,14 +21,13 @@ from .._geometry import halfway
 from .._model import Model
 from .._samples import Samples
 from .._spec import ModelSpec, parse_spec
-from ._energy import albedo_bound, quadrature_max_albedo
+from ._energy import MARGIN, albedo_bound, unit_bound
 from ._losses import get_loss, get_robust, robustify
 from ._params import (
     at_bound,
     check_energy,
     lobes_and_scales,
     natural_names,
-    natural_vector,
     raw_scales_from_fractions,
 )
 from ._result import RESULTS, FitResult, result_message
@@ -205,29 +204,37 @@ def fit_core(spec: ModelSpec, opts: FitOptions, wi, wo, y, w):
     best = jnp.argmin(losses)
     pick = lambda i: jnp.stack([s[i] for s in starts])[best]  # noqa: E731
     raw, loss, solver_code, steps, scale = (pick(i) for i in range(5))
-    residual = make_residual(scale)
 
-    # Diagnostics.
-    f, _ = _residual_parts(spec, opts, raw, args)
+    # Diagnostics: one trace of the model (residual, natural parameters and albedo bounds
+    # together), so specs with a quadrature bound compile it once here, not five times.
+    M = y.size
+
+    def diag(q):
+        lobes, naturals, bounds, weights = lobes_and_scales(spec, q, C, opts.energy)
+        f = Model(lobes, weights)(wi, wo)
+        r = get_loss(opts.loss)(f, y, wi[:, 2], delta) * jnp.sqrt(w)[:, None]
+        r = robustify(r, ratio, scale).reshape(-1)
+        nat = jnp.concatenate(naturals + [weights.reshape(-1)])
+        return jnp.concatenate([r, nat]), (f, nat, bounds, weights)
+
+    Jfull, (f, natural, bounds, weights) = jax.jacfwd(diag, has_aux=True)(raw)
+    J, G = Jfull[:M], Jfull[M:]
     err = (f - y) * good[:, None]
     sw = jnp.sum(w)
     rmse = jnp.sqrt(jnp.sum(w[:, None] * err**2) / jnp.maximum(C * sw, 1e-30))
     c2 = wi[:, 2] ** 2
     rel_rmse = jnp.sqrt(jnp.sum((w * c2)[:, None] * err**2) / jnp.maximum(jnp.sum((w * c2)[:, None] * y**2), 1e-300))
-    J = jax.jacfwd(residual)(raw, args)
     JtJ = J.T @ J  # P × P only: an SVD of the M × P Jacobian may allocate M × M
     ev = jnp.linalg.eigvalsh(JtJ)
     cond = jnp.abs(ev[-1]) / jnp.maximum(jnp.abs(ev[0]), jnp.finfo(dtype).tiny)
     dof = jnp.maximum(n_valid * C - P, 1)
     sigma2 = 2.0 * loss / dof
     cov = sigma2 * jnp.linalg.pinv(JtJ, rtol=jnp.finfo(dtype).eps * P, hermitian=True)
-    G = jax.jacfwd(lambda q: natural_vector(spec, q, C, opts.energy))(raw)
     stderr = jnp.sqrt(jnp.maximum(jnp.diag(G @ cov @ G.T), 0.0))
-    natural = natural_vector(spec, raw, C, opts.energy)
-    lobes, _, _, weights = lobes_and_scales(spec, raw, C, opts.energy)
+    # per-lobe max albedo: exact (closed form), the unit bound, or the quadrature bound / MARGIN
     per_lobe = jnp.stack([
-        jnp.asarray(lobe.normal_albedo(), dtype) if term.closed_form_max else quadrature_max_albedo(lobe, dtype)
-        for term, lobe in zip(spec.terms, lobes)
+        bounds[k] if (term.closed_form_max or unit_bound(term)) else bounds[k] / MARGIN
+        for k, term in enumerate(spec.terms)
     ])
     max_alb = jnp.sum(per_lobe[:, None] * weights, axis=0)
 
