@@ -1,0 +1,36 @@
+"""Real data: one Cornell measurement, fitted on four incidence angles and judged on the other four."""
+
+import numpy as np
+
+import fitkit
+import fitkit.io
+
+TRAIN_DEG = (10, 30, 50, 70)
+TEST_DEG = (20, 40, 60, 80)
+
+
+def heldout_error(model, samples):
+    """Cosine-weighted relative RMSE (benchmarks/cornell_heldout.py, Ngan et al. 2005)."""
+    y = np.asarray(samples.values)
+    f = np.asarray(model(np.asarray(samples.wi), np.asarray(samples.wo)))
+    c2 = np.asarray(samples.wi)[:, 2:3] ** 2
+    return float(np.sqrt(np.sum(c2 * (f - y) ** 2) / np.sum(c2 * y**2)))
+
+
+def test_garnet_red_heldout_incidence(cornell_dir):
+    s = fitkit.io.read_cornell(cornell_dir / "garnet_red.brdf", rgb=True)
+    deg = np.round(np.degrees(np.arccos(np.asarray(s.wi)[:, 2])))
+    train, test = s.subset(np.isin(deg, TRAIN_DEG)), s.subset(np.isin(deg, TEST_DEG))
+    assert train.n_samples > 700 and test.n_samples > 700
+    r = fitkit.fit("lambert+ggx:fresnel", train, loss="cosine", throw=False)
+    assert np.all(np.isfinite(r.params)), r
+    # the scipy Lambert + Cook-Torrance peer reaches 0.0861 on these held-out angles
+    # (docs/cornell_heldout.md); a diffuse-only or Fresnel-free model is above 0.9
+    err = heldout_error(r.model, test)
+    assert err < 0.10, (err, r)
+    # fit() measured max albedo with the dense quadrature
+    assert np.all(r.max_albedo <= 1 + 1e-6), r.max_albedo
+    assert np.all(np.asarray(fitkit.max_albedo(r.model).value) <= 1 + 1e-6)
+    # the diffuse colour is red
+    rho = r.coefficients[0]
+    assert rho[0] > rho[1] and rho[0] > rho[2], rho
