@@ -363,3 +363,46 @@ COMMANDS["report"] = (
     "Write the HTML fit report: slices, residuals, albedo, θh×θd images, rendered spheres, SSIM and ΔE2000.",
     "fitkit report cayman.json --data ../shared/data/cornell/cayman.brdf --rgb -o cayman-report",
     _report_args, _report_run)
+
+
+# --- select -------------------------------------------------------------------------------------------------
+
+def _select_args(p):
+    p.add_argument("data", help="the samples (CSV, Cornell .brdf, MERL .binary)")
+    p.add_argument("--rgb", action="store_true", help="convert spectral data to RGB first")
+    p.add_argument("--scene", default="studio", help="scene preset or scene JSON file (docs/report.md)")
+    p.add_argument("--tolerance", type=float, default=2.0, help="largest acceptable scene error (default 2 ΔE2000)")
+    p.add_argument("--metric", default="delta_e_mean", help="delta_e_mean | delta_e_p95 | delta_e_max | dssim")
+    p.add_argument("--ladder", default=None, help="comma-separated candidate specs, cheapest first (default: docs/select.md)")
+    p.add_argument("--loss", default=None, help="loss passed to every fit")
+    p.add_argument("--size", type=int, default=64, help="render size in pixels")
+    p.add_argument("-o", "--output", default=None, help="write the chosen model here (.json)")
+
+
+def _select_run(args, out):
+    import fitkit
+
+    options = {"loss": args.loss} if args.loss else {}
+    ladder = [s.strip() for s in args.ladder.split(",")] if args.ladder else None
+    sel = fitkit.select_model(fitkit.read_samples(args.data, rgb=args.rgb), scene=args.scene,
+                              tolerance=args.tolerance, metric=args.metric, ladder=ladder, size=args.size,
+                              output=args.output, **options)
+    doc = sel.to_dict()
+    from ._output import table
+
+    rows = [[("* " if c.get("chosen") else "  ") + c["spec"], c["cost"], _fmt(float(c["error"])),
+             _fmt(round(float(c.get("ssim", float("nan"))), 4)), _fmt(round(float(c.get("bic", float("nan"))), 1)),
+             "yes" if c.get("converged") else "no"] for c in doc["candidates"]]
+    out.info(table(rows, ["spec", "cost", args.metric, "ssim", "BIC", "converged"]))
+    out.info(f"chosen: {doc['chosen']}" + ("" if doc.get("met_tolerance", True) else
+                                           f" (no candidate within {args.tolerance}: lowest error)"))
+    if args.output:
+        out.info(f"wrote {args.output}")
+    out.result(doc)
+    return 0
+
+
+COMMANDS["select"] = (
+    "Pick the cheapest model whose rendered error under a scene stays within a tolerance (and report AIC/BIC).",
+    "fitkit select ../shared/data/cornell/garnet_red.brdf --rgb --scene studio --tolerance 2 -o chosen.json",
+    _select_args, _select_run)

@@ -200,3 +200,22 @@ class TestBench:
         with pytest.raises(SystemExit) as exc:
             main(["bench", "nope"])
         assert exc.value.code == 1
+
+
+class TestSelect:
+    def test_select_json_and_model(self, capsys, tmp_path):
+        data = tmp_path / "clay.csv"
+        assert main(["synth", "--material", "plastic", "--geometry", "hemisphere:n=1500", "--seed", "2",
+                     "-o", str(data), "-q"]) == 0
+        chosen = tmp_path / "chosen.json"
+        code, out, err = run(capsys, "select", str(data), "--ladder", "lambert,lambert+blinn", "--size", "32",
+                             "--tolerance", "0.5", "-o", str(chosen), "--json")
+        assert code == 0, err
+        doc = json.loads(out)
+        assert doc["chosen"] in ("lambert", "lambert+blinn")
+        assert all({"spec", "cost", "error"} <= set(c) for c in doc["candidates"])
+        assert chosen.is_file()
+
+    def test_unknown_spec_in_ladder(self, capsys, tmp_path, campaign):
+        code, _, err = run(capsys, "select", str(campaign), "--ladder", "lambert,nope", "-o", str(tmp_path / "c.json"))
+        assert code == 1 and "nope" in err and not (tmp_path / "c.json").exists()
