@@ -178,6 +178,17 @@ class TestTables:
         proc = subprocess.run(["glslangValidator", str(tmp_path / "t.frag")], capture_output=True, text=True)
         assert proc.returncode == 0, proc.stdout + proc.stderr
 
+    def test_hlsl_validates(self, table, tmp_path):
+        if shutil.which("glslangValidator") is None:
+            pytest.skip("glslangValidator not on PATH (Debian: glslang-tools; CI installs it)")
+        table.write(tmp_path / "tab.hlsl")
+        src = ((tmp_path / "tab.hlsl").read_text()
+               + "float4 main() : SV_Target { return float4(fitkit_approx_deg3_eval(0.99, 30.0), 0.0, 0.0, 1.0); }\n")
+        (tmp_path / "t.hlsl").write_text(src)
+        proc = subprocess.run(["glslangValidator", "-D", "-V", "-e", "main", "-S", "frag", str(tmp_path / "t.hlsl"),
+                               "-o", str(tmp_path / "t.spv")], capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+
     def test_write_tables_prefix(self, tmp_path):
         paths = fitkit.write_approximation_tables(tmp_path / "tab", exponents=(10, 100), count=2, degree=2)
         assert sorted(p.suffix for p in paths) == [".exr", ".glsl", ".h", ".hlsl", ".json"]
