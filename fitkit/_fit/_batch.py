@@ -69,9 +69,16 @@ def fit_batch(spec, batch, *, chunk_size: int = 256, loss: str = "l2", robust: s
     for start in range(0, B, chunk):
         idx = np.arange(start, start + chunk)
         idx = np.where(idx < B, idx, start)
-        out = _vmapped(spec, opts, wi[idx], wo[idx], y[idx], w[idx])
         n = min(chunk, B - start)
-        outs.append({k: np.asarray(v)[:n] for k, v in out.items()})
+        if precision == "float32" and jax.config.jax_enable_x64:
+            # as in fit(): optimistix's trust-region step size is a float64 constant under
+            # x64, which breaks vmapped float32 LM and dogleg (docs/stability.md); scoped.
+            with jax.enable_x64(False):
+                out = _vmapped(spec, opts, *(np.asarray(a[idx], np.float32) for a in (wi, wo, y, w)))
+                outs.append({k: np.asarray(v)[:n] for k, v in out.items()})
+        else:
+            out = _vmapped(spec, opts, wi[idx], wo[idx], y[idx], w[idx])
+            outs.append({k: np.asarray(v)[:n] for k, v in out.items()})
     cat = {k: np.concatenate([o[k] for o in outs]) for k in outs[0]}
     C = y.shape[-1]
     return BatchFitResult(
