@@ -270,11 +270,11 @@ def classify(code, converged, finite, has_inf, max_alb, cond, precision, err):
         return "constraint"
     if converged:
         return "inaccurate" if err > INACCURATE else "ok"
-    if name == "max_steps_reached":
+    if name in ("max_steps_reached", "nonlinear_max_steps_reached"):
         return "stall"
     if name == "parameter_at_bound":
         return "at_bound"
-    if cond > 1 / eps:
+    if name == "singular" or cond > 1 / eps:
         return "ill_conditioned"
     return name
 
