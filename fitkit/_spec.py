@@ -19,10 +19,14 @@ constraints hold by construction (no clipping, no penalty):
   the ranges of ``EXPONENT_RANGE``; a fit whose σ(θ) reaches 1 − 1e-6 is flagged
   ``parameter_at_bound`` (an exponent running off to infinity);
 - polynomial coefficients (``polyN``, ``ndfpolyN``, ``cosquad``, ``coscubic``) in the
-  Bernstein basis with coefficients b = softmax(θ₀ … θ_{K−1}, 0) ≥ 0, so the lobe is
+  Bernstein basis with coefficients ≥ 0, so the lobe is
   non-negative on its whole support (Farouki 2012, the Bernstein basis' convex-hull
-  property); the magnitude lives in the per-channel scale. They are converted to the
-  power basis for :class:`fitkit.PolyLobe` (exact, ``bernstein_to_power``);
+  property); the magnitude lives in the per-channel scale. For the plain lobes (``polyN``,
+  ``cosquad``, ``coscubic``) the coefficients are also non-decreasing, bₖ = Σ_{j≤k} softmax(θ, 0)ⱼ,
+  so the lobe never decreases towards the peak and its closed-form normal albedo bounds its
+  albedo at every incidence (``_monotone_bernstein``); ``ndfpolyN`` takes b = softmax(θ, 0), any
+  non-negative shape, since the microfacet normalization bounds its albedo. They are converted to
+  the power basis for :class:`fitkit.PolyLobe` (exact, ``bernstein_to_power``);
 - the cutoff u0 = 0.9999·σ(θ) ∈ [0, 0.9999] (0.9999 ≈ a Blinn exponent of 7·10⁴);
 - f0 = σ(θ) ∈ (0, 1); GGX α = exp(log 1e-3 + (log 2 − log 1e-3)·σ(θ)) ∈ (1e-3, 2).
 
@@ -92,6 +96,29 @@ def _softmax_last_fixed(raw):
     """softmax(raw₀ … raw_{K−1}, 0): K + 1 non-negative weights summing to one."""
     full = jnp.concatenate([raw, jnp.zeros((1,), raw.dtype)])
     return jax.nn.softmax(full)
+
+
+def _monotone_bernstein(raw):
+    """Non-decreasing Bernstein coefficients bₖ = Σ_{j≤k} wⱼ, w = softmax(raw, 0), so b_K = 1.
+
+    Non-decreasing Bernstein coefficients make p(s) non-decreasing on [0, 1] (its derivative
+    has the Bernstein coefficients K(b_{k+1} − bₖ) ≥ 0; Farouki 2012), and a lobe that does not
+    decrease with N·H is a positive mixture of the steps 1[u ≥ c], each of which has its maximum
+    directional albedo at normal incidence (measured: tests/test_albedo.py::test_step_lobes_peak_at_normal). So the closed-form
+    normal albedo bounds the albedo at every incidence, which is what ``energy="strict"`` relies
+    on. A free non-negative polynomial does not have that property (a counterexample 3.6 % above
+    its normal albedo was found by tests/test_properties.py).
+    """
+    return jnp.cumsum(_softmax_last_fixed(raw))
+
+
+def _monotone_bernstein_init(L, degree, dtype):
+    """Raw parameters of the increments of bₖ = e^{L(k/K − 1)} (the Bernstein coefficients of a
+    rescaled exp(L(s − 1))), mixed with a flat 0.05 so no increment starts in the softmax's flat tail."""
+    k = jnp.arange(degree + 1, dtype=dtype)
+    b = jnp.exp(L * (k / degree - 1.0))
+    w = jnp.concatenate([b[:1], jnp.diff(b)]) + 0.05
+    return jnp.log(w[:-1]) - jnp.log(w[-1])
 
 
 def _bernstein_init(L, degree, dtype):
@@ -169,8 +196,11 @@ class LobeSpec:
         elif self.name == "ggx":
             out.append(_log_range(base, *ALPHA_RANGE))
         elif self.name in ("cosquad", "coscubic"):
-            out.append(_softmax_last_fixed(base))
-        elif self.name in ("poly", "ndfpoly"):
+            out.append(_monotone_bernstein(base))
+        elif self.name == "poly":
+            out.append(_monotone_bernstein(base[: self.degree]))
+            out.append(CUTOFF_MAX * jax.nn.sigmoid(base[self.degree:]))
+        elif self.name == "ndfpoly":  # the microfacet normalization bounds the albedo: any shape ≥ 0
             out.append(_softmax_last_fixed(base[: self.degree]))
             out.append(CUTOFF_MAX * jax.nn.sigmoid(base[self.degree:]))
         if self.fresnel:
@@ -231,11 +261,12 @@ class LobeSpec:
         elif self.name == "ggx":
             parts.append(_inv_log_range(jnp.sqrt(2.0 / (n + 2.0)), *ALPHA_RANGE, dtype)[None])
         elif self.name in ("cosquad", "coscubic"):
-            parts.append(_bernstein_init(jnp.minimum(n, 30.0), self.n_base, dtype))
+            parts.append(_monotone_bernstein_init(jnp.minimum(n, 30.0), self.n_base, dtype))
         elif self.name in ("poly", "ndfpoly"):
             u0 = jnp.clip(1.0 - _LOG_EPS / n, 0.0, CUTOFF_MAX * (1 - 1e-3))
             L = jnp.minimum(n * (1.0 - u0), 30.0)
-            parts.append(_bernstein_init(L, self.degree, dtype))
+            init = _monotone_bernstein_init if self.name == "poly" else _bernstein_init
+            parts.append(init(L, self.degree, dtype))
             parts.append(_logit(jnp.clip(u0 / CUTOFF_MAX, 1e-3, 1 - 1e-3))[None].astype(dtype))
         if self.fresnel:
             parts.append(jnp.full((1,), _logit(0.1), dtype))

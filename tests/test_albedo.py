@@ -86,6 +86,13 @@ class TestMaxAlbedo:
         m = fitkit.max_albedo(lobe)
         assert float(m.value) == pytest.approx(float(lobe.normal_albedo()), rel=1e-9)
 
+    @pytest.mark.parametrize("cutoff", [0.0, 0.5, 0.7, 0.72, 0.8, 0.9, 0.97, 0.995])
+    def test_step_lobes_peak_at_normal(self, cutoff):
+        # 1[N·H ≥ c]: every non-decreasing lobe in N·H is a positive mixture of these, so this is why
+        # the fitter's non-decreasing polynomial lobes may use the closed-form normal albedo as bound.
+        m = fitkit.max_albedo(fitkit.PolyLobe([1.0], cutoff))
+        assert float(m.value) <= float(fitkit.PolyLobe([1.0], cutoff).normal_albedo()) * (1 + 1e-9)
+
     def test_fresnel_moves_the_maximum_to_grazing(self):
         lobe = fitkit.SchlickFresnel(fitkit.GGX(0.3), 0.04)
         m = fitkit.max_albedo(lobe)

@@ -67,7 +67,8 @@ def test_recover_lambert_blinn(n):
 
 def test_recover_lambert_polylobe():
     rng = np.random.default_rng(1)
-    b = np.array([0.0, 0.35, 0.65])  # continuous at the cutoff, as fitted lobes are
+    # continuous at the cutoff and non-decreasing with b_K = 1, as fitted poly lobes are (fitkit._spec)
+    b = np.array([0.0, 0.35, 0.65]) / 0.65
     coeffs = fitkit._spec.bernstein_to_power(2) @ b
     lobe = fitkit.PolyLobe(coeffs, 0.95)
     spec_w = np.array([0.05, 0.04, 0.03]) / float(lobe.normal_albedo())

@@ -1,6 +1,7 @@
 """Regression tests for what the stability study (benchmarks/stability.py, docs/stability.md) found."""
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -34,12 +35,24 @@ def test_dogleg_float32_under_x64():
     assert r.converged and r.rel_rmse < 0.05
 
 
-@pytest.mark.xfail(strict=True, reason="known limit (docs/stability.md, Limits): a non-monotone polyN lobe "
-                   "has its max albedo off normal incidence, so the closed-form energy bound is 3.6 % low")
-def test_poly_lobe_max_albedo_at_normal_incidence():
-    """Found by tests/test_properties.py: _energy.albedo_bound uses the normal albedo for polyN,
-    but this lobe (Bernstein coefficients peaked mid-support, cutoff 0.5) reaches 3.6 % more
-    at grazing incidence. Fitted polyN lobes can take such shapes."""
+def test_non_monotone_poly_lobe_breaks_the_normal_incidence_bound():
+    """Found by tests/test_properties.py: this non-negative but non-monotone lobe (Bernstein
+    coefficients peaked mid-support, cutoff 0.5) reaches 3.6 % more than its normal albedo at
+    grazing incidence. Why the fitter restricts polyN to non-decreasing lobes (next test)."""
     lobe = fitkit.PolyLobe(np.array([0.14884758, 0.0, 1.53457256, -3.06914513, 1.53457256]), 0.49995)
     measured = float(fitkit.max_albedo(lobe).value)
-    assert measured <= float(lobe.normal_albedo()) * (1 + 1e-6)
+    assert measured > float(lobe.normal_albedo()) * 1.03
+
+
+@pytest.mark.parametrize("spec", ["poly4", "poly2", "coscubic", "cosquad"])
+def test_fitted_poly_lobes_peak_at_normal_incidence(spec):
+    """Fix: plain polynomial lobes are parametrised with non-decreasing Bernstein coefficients
+    (fitkit._spec._monotone_bernstein), so for any parameters the closed-form normal albedo the
+    strict energy constraint uses is the maximum over incidence."""
+    term = fitkit.parse_spec(spec).terms[0]
+    rng = np.random.default_rng(7)
+    for _ in range(3):
+        raw = jnp.asarray(rng.normal(scale=2.0, size=term.n_shape))
+        lobe = term.lobe_from_natural(term.natural(raw))
+        assert float(fitkit.max_albedo(lobe).value) <= float(lobe.normal_albedo()) * (1 + 1e-9)
+        assert lobe.min_on_support() >= -1e-12
