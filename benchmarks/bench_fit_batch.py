@@ -7,7 +7,8 @@ Lambert + normalized Blinn–Phong, RGB, 1% noise. The scipy peer fits the natur
 parameters (ρ_d per channel, k_s per channel, log n) with ``method="trf"`` and a
 finite-difference-free analytic Jacobian is NOT given (the hand-written-script
 baseline). Prints per-material time ratio (median over chunks), final losses ½Σr² of
-both, and a single 10⁵-sample fit: time to first result (with compilation) and warm.
+both (wall and CPU time: the CPU is shared), for each solver of ``--solvers``,
+and a single 10⁵-sample fit: time to first result (with compilation) and warm.
 The persistent compilation cache is enabled (``fitkit.enable_compilation_cache``), so
 a second run skips compilation.
 """
@@ -70,9 +71,10 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--B", type=int, default=1000)
     ap.add_argument("--N", type=int, default=2000)
-    ap.add_argument("--chunk", type=int, default=250)
+    ap.add_argument("--chunk", type=int, default=20)
     ap.add_argument("--scipy-count", type=int, default=None, help="materials for the scipy loop (default: all)")
     ap.add_argument("--single-N", type=int, default=100_000)
+    ap.add_argument("--solvers", nargs="+", default=["levenberg_marquardt", "dogleg"])
     args = ap.parse_args()
     print("compilation cache:", fitkit.enable_compilation_cache())
     rng = np.random.default_rng(0)
@@ -82,24 +84,27 @@ def main():
     object.__setattr__(batch, "wo", wo)
     object.__setattr__(batch, "values", v)
     object.__setattr__(batch, "weights", np.ones(v.shape[:2]))
-    t = time.perf_counter()
-    res = fitkit.fit_batch("lambert+blinn", batch, chunk_size=args.chunk)
-    t_first = time.perf_counter() - t
-    t = time.perf_counter()
-    res = fitkit.fit_batch("lambert+blinn", batch, chunk_size=args.chunk)
-    t_batch = time.perf_counter() - t
     count = args.scipy_count or args.B
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     costs = np.array([scipy_fit(wi[i], wo[i], v[i]) for i in range(count)])
-    t_scipy = (time.perf_counter() - t) / count
-    per = t_batch / args.B
-    print(f"B={args.B} N={args.N}: fit_batch {t_batch:.2f} s warm ({t_first:.2f} s first, with compile), "
-          f"{per * 1e3:.2f} ms/material; scipy least_squares {t_scipy * 1e3:.2f} ms/material "
-          f"(over {count}); ratio scipy/fitkit = {t_scipy / per:.1f}x")
-    lk, ls = res.loss[:count], costs
-    print(f"converged {int(res.converged.sum())}/{args.B}; median loss fitkit {np.median(lk):.4g}, scipy "
-          f"{np.median(ls):.4g}; median ratio fitkit/scipy {np.median(lk / ls):.4f}; "
-          f"fitkit ≤ scipy·(1+1e-6) on {np.mean(lk <= ls * (1 + 1e-6)) * 100:.0f}%")
+    t_scipy, c_scipy = (time.perf_counter() - t) / count, (time.process_time() - c) / count
+    print(f"scipy least_squares: {t_scipy * 1e3:.2f} ms/material wall, {c_scipy * 1e3:.2f} ms CPU (over {count})")
+    for solver in args.solvers:
+        t = time.perf_counter()
+        res = fitkit.fit_batch("lambert+blinn", batch, chunk_size=args.chunk, solver=solver)
+        t_first = time.perf_counter() - t
+        t, c = time.perf_counter(), time.process_time()
+        res = fitkit.fit_batch("lambert+blinn", batch, chunk_size=args.chunk, solver=solver)
+        t_batch, c_batch = time.perf_counter() - t, time.process_time() - c
+        per, cper = t_batch / args.B, c_batch / args.B
+        print(f"[{solver}] B={args.B} N={args.N} chunk={args.chunk}: fit_batch {t_batch:.2f} s warm ({t_first:.2f} s "
+              f"first, with compile), {per * 1e3:.2f} ms/material wall, {cper * 1e3:.2f} ms CPU; "
+              f"ratio scipy/fitkit = {t_scipy / per:.1f}x wall, {c_scipy / cper:.1f}x CPU; "
+              f"iterations median {np.median(res.iterations):.0f}, max {res.iterations.max()}")
+        lk, ls = res.loss[:count], costs
+        print(f"[{solver}] converged {int(res.converged.sum())}/{args.B}; median loss fitkit {np.median(lk):.4g}, "
+              f"scipy {np.median(ls):.4g}; median ratio fitkit/scipy {np.median(lk / ls):.4f}; "
+              f"fitkit ≤ scipy·(1+1e-6) on {np.mean(lk <= ls * (1 + 1e-6)) * 100:.0f}%", flush=True)
     wi1, wo1, v1 = problems(np.random.default_rng(1), 1, args.single_N)
     s = fitkit.Samples(wi1[0], wo1[0], v1[0])
     t = time.perf_counter()

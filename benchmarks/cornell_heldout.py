@@ -263,7 +263,7 @@ def main(argv=None):
     r = run(args.data_dir, args.specs, args.losses, args.restarts)
     text = table(r)
     wall = time.perf_counter() - t
-    tail = (f"\n\nTraining / held-out samples per material: "
+    tail = ("\n\nTraining / held-out samples per material: "
             + ", ".join(f"{m} {r['n_train'][m]}/{r['n_test'][m]}" for m in r["names"])
             + f". Wall time: peer {r['t_peer']:.1f} s (5 materials × 3 starts), fitkit fit_batch "
             f"{r['t_fit']:.1f} s ({len(r['specs'])} specs × {len(r['losses'])} losses, including compilation), "
