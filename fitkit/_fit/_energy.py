@@ -19,7 +19,7 @@ an upper bound of the lobe's maximum directional albedo over incidence.
 - Fresnel products have no closed form and the
   maximum can sit away from the normal. A_l is then a reduced-order version of
   fitkit's peak-following quadrature (``fitkit._albedo``), evaluated inside jit on
-  ``_THETA_GRID`` incidence angles, maximised, and inflated by ``MARGIN``; it is
+  ``_THETA_GRID`` incidence angles (0–89.9°), maximised, and inflated by ``MARGIN``; it is
   differentiable in the lobe parameters. The final model is re-checked with the dense
   ``fitkit.max_albedo`` by :func:`fitkit.fit`.
 """
@@ -37,8 +37,13 @@ from .._albedo import _lobe_albedo_one
 MARGIN = 1.02
 RADIAL_ORDER = 4
 AZIMUTH_ORDER = 16
-# cos-spaced, dense towards grazing where Fresnel growth happens
-_THETA_GRID = tuple(float(t) for t in np.arcsin(np.linspace(0.0, math.sin(math.radians(89.0)), 12)))
+# sin-spaced (dense towards grazing, where Fresnel growth happens) plus 80°–89.9°: with a sharp lobe
+# the Fresnel albedo keeps growing up to the 89.9° end of the dense check (``fitkit.max_albedo``); a
+# grid ending at 89° under-estimated it by ~6% (a Cornell cayman fit reached 1.037, docs/cornell_heldout.md)
+_THETA_GRID = tuple(sorted(
+    [float(t) for t in np.arcsin(np.linspace(0.0, math.sin(math.radians(75.0)), 10))]
+    + [math.radians(d) for d in (80.0, 84.0, 87.0, 88.5, 89.3, 89.9)]
+))
 
 
 def quadrature_max_albedo(lobe, dtype, *, grid=_THETA_GRID, radial_order=RADIAL_ORDER,
