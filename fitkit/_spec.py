@@ -27,7 +27,7 @@ constraints hold by construction (no clipping, no penalty):
   albedo at every incidence (``_monotone_bernstein``); ``ndfpolyN`` takes b = softmax(θ, 0), any
   non-negative shape, since the microfacet normalization bounds its albedo. They are converted to
   the power basis for :class:`fitkit.PolyLobe` (exact, ``bernstein_to_power``);
-- the cutoff u0 = 0.9999·σ(θ) ∈ [0, 0.9999] (0.9999 ≈ a Blinn exponent of 7·10⁴);
+- the cutoff u0 = 1 − 10^(−4σ(θ)) ∈ (0, 0.9999), uniform in log(1 − u0) (0.9999 ≈ a Blinn exponent of 7·10⁴);
 - f0 = σ(θ) ∈ (0, 1); GGX α = exp(log 1e-3 + (log 2 − log 1e-3)·σ(θ)) ∈ (1e-3, 2).
 
 The per-channel scales are not part of a lobe's shape block; ``fitkit._fit._params``
@@ -61,6 +61,10 @@ from ._lobes import (
 EXPONENT_RANGE = {"phong": (0.1, 1e5), "blinn": (0.1, 1e5), "schlick": (0.1, 1e5), "lyon": (2.0, 1e5)}
 ALPHA_RANGE = (1e-3, 2.0)
 CUTOFF_MAX = 0.9999
+# The cutoff is mapped on log(1 − u0): 1 − u0 = CUTOFF_MAX_GAP^σ(θ), so that sharp lobes (1 − u0 ~ 1/n) get
+# the same resolution as wide ones, like the log-range exponents (a linear σ map squeezes every exponent above
+# ~10³ into the last per mille of the logistic and stalls there).
+_LOG_GAP = math.log(1.0 - CUTOFF_MAX)
 MAX_DEGREE = 12
 _AT_BOUND = 1e-6
 _LOG_EPS = math.log(1e3)  # poly lobes: the cutoff keeps the lobe down to 1e-3 of its peak
@@ -96,6 +100,11 @@ def _softmax_last_fixed(raw):
     """softmax(raw₀ … raw_{K−1}, 0): K + 1 non-negative weights summing to one."""
     full = jnp.concatenate([raw, jnp.zeros((1,), raw.dtype)])
     return jax.nn.softmax(full)
+
+
+def _cutoff(raw):
+    """u0 = 1 − (1 − CUTOFF_MAX)^σ(raw) ∈ (0, CUTOFF_MAX): uniform in log(1 − u0) (see ``_LOG_GAP``)."""
+    return -jnp.expm1(_LOG_GAP * jax.nn.sigmoid(raw))
 
 
 def _monotone_bernstein(raw):
@@ -199,10 +208,10 @@ class LobeSpec:
             out.append(_monotone_bernstein(base))
         elif self.name == "poly":
             out.append(_monotone_bernstein(base[: self.degree]))
-            out.append(CUTOFF_MAX * jax.nn.sigmoid(base[self.degree:]))
+            out.append(_cutoff(base[self.degree:]))
         elif self.name == "ndfpoly":  # the microfacet normalization bounds the albedo: any shape ≥ 0
             out.append(_softmax_last_fixed(base[: self.degree]))
-            out.append(CUTOFF_MAX * jax.nn.sigmoid(base[self.degree:]))
+            out.append(_cutoff(base[self.degree:]))
         if self.fresnel:
             out.append(jax.nn.sigmoid(raw[self.n_base:]))
         if not out:
@@ -267,7 +276,7 @@ class LobeSpec:
             L = jnp.minimum(n * (1.0 - u0), 30.0)
             init = _monotone_bernstein_init if self.name == "poly" else _bernstein_init
             parts.append(init(L, self.degree, dtype))
-            parts.append(_logit(jnp.clip(u0 / CUTOFF_MAX, 1e-3, 1 - 1e-3))[None].astype(dtype))
+            parts.append(_logit(jnp.clip(jnp.log1p(-u0) / _LOG_GAP, 1e-3, 1 - 1e-3))[None].astype(dtype))
         if self.fresnel:
             parts.append(jnp.full((1,), _logit(0.1), dtype))
         if not parts:
