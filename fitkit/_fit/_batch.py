@@ -35,7 +35,7 @@ def _as_arrays(batch):
     raise TypeError(f"fit_batch(batch=...) must be a batched Samples or a list of Samples, got {type(batch).__name__}")
 
 
-def fit_batch(spec, batch, *, chunk_size: int = 256, loss: str = "l2", robust: str | None = None,
+def fit_batch(spec, batch, *, chunk_size: int = 32, loss: str = "l2", robust: str | None = None,
               robust_scale: float | None = None, solver: str = "levenberg_marquardt", energy: str = "strict",
               restarts: int = 0, precision: str = "float64", max_steps: int = 256, rtol: float | None = None,
               atol: float | None = None) -> BatchFitResult:
@@ -47,7 +47,9 @@ def fit_batch(spec, batch, *, chunk_size: int = 256, loss: str = "l2", robust: s
     batch : Samples with a leading batch axis (``Samples.stack``), or a list of Samples
         (stacked here, shorter ones padded with zero-weight rows).
     chunk_size : int
-        Elements per device call (memory ∝ chunk_size × N × parameters).
+        Elements per device call (memory ∝ chunk_size × N × parameters). The default 32 was the
+        fastest measured on a 2-core CPU (docs/fitting.md: at B = 100, Levenberg–Marquardt took 244 ms
+        per material with chunks of 100 and 71 ms with 20); a GPU wants thousands.
     Other keywords as for :func:`fitkit.fit` (``throw`` is always False here).
 
     Returns
