@@ -467,6 +467,8 @@ def main(argv=None):
     ap.add_argument("--out", default="docs", help="docs folder (default: docs)")
     args = ap.parse_args(argv)
     out = pathlib.Path(args.out)
+    for sub in ("tables", "figures/stability"):  # a fresh --out folder works too
+        (out / sub).mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     log = lambda msg: print(f"[{time.perf_counter() - t0:6.1f}s] {msg}", flush=True)  # noqa: E731
     cases = stresses(args.quick)
