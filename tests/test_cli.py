@@ -219,3 +219,47 @@ class TestSelect:
     def test_unknown_spec_in_ladder(self, capsys, tmp_path, campaign):
         code, _, err = run(capsys, "select", str(campaign), "--ladder", "lambert,nope", "-o", str(tmp_path / "c.json"))
         assert code == 1 and "nope" in err and not (tmp_path / "c.json").exists()
+
+
+class TestReport:
+    def test_report_from_fitted_model(self, capsys, tmp_path, campaign):
+        model = tmp_path / "m.json"
+        assert main(["fit", str(campaign), "-m", "lambert+blinn", "-o", str(model), "-q"]) == 0
+        out_dir = tmp_path / "rep"
+        code, out, err = run(capsys, "report", str(model), "--data", str(campaign), "--size", "32",
+                             "-o", str(out_dir), "--json")
+        assert code == 0, err
+        page = out_dir / "index.html"
+        assert json.loads(out)["output"] == str(page) and page.is_file()
+        html = page.read_text()
+        import re
+
+        images = re.findall(r"""<img[^>]+src=["']([^"']+)["']""", html)
+        assert images and all((out_dir / src).is_file() for src in images)
+
+    def test_missing_model(self, capsys, tmp_path, campaign):
+        code, _, err = run(capsys, "report", str(tmp_path / "nope.json"), "--data", str(campaign),
+                           "-o", str(tmp_path / "rep"))
+        assert code == 1 and "nope.json" in err and not (tmp_path / "rep").exists()
+
+    def test_unwritable_output(self, capsys, tmp_path, campaign):
+        model = tmp_path / "m.json"
+        assert main(["export", "blinn(20)", "-o", str(model), "-q"]) == 0
+        code, _, err = run(capsys, "report", str(model), "--data", str(campaign), "-o", str(tmp_path / "a" / "b"))
+        assert code == 1 and len(err.strip().splitlines()) == 1
+
+
+class TestDemo:
+    def test_quick_demo_leaves_model_header_report(self, capsys, tmp_path):
+        code, out, err = run(capsys, "demo", "--quick", "-o", str(tmp_path / "demo"), "--json")
+        assert code == 0, err
+        outputs = json.loads(out)["outputs"]
+        assert set(outputs) >= {"campaign", "model", "header", "report"}
+        for path in outputs.values():
+            assert (tmp_path / "demo").joinpath(path).is_file() or __import__("pathlib").Path(path).is_file()
+
+    def test_unwritable_output(self, capsys, tmp_path):
+        blocker = tmp_path / "file"
+        blocker.write_text("x")
+        code, _, err = run(capsys, "demo", "-o", str(blocker / "demo"))
+        assert code == 1 and len(err.strip().splitlines()) == 2  # the progress line and the error
