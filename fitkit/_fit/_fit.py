@@ -114,7 +114,6 @@ def initial_guess(spec: ModelSpec, opts: FitOptions, wi, wo, y, w, start: int):
     every exponent by ``_restart_factor(start)``.
     """
     dtype = y.dtype
-    C = y.shape[-1]
     valid = w > 0
     masked = jnp.where(valid[:, None], y, jnp.nan)
     floor = jnp.nan_to_num(jnp.nanquantile(masked, 0.1, axis=0), nan=0.0)
@@ -265,7 +264,6 @@ def _spec_of(spec_or_model) -> ModelSpec:
     if isinstance(spec_or_model, (str, ModelSpec)):
         return parse_spec(spec_or_model)
     if isinstance(spec_or_model, Model):
-        spec = getattr(spec_or_model, "spec", None)
         from .._model_file import spec_of_model
 
         return spec_of_model(spec_or_model)

@@ -1,7 +1,5 @@
 """PolyLobe: a cut-off polynomial lobe of any degree."""
 
-import jax.numpy as jnp
-
 from ._abstract_polynomial import AbstractPolynomialLobe, check_coeffs
 from ._base import as_float, check_scalar
 

@@ -376,7 +376,7 @@ def generate(model, dialect: Dialect, name: str):
         terms.append((expr, scale))
     folded = weights * np.array([s for _, s in terms])[:, None]
     warr = e.const_array("weights", folded.reshape(-1),
-                         f"weights[3*l + c] = weight of lobe l in channel c (R, G, B), Scaled factors folded in")
+                         "weights[3*l + c] = weight of lobe l in channel c (R, G, B), Scaled factors folded in")
     outs = []
     for c in range(3):
         outs.append(" + ".join(f"{warr}[{3 * l + c}] * {expr}" for l, (expr, _) in enumerate(terms)))
