@@ -159,6 +159,13 @@ class TestFit:
         assert code == 1 and "bad.csv" in err
         assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.csv"]
 
+    def test_single_incidence_exits_2_and_keeps_the_model(self, capsys, tmp_path):
+        data = tmp_path / "sweep.csv"
+        assert main(["synth", "--material", "plastic", "--geometry", "sweep:theta_i=30", "-o", str(data), "-q"]) == 0
+        code, out, err = run(capsys, "fit", str(data), "-m", "lambert+blinn", "-o", str(tmp_path / "m.json"), "--json")
+        assert code == 2 and "single incidence" in err
+        assert json.loads(out)["result"] == "single_incidence" and (tmp_path / "m.json").is_file()
+
     def test_unwritable_output(self, capsys, tmp_path, campaign):
         code, _, err = run(capsys, "fit", str(campaign), "-m", "lambert", "-o", str(tmp_path / "no" / "m.json"))
         assert code == 1 and "does not exist" in err
