@@ -173,3 +173,14 @@ def test_bad_arguments_name_the_argument(kwargs, match):
     s = fitkit.Samples(np.array([[0.0, 0.0, 1.0]]), np.array([[0.0, 0.0, 1.0]]), np.array([[0.1]]))
     with pytest.raises((ValueError, TypeError), match=match):
         select_model(s, **kwargs)
+
+
+def test_cornell_garnet_meets_default_tolerance(cornell_dir):
+    # the full measurement, the default tolerance (ΔE2000 mean ≤ 2), the cosine loss of docs/cornell_heldout.md;
+    # a shortened ladder whose order matches the default one (measured ΔE 6.5 / 3.75 / 1.66 at size 48)
+    s = fitkit.io.read_cornell(cornell_dir / "garnet_red.brdf", rgb=True)
+    sel = select_model(s, ladder=("lambert", "lambert+poly4+poly2", "lambert+ggx:fresnel"), size=SIZE,
+                       loss="cosine")
+    c = _check_rule(sel)
+    assert sel.chosen == "lambert+ggx:fresnel" and sel.tolerance == 2.0
+    assert c["max_albedo"] <= 1.0 + 1e-6
