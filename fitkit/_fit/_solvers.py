@@ -7,11 +7,19 @@ Gauss–Newton run through ``optx.least_squares`` on the residual vector; BFGS
 
 from __future__ import annotations
 
+import functools
+
 import jax.numpy as jnp
+import lineax as lx
 import optimistix as optx
 
 SOLVER_METHODS = {
-    "levenberg_marquardt": (optx.LevenbergMarquardt, "least_squares"),
+    # LM solves the damped normal equations (JᵀJ + λD)δ = −Jᵀr by Cholesky: λ > 0 keeps them positive
+    # definite, and the P × P factorisation is cheaper than optimistix's default QR of the (M + P) × P
+    # augmented system (measured: 64 fits × 2000 samples, lambert+blinn, warm 0.91 s vs 1.45 s, same loss
+    # and iterations). Gauss–Newton (no damping) keeps QR.
+    "levenberg_marquardt": (functools.partial(optx.LevenbergMarquardt, linear_solver=lx.Normal(lx.Cholesky())),
+                            "least_squares"),
     "dogleg": (optx.Dogleg, "least_squares"),
     "gauss_newton": (optx.GaussNewton, "least_squares"),
     "bfgs": (optx.BFGS, "minimise"),
