@@ -8,6 +8,7 @@ import pathlib
 import numpy as np
 
 import fitkit
+import fitkit.io
 
 from ._geometry import GEOMETRIES, _unit, geometry as _geometry, parse_geometry
 from ._noise import Campaign, apply_noise, format_noise, parse_noise
@@ -18,27 +19,13 @@ __all__ = ["resolve_material", "synthesize", "write_campaign"]
 
 
 def resolve_material(material, *, spectral: bool = False):
-    """``(model, label)`` of a preset name, a fitkit Model or lobe, or a model spec string.
-
-    A spec string (``fitkit.parse_spec``) is accepted only when fitkit provides it and
-    the string is not a preset name.
-    """
+    """``(model, label)`` of a preset name or a fitkit Model or lobe."""
     if isinstance(material, str):
         if material in PRESETS:
             return (spectral_preset(material) if spectral else preset(material)), material
-        parse_spec = getattr(fitkit, "parse_spec", None)
-        if parse_spec is None:
-            raise ValueError(f"synthesize(material={material!r}) must be one of the presets "
-                             f"{sorted(PRESETS)} or a fitkit Model")
-        try:
-            model = parse_spec(material)
-        except Exception as err:  # the spec parser's own message says what is wrong
-            raise ValueError(f"synthesize(material={material!r}) is neither a preset "
-                             f"({sorted(PRESETS)}) nor a valid model spec: {err}") from err
-        if not isinstance(model, fitkit.Model):
-            raise ValueError(f"synthesize(material={material!r}): fitkit.parse_spec gave a "
-                             f"{type(model).__name__}, not a Model with parameters to use as truth")
-        label = material
+        # A model spec ("lambert+blinn") names shapes without values, so it cannot be a truth.
+        raise ValueError(f"synthesize(material={material!r}) must be one of the presets "
+                         f"{sorted(PRESETS)}, a fitkit Model or lobe, or a model file loaded with fitkit.load_model")
     elif isinstance(material, fitkit.Model):
         model, label = material, "model"
     elif isinstance(material, fitkit.AbstractLobe):
@@ -133,39 +120,14 @@ def synthesize(material, geometry, *, noise=None, seed: int = 0, spectral: bool 
                           dtype=probe.values.dtype)
 
 
-def _fallback_csv(path, samples) -> pathlib.Path:
-    from fitkit._atomic import write_text
-
-    th_i, ph_i, th_o, ph_o = samples.angles(degrees=True)
-    cols = [th_i, ph_i, th_o, ph_o] + [np.asarray(samples.values)[:, c] for c in range(samples.n_channels)]
-    table = np.stack(cols, axis=1).tolist()
-    head = ["theta_i,phi_i,theta_o,phi_o," + ",".join(samples.channels)]
-    return write_text(path, "\n".join(head + [",".join(map(repr, r)) for r in table]) + "\n")
-
-
 def write_campaign(samples: fitkit.Samples, path, **kwargs) -> pathlib.Path:
     """Write a campaign with fitkit's writers (format from the extension: CSV, Cornell, MERL).
 
     Calls ``fitkit.io.write(path, samples, **kwargs)``: ``.csv``/``.tsv``, ``.brdf``
     (Cornell spectral text; channels ``"400nm"``…), ``.binary`` (MERL; 3 channels, one
-    sample per cell, e.g. the ``merl`` geometry). Installs without ``fitkit.io.write``
-    fall back to a CSV writer for ``.csv``. Writes are atomic.
+    sample per cell, e.g. the ``merl`` geometry). Writes are atomic.
     """
     if not isinstance(samples, fitkit.Samples):
         raise TypeError(f"write_campaign(samples=...) must be a fitkit.Samples, got {type(samples).__name__}")
     path = pathlib.Path(path)
-    try:
-        import fitkit.io as fio
-    except ImportError:  # pragma: no cover - fitkit.io always exists as a package
-        fio = None
-    write = getattr(fio, "write", None)
-    if write is not None:
-        return pathlib.Path(write(path, samples, **kwargs) or path)
-    if path.suffix.lower() != ".csv":
-        raise ValueError(f"write_campaign(path={str(path)!r}): fitkit.io.write is not available; "
-                         "only .csv can be written by the fallback")
-    try:
-        from fitkit.io._csv import write_csv
-    except ImportError:
-        return _fallback_csv(path, samples)
-    return pathlib.Path(write_csv(path, samples, **kwargs))
+    return pathlib.Path(fitkit.io.write(path, samples, **kwargs) or path)

@@ -6,6 +6,7 @@ import pathlib
 import time
 
 import fitkit
+import fitkit.export
 
 from ._campaign import synthesize, write_campaign
 from ._presets import PRESETS, preset
@@ -46,17 +47,10 @@ def run_demo(out_dir, *, seed: int = 0, quick: bool = False) -> dict:
     -------
     dict
         ``samples`` (fitkit.Samples), ``truth`` (fitkit.Model), ``result`` (FitResult),
-        ``campaign``, ``model``, ``header`` (paths; ``header`` is None when
-        ``fitkit.export`` is unavailable), ``truth_params``, ``timings`` (seconds).
+        ``campaign``, ``model``, ``header`` (paths; ``header`` the C header, ``report`` the
+        report's index.html), ``truth_params``, ``timings`` (seconds).
 
-    Raises
-    ------
-    RuntimeError
-        When ``fitkit.fit`` is not available in this install.
     """
-    fit = getattr(fitkit, "fit", None)
-    if fit is None:
-        raise RuntimeError("data_synth.run_demo needs fitkit.fit (the fitter); this fitkit install has none")
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -64,27 +58,14 @@ def run_demo(out_dir, *, seed: int = 0, quick: bool = False) -> dict:
     samples = synthesize(DEMO["material"], geometry, noise=DEMO["noise"], seed=seed)
     campaign = write_campaign(samples, out / "campaign.csv")
     t1 = time.perf_counter()
-    result = fit(DEMO["spec"], samples)
+    result = fitkit.fit(DEMO["spec"], samples)
     t2 = time.perf_counter()
     model_path = out / "model.json"
-    save_model = getattr(fitkit, "save_model", None)
-    if save_model is not None:
-        save_model(result, model_path)
-    else:
-        result.save(model_path)
-    header = None
-    try:
-        import fitkit.export as fexport
-    except ImportError:  # pragma: no cover
-        fexport = None
-    if fexport is not None and hasattr(fexport, "write"):
-        header = pathlib.Path(fexport.write(result.model, out / "brdf.h"))
+    fitkit.save_model(result, model_path)
+    header = pathlib.Path(fitkit.export.write(result.model, out / "brdf.h"))
     t3 = time.perf_counter()
-    report = None
-    write_report = getattr(fitkit, "write_report", None)
-    if write_report is not None:
-        report = pathlib.Path(write_report(result, samples, out / "report", title="fitkit demo: plastic",
-                                           size=64 if quick else 96))
+    report = pathlib.Path(fitkit.write_report(result, samples, out / "report", title="fitkit demo: plastic",
+                                              size=64 if quick else 96))
     t4 = time.perf_counter()
     return {
         "samples": samples,

@@ -2,8 +2,7 @@
 
 The conversion is ``fitkit.io.spectral_to_rgb`` (CIE 15:2004 §7 integration of a
 reflecting object, CAT02 adaptation to the sRGB whitepoint, columns normalised so a
-flat spectrum v maps to RGB (v, v, v)). When fitkit.io does not provide it, a local
-fallback with the same definition is used (:func:`_fallback_matrix`).
+flat spectrum v maps to RGB (v, v, v)).
 """
 
 from __future__ import annotations
@@ -18,32 +17,10 @@ ILLUMINANT = "D65"
 OBSERVER = "CIE 1931 2 Degree Standard Observer"
 
 
-def _fallback_matrix(wavelengths) -> np.ndarray:
-    """(n, 3) matrix: CIE integration Σ S(λ) x̄(λ) Δλ, CAT02 to sRGB white, flat → equal RGB."""
-    import colour
-
-    wl = np.asarray(wavelengths, dtype=np.float64)
-    cmfs = colour.MSDS_CMFS[OBSERVER]
-    sd = colour.SDS_ILLUMINANTS[ILLUMINANT]
-    step = np.gradient(wl) if wl.size > 1 else np.ones(1)
-    weights = np.asarray(cmfs[wl], dtype=np.float64) * (np.asarray(sd[wl], dtype=np.float64) * step)[:, None]
-    space = colour.RGB_COLOURSPACES["sRGB"]
-    white = weights.sum(axis=0)
-    adapt = colour.adaptation.matrix_chromatic_adaptation_VonKries(
-        white, colour.xy_to_XYZ(space.whitepoint) * white[1], transform="CAT02")
-    m = weights @ (np.asarray(space.matrix_XYZ_to_RGB) @ adapt).T
-    return m / m.sum(axis=0)
-
-
 def rgb_matrix(wavelengths) -> np.ndarray:
     """The (n_wavelengths, 3) matrix T with rgb = spectral @ T (D65, CIE 1931 2°, linear sRGB)."""
-    try:
-        from fitkit.io import spectral_to_rgb_matrix
-    except ImportError:
-        try:
-            from fitkit.io._spectral import spectral_to_rgb_matrix
-        except ImportError:
-            return _fallback_matrix(wavelengths)
+    from fitkit.io import spectral_to_rgb_matrix
+
     return spectral_to_rgb_matrix(wavelengths, illuminant=ILLUMINANT, observer=OBSERVER, colourspace="sRGB")
 
 

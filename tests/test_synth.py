@@ -178,10 +178,7 @@ class TestSynthesize:
         s = ds.synthesize("rough_clay", "inplane:ti_step=20", noise="add:1e-2", seed=2)
         assert s.provenance.n_negative == 0 or np.any(np.asarray(s.values) < 0)
         path = ds.write_campaign(s, tmp_path / "clay.csv")
-        read_csv = getattr(getattr(fitkit, "io", None), "read_csv", None)
-        if read_csv is None:
-            from fitkit.io._csv import read_csv
-        back = read_csv(path, negative="keep")
+        back = fitkit.io.read_csv(path, negative="keep")
         assert back.channels == s.channels and back.n_samples == s.n_samples
         assert np.array_equal(np.asarray(back.values), np.asarray(s.values))
         np.testing.assert_allclose(np.asarray(back.wo), np.asarray(s.wo), atol=1e-13)
@@ -334,12 +331,10 @@ class TestSpectral:
         np.testing.assert_allclose(v, 0.5 / math.pi, rtol=1e-12)
         assert any("D65" in n for n in rgb.provenance.notes)
 
-    def test_fallback_matches_fitkit_io(self):
-        from data_synth._spectral import _fallback_matrix
-
+    def test_rgb_matrix(self):
         m = ds.rgb_matrix(ds.WAVELENGTHS)
         assert m.shape == (31, 3)
-        np.testing.assert_allclose(_fallback_matrix(ds.WAVELENGTHS), m, rtol=1e-12, atol=1e-15)
+        np.testing.assert_array_equal(m, fitkit.io.spectral_to_rgb_matrix(ds.WAVELENGTHS))
         np.testing.assert_allclose(m.sum(axis=0), 1.0, rtol=1e-12)
         # a red spectrum (ColorChecker red patch) is red in sRGB
         red = ds.SPECTRA["red"]() @ m
@@ -356,10 +351,6 @@ class TestSpectral:
 
 
 def test_run_demo(tmp_path):
-    if getattr(fitkit, "fit", None) is None:
-        with pytest.raises(RuntimeError, match="fitkit.fit"):
-            ds.run_demo(tmp_path / "demo", quick=True)
-        return
     out = ds.run_demo(tmp_path / "demo", seed=0, quick=True)
     assert out["model"].is_file() and out["campaign"].is_file()
     if out["header"] is not None:
