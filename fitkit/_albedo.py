@@ -163,8 +163,10 @@ def albedo(brdf, theta_i, *, radial_order: int = 10, azimuth_order: int = 48):
     Returns
     -------
     Array
-        ``theta_i.shape`` for a lobe, ``theta_i.shape + (C,)`` for a Model. Accurate to
-        about 1e-9 relative in float64 for exponents up to 10⁴ (``tests/test_albedo.py``).
+        ``theta_i.shape`` for a lobe, ``theta_i.shape + (C,)`` for a Model. In float64: within
+        1e-9 of the closed forms at normal incidence for exponents up to 10⁴, within 1e-6 of
+        nested scipy quadrature at oblique incidence, and converged to 1e-9 under doubled
+        node counts at n = 10⁴ (``tests/test_albedo.py``).
     """
     theta = jnp.asarray(theta_i)
     if not jnp.issubdtype(theta.dtype, jnp.inexact):
