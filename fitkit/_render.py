@@ -47,7 +47,8 @@ from ._lobes import AbstractLobe
 from ._scene import Scene, environment_radiance, load_scene
 
 __all__ = ["render_sphere", "render_sphere_from_samples", "sphere_alpha", "sphere_normals", "TabulatedBRDF",
-           "tabulate_samples", "ReferenceRender", "rgb_view"]
+           "tabulate_samples", "ReferenceRender", "rgb_view", "TABULATION_METHODS",
+           "DEFAULT_TABULATION"]
 
 #: Mixture of the environment sampler: (kind, exponent, fraction).
 _MIXTURE = (("cosine", 1, 0.25), ("power", 8, 0.1875), ("power", 64, 0.1875), ("power", 512, 0.1875),
@@ -298,31 +299,84 @@ def _reduced_angles(wi, wo, xp):
     return ti, to, pd
 
 
+def _half_diff_angles(wi, wo, xp):
+    """Rusinkiewicz (1998) halfway/difference angles (θh, θd, φd), φd folded to [0, π/2].
+
+    θh is the angle of h = (wi + wo)/|wi + wo| from the normal; d is wi in the frame that
+    takes h to the pole (rotate by −φh about z, then by −θh about y); θd, φd are its polar
+    angles. An isotropic BRDF is even in φd (mirror symmetry) and π-periodic in φd
+    (reciprocity: wi ↔ wo maps φd to φd + π), so φd is folded to [0, π/2].
+    """
+    h = wi + wo
+    hn = xp.sqrt(xp.sum(h * h, axis=-1))
+    h = h / xp.where(hn > 0, hn, 1.0)[..., None]
+    th = xp.arccos(xp.clip(h[..., 2], -1.0, 1.0))
+    ph = xp.arctan2(h[..., 1], h[..., 0])
+    cp, sp, ct, st = xp.cos(ph), xp.sin(ph), xp.cos(th), xp.sin(th)
+    x1 = cp * wi[..., 0] + sp * wi[..., 1]
+    y1 = -sp * wi[..., 0] + cp * wi[..., 1]
+    x2 = ct * x1 - st * wi[..., 2]
+    z2 = st * x1 + ct * wi[..., 2]
+    td = xp.arccos(xp.clip(z2, -1.0, 1.0))
+    pd = xp.abs(xp.arctan2(y1, x2))  # [0, π]
+    pd = xp.minimum(pd, math.pi - pd)  # [0, π/2]
+    return th, td, pd
+
+
 def _features(ti, to, pd):
     """Chord-metric embedding of an isotropic configuration (wo rotated to φo = 0)."""
     return np.stack([np.sin(ti) * np.cos(pd), np.sin(ti) * np.sin(pd), np.cos(ti), np.sin(to), np.cos(to)], axis=-1)
 
 
-class TabulatedBRDF(eqx.Module):
-    """A BRDF tabulated on a regular (θi, θo, φd) grid, looked up trilinearly (jit-safe).
+#: Weight of the warped halfway coordinate u = √(θh / 90°) in the half/difference metric
+#: (u spans [0, 1], θd spans [0, π/2]): chosen by the held-out error of
+#: benchmarks/reference_error.py.
+_HALF_WEIGHT = 2.0
 
-    ``values`` (T, T, P, C) over θi, θo ∈ [0, π/2] and φd ∈ [0, π]; ``covered`` (T, T, P)
-    is 1 where a measured sample lies within the coverage radius of the node. Build one
-    from samples with :func:`tabulate_samples`. Zero below the horizon.
+
+def _half_features(u, td, pd):
+    """Euclidean embedding of (u = √(θh/90°), θd, φd ∈ [0, π/2]), continuous where φd is undefined.
+
+    φd is meaningless at θh = 0 and at θd = 0 (Rusinkiewicz 1998, §3): it enters through a
+    disc of radius ρ = u sin θd at angle 2φd (mirror-folded, so 2φd ∈ [0, π]).
+    """
+    rho = u * np.sin(td)
+    return np.stack([_HALF_WEIGHT * u, td, rho * np.cos(2.0 * pd), rho * np.sin(2.0 * pd)], axis=-1)
+
+
+def _grid_coords(param, wi, wo, xp):
+    """Fractional table coordinates in [0, 1]³ of (wi, wo) for a table parametrisation."""
+    if param == "angles":
+        ti, to, pd = _reduced_angles(wi, wo, xp)
+        return ti / (math.pi / 2), to / (math.pi / 2), pd / math.pi
+    th, td, pd = _half_diff_angles(wi, wo, xp)
+    return xp.sqrt(xp.clip(th / (math.pi / 2), 0.0, 1.0)), td / (math.pi / 2), pd / (math.pi / 2)
+
+
+class TabulatedBRDF(eqx.Module):
+    """A BRDF tabulated on a regular grid of isotropic coordinates, looked up trilinearly (jit-safe).
+
+    ``param="angles"``: ``values`` (T, T, P, C) over θi, θo ∈ [0, π/2] and φd = |φi − φo| ∈
+    [0, π]. ``param="halfdiff"``: over u = √(θh / 90°) ∈ [0, 1] (the square-root warp of
+    Matusik et al. 2003, which puts nodes near the specular peak), θd ∈ [0, π/2] and
+    φd ∈ [0, π/2] (Rusinkiewicz 1998; reciprocity and mirror symmetry folded). ``covered``
+    (T, T, P) is 1 where a measured sample lies within the coverage radius of the node.
+    Build one from samples with :func:`tabulate_samples`. Zero below the horizon.
     """
 
     values: object
     covered: object
     channels: tuple = eqx.field(static=True)
+    param: str = eqx.field(static=True, default="angles")
 
     def _lookup(self, grid, wi, wo):
-        ti, to, pd = _reduced_angles(wi, wo, jnp)
-        T, P = grid.shape[0], grid.shape[2]
-        fi = jnp.clip(ti / (math.pi / 2) * (T - 1), 0.0, T - 1.0)
-        fo = jnp.clip(to / (math.pi / 2) * (T - 1), 0.0, T - 1.0)
-        fp = jnp.clip(pd / math.pi * (P - 1), 0.0, P - 1.0)
-        i0 = jnp.clip(jnp.floor(fi).astype(jnp.int32), 0, T - 2)
-        j0 = jnp.clip(jnp.floor(fo).astype(jnp.int32), 0, T - 2)
+        gi, go, gp = _grid_coords(self.param, wi, wo, jnp)
+        T1, T2, P = grid.shape[0], grid.shape[1], grid.shape[2]
+        fi = jnp.clip(gi * (T1 - 1), 0.0, T1 - 1.0)
+        fo = jnp.clip(go * (T2 - 1), 0.0, T2 - 1.0)
+        fp = jnp.clip(gp * (P - 1), 0.0, P - 1.0)
+        i0 = jnp.clip(jnp.floor(fi).astype(jnp.int32), 0, T1 - 2)
+        j0 = jnp.clip(jnp.floor(fo).astype(jnp.int32), 0, T2 - 2)
         k0 = jnp.clip(jnp.floor(fp).astype(jnp.int32), 0, P - 2)
         a, b, c = fi - i0, fo - j0, fp - k0
         extra = grid.ndim - 3
@@ -344,27 +398,113 @@ class TabulatedBRDF(eqx.Module):
         return self._lookup(jnp.asarray(self.covered), wi, wo)
 
 
+def _idw(feat, data, q, neighbours, log):
+    """Shepard (1968) inverse-distance weights 1/(d² + 10⁻⁶) over the nearest ``neighbours``.
+
+    ``log``: average log(v + ε) and exponentiate (a weighted geometric mean), ε = 10⁻³ × the
+    channel's mean |value|: a peak sample no longer lifts its far neighbours linearly.
+    Returns (values (Q, C), distance to the nearest sample (Q,)).
+    """
+    from scipy.spatial import cKDTree
+
+    k = int(min(neighbours, feat.shape[0]))
+    dist, idx = cKDTree(feat).query(q, k=k)
+    dist, idx = dist.reshape(len(q), k), idx.reshape(len(q), k)
+    w = 1.0 / (dist**2 + 1e-6)
+    w = w / np.sum(w, axis=1, keepdims=True)
+    if not log:
+        return np.einsum("qk,qkc->qc", w, data[idx]), dist[:, 0]
+    eps = 1e-3 * np.maximum(np.mean(np.abs(data), axis=0), 1e-30)
+    lg = np.log(np.clip(data, 0.0, None) + eps)
+    return np.exp(np.einsum("qk,qkc->qc", w, lg[idx])) - eps, dist[:, 0]
+
+
+def _default_radius(feat_one):
+    from scipy.spatial import cKDTree
+
+    if len(feat_one) < 2:
+        return 0.35
+    d, _ = cKDTree(feat_one).query(feat_one, k=2)
+    return float(np.clip(2.0 * np.median(d[:, 1]), 0.03, 0.35))
+
+
+def _tabulate_angles(wi, wo, vals, T, P, neighbours, radius, log):
+    """IDW onto (θi, θo, φd) in the chord metric; reciprocity by doubling the samples."""
+    ti, to, pd = _reduced_angles(wi, wo, np)
+    feat = np.concatenate([_features(ti, to, pd), _features(to, ti, pd)])
+    data = np.concatenate([vals, vals])
+    if radius is None:
+        radius = _default_radius(_features(ti, to, pd))
+    gt = np.linspace(0.0, math.pi / 2, T)
+    gp = np.linspace(0.0, math.pi, P)
+    GI, GO, GP = np.meshgrid(gt, gt, gp, indexing="ij")
+    table, d0 = _idw(feat, data, _features(GI.ravel(), GO.ravel(), GP.ravel()), neighbours, log)
+    covered = (d0 <= radius).astype(float).reshape(T, T, P)
+    table = table.reshape(T, T, P, -1)
+    # The chord metric is not exactly symmetric under wi ↔ wo: make the table reciprocal.
+    table = 0.5 * (table + table.transpose(1, 0, 2, 3))
+    covered = np.maximum(covered, covered.transpose(1, 0, 2))
+    return table, covered, "angles"
+
+
+def _tabulate_halfdiff(wi, wo, vals, T, P, neighbours, radius, log):
+    """IDW onto (√θh, θd, φd) (Rusinkiewicz 1998); reciprocity is built into the coordinates."""
+    th, td, pd = _half_diff_angles(wi, wo, np)
+    feat = _half_features(np.sqrt(np.clip(th / (math.pi / 2), 0.0, 1.0)), td, pd)
+    if radius is None:
+        radius = _default_radius(feat)
+    gu = np.linspace(0.0, 1.0, T)
+    gd = np.linspace(0.0, math.pi / 2, T)
+    gp = np.linspace(0.0, math.pi / 2, P)
+    GU, GD, GP = np.meshgrid(gu, gd, gp, indexing="ij")
+    table, d0 = _idw(feat, vals, _half_features(GU.ravel(), GD.ravel(), GP.ravel()), neighbours, log)
+    return table.reshape(T, T, P, -1), (d0 <= radius).astype(float).reshape(T, T, P), "halfdiff"
+
+
+#: Reference interpolants by name (:func:`tabulate_samples`): the table's parametrisation and
+#: whether inverse-distance weighting averages values or their logarithms.
+TABULATION_METHODS = {
+    "idw": lambda *a: _tabulate_angles(*a, log=False),
+    "idw_log": lambda *a: _tabulate_angles(*a, log=True),
+    "halfdiff": lambda *a: _tabulate_halfdiff(*a, log=False),
+    "halfdiff_log": lambda *a: _tabulate_halfdiff(*a, log=True),
+}
+
+#: The default of :func:`tabulate_samples` (chosen by benchmarks/reference_error.py).
+DEFAULT_TABULATION = "idw"
+
+
 def tabulate_samples(samples, *, resolution=(46, 61), neighbours: int = 8, radius: float | None = None,
-                     rgb: bool = True) -> TabulatedBRDF:
-    """Interpolate samples onto a (θi, θo, φd) table (NumPy/SciPy; runs once, outside jit).
+                     rgb: bool = True, method: str | None = None) -> TabulatedBRDF:
+    """Interpolate samples onto a table of isotropic coordinates (NumPy/SciPy; once, outside jit).
 
     Parameters
     ----------
     samples : fitkit.Samples
     resolution : (int, int)
-        Nodes along θi and θo (each over [0°, 90°]) and along φd (over [0°, 180°]).
+        Nodes along the first two axes (θi and θo over [0°, 90°], or u = √(θh/90°) and θd)
+        and along φd (over [0°, 180°], or [0°, 90°] for the half/difference table).
     neighbours : int
         Inverse-distance weighting over this many nearest samples, weights 1/(d² + ε²)
-        with ε = 10⁻³ (Shepard 1968), in the chord metric of the configuration.
+        with ε = 10⁻³ (Shepard 1968), in the metric of the method.
     radius : float, optional
-        Coverage radius (chord distance ≈ radians). Default: 2 × the median distance of
-        a sample to its nearest other sample, clipped to [0.03, 0.35].
+        Coverage radius (in the method's metric; ≈ radians). Default: 2 × the median
+        distance of a sample to its nearest other sample, clipped to [0.03, 0.35].
     rgb : bool
-        Convert spectral or grey values to linear sRGB first (interpolation is linear, so
-        this commutes with conversion after the lookup).
+        Convert spectral or grey values to linear sRGB first (linear interpolation
+        commutes with conversion after the lookup; the log methods interpolate the RGB).
+    method : str, optional
+        One of :data:`TABULATION_METHODS` (default :data:`DEFAULT_TABULATION`):
+        ``"idw"`` — (θi, θo, φd) table, chord metric, reciprocity by doubling the samples;
+        ``"idw_log"`` — the same averaging log(value + ε);
+        ``"halfdiff"`` — (√θh, θd, φd) table and metric (Rusinkiewicz 1998), where a
+        specular peak is a function of θh mostly, so samples at other θi inform it;
+        ``"halfdiff_log"`` — the same averaging log(value + ε).
+        docs/report.md reports the held-out error of each.
     """
-    from scipy.spatial import cKDTree
-
+    method = DEFAULT_TABULATION if method is None else method
+    if method not in TABULATION_METHODS:
+        raise ValueError(f"tabulate_samples(method={method!r}) must be one of: {', '.join(TABULATION_METHODS)}")
     T, P = (int(r) for r in resolution)
     if T < 2 or P < 2:
         raise ValueError(f"tabulate_samples(resolution={resolution!r}) needs at least 2 nodes per axis")
@@ -375,29 +515,9 @@ def tabulate_samples(samples, *, resolution=(46, 61), neighbours: int = 8, radiu
         m = rgb_matrix_for(channels, owner="render_sphere_from_samples")
         if m is not None:
             vals, channels = vals @ m, ("r", "g", "b")
-    ti, to, pd = _reduced_angles(wi, wo, np)
-    feat = np.concatenate([_features(ti, to, pd), _features(to, ti, pd)])  # reciprocity
-    data = np.concatenate([vals, vals])
-    tree = cKDTree(feat)
-    if radius is None:
-        d, _ = cKDTree(_features(ti, to, pd)).query(_features(ti, to, pd), k=2)
-        radius = float(np.clip(2.0 * np.median(d[:, 1]), 0.03, 0.35)) if len(ti) > 1 else 0.35
-    gt = np.linspace(0.0, math.pi / 2, T)
-    gp = np.linspace(0.0, math.pi, P)
-    GI, GO, GP = np.meshgrid(gt, gt, gp, indexing="ij")
-    q = _features(GI.ravel(), GO.ravel(), GP.ravel())
-    k = int(min(neighbours, feat.shape[0]))
-    dist, idx = tree.query(q, k=k)
-    dist, idx = dist.reshape(len(q), k), idx.reshape(len(q), k)
-    w = 1.0 / (dist**2 + 1e-6)
-    table = np.einsum("qk,qkc->qc", w, data[idx]) / np.sum(w, axis=1, keepdims=True)
-    covered = (dist[:, 0] <= radius).astype(float).reshape(T, T, P)
-    table = table.reshape(T, T, P, -1)
-    # The chord metric is not exactly symmetric under wi ↔ wo: make the table reciprocal.
-    table = 0.5 * (table + table.transpose(1, 0, 2, 3))
-    covered = np.maximum(covered, covered.transpose(1, 0, 2))
+    table, covered, param = TABULATION_METHODS[method](wi, wo, vals, T, P, neighbours, radius)
     dtype = jnp.result_type(float)
-    return TabulatedBRDF(jnp.asarray(table, dtype), jnp.asarray(covered, dtype), channels)
+    return TabulatedBRDF(jnp.asarray(table, dtype), jnp.asarray(covered, dtype), channels, param)
 
 
 class ReferenceRender(NamedTuple):
@@ -434,7 +554,7 @@ def render_sphere_from_samples(samples, scene="studio", *, size: int = 128, min_
         raise ValueError(f"render_sphere_from_samples(min_coverage={min_coverage!r}) must be in [0, 1]")
     if table is None:
         table = tabulate_samples(samples, **tabulate)
-    weighted = TabulatedBRDF(table.values * table.covered[..., None], table.covered, table.channels)
+    weighted = TabulatedBRDF(table.values * table.covered[..., None], table.covered, table.channels, table.param)
     img, alpha = _render(rgb_view(table), scene, size)
     cov_img, _ = _render(rgb_view(weighted), scene, size)
     lum = img.sum(-1)
