@@ -202,3 +202,50 @@ def test_charts(tmp_path):
     q = fitkit.chart_speed_accuracy(tmp_path / "s.png", exponents=(100.0,), cost_key="flops", degrees=(2, 3))
     for f in (p, q):
         assert f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _lp_lower_bound(n, L, degree=2, m=1500):
+    """Discrete minimax LP at one cutoff L = n(1 − u0), independent of fitkit's search
+    (benchmarks/approx_limit.py): a lower bound on the best max error at that cutoff."""
+    from scipy.optimize import linprog
+
+    x = np.linspace(0.0, 1.0, m)
+    s = np.unique(np.concatenate([x, 0.5 - 0.5 * np.cos(np.pi * x)]))
+    k = np.arange(1, degree + 1)
+    if np.isinf(n):  # large-n limit: exp(−L(1 − s)), tail e^{−L}, energy ∫₀¹ p ds = 1/L
+        g, tail, w, energy = np.exp(-L * (1.0 - s)), np.exp(-L), 1.0 / (k + 1.0), 1.0 / L
+    else:  # A(p) = 8π ∫_{max(u0, 1/√2)}^1 p (2u³ − u) du (Gauss–Legendre), A(uⁿ) closed form
+        u0 = 1.0 - L / n
+        g, tail, a = (u0 + (1.0 - u0) * s) ** n, u0**n, 1.0 / np.sqrt(2.0)
+        gx, gw = np.polynomial.legendre.leggauss(10)
+        lo = max(u0, a)
+        uq = lo + (1.0 - lo) * 0.5 * (gx + 1.0)
+        wq = 0.5 * (1.0 - lo) * gw * 8 * np.pi * (2 * uq**3 - uq)
+        w = np.array([np.sum(wq * ((uq - u0) / (1.0 - u0)) ** j) for j in k])
+        energy = 8 * np.pi * (2 * (1 - a ** (n + 4)) / (n + 4) - (1 - a ** (n + 2)) / (n + 2))
+    V = s[:, None] ** k
+    one, zero = np.ones((s.size, 1)), np.zeros((s.size, 1))
+    res = linprog(np.r_[np.zeros(degree), 1.0],
+                  A_ub=np.vstack([np.hstack([V, -one]), np.hstack([-V, -one]), np.hstack([-V, zero])]),
+                  b_ub=np.concatenate([g, -g, 0 * g]), A_eq=np.r_[w / energy, 0.0][None, :], b_eq=[1.0],
+                  bounds=[(None, None)] * degree + [(tail, None)], method="highs")
+    assert res.status == 0
+    return float(res.x[-1])
+
+
+def test_degree2_limit_lower_bound(fits):
+    """Degree 2 cannot reach the issue's 6 % with exact energy: fitkit sits at the LP limit.
+
+    The discrete LP relaxes the continuous problem, so its value is a lower bound at each
+    cutoff; scanned across and around the optimum (L* ≈ 3.24) it stays ≥ fitkit's result.
+    If a better search ever beats 7.57 %, this test fails (docs/approximation.md).
+    """
+    fk = fits[(2, 1000.0)]
+    L_grid = np.r_[0.5, 1.0, 2.0, np.linspace(2.9, 3.6, 15), 5.0, 10.0, 20.0]
+    lim = [_lp_lower_bound(np.inf, L) for L in L_grid]
+    assert min(lim) >= fk.metrics.max_error - 1e-3
+    assert min(lim) > 0.075  # the n → ∞ optimum, 7.62 %, well above 6 %
+    near = [_lp_lower_bound(1000.0, L) for L in np.linspace(3.1, 3.4, 13)]
+    # fitkit's search reaches the LP limit at n = 1000 (to 0.05 pp), and nothing is below it
+    assert abs(min(near) - fk.metrics.max_error) < 5e-4
+    assert min(near) >= fk.metrics.max_error - 5e-4
