@@ -323,6 +323,16 @@ def _half_diff_angles(wi, wo, xp):
     return th, td, pd
 
 
+def _half_diff_dirs(th, td, pd):
+    """(wi, wo) (NumPy, φh = 0) of halfway/difference angles: the inverse of :func:`_half_diff_angles`."""
+    d = np.stack([np.sin(td) * np.cos(pd), np.sin(td) * np.sin(pd), np.cos(td)], axis=-1)
+    ct, st = np.cos(th), np.sin(th)
+    wi = np.stack([ct * d[:, 0] + st * d[:, 2], d[:, 1], -st * d[:, 0] + ct * d[:, 2]], axis=-1)
+    h = np.stack([st, np.zeros_like(th), ct], axis=-1)
+    wo = 2.0 * np.sum(wi * h, axis=-1, keepdims=True) * h - wi
+    return wi, wo
+
+
 def _features(ti, to, pd):
     """Chord-metric embedding of an isotropic configuration (wo rotated to φo = 0)."""
     return np.stack([np.sin(ti) * np.cos(pd), np.sin(ti) * np.sin(pd), np.cos(ti), np.sin(to), np.cos(to)], axis=-1)
@@ -331,7 +341,7 @@ def _features(ti, to, pd):
 #: Weight of the warped halfway coordinate u = √(θh / 90°) in the half/difference metric
 #: (u spans [0, 1], θd spans [0, π/2]): chosen by the held-out error of
 #: benchmarks/reference_error.py.
-_HALF_WEIGHT = 2.0
+_HALF_WEIGHT = 8.0
 
 
 def _half_features(u, td, pd):
@@ -451,14 +461,23 @@ def _tabulate_halfdiff(wi, wo, vals, T, P, neighbours, radius, log):
     """IDW onto (√θh, θd, φd) (Rusinkiewicz 1998); reciprocity is built into the coordinates."""
     th, td, pd = _half_diff_angles(wi, wo, np)
     feat = _half_features(np.sqrt(np.clip(th / (math.pi / 2), 0.0, 1.0)), td, pd)
-    if radius is None:
-        radius = _default_radius(feat)
     gu = np.linspace(0.0, 1.0, T)
     gd = np.linspace(0.0, math.pi / 2, T)
     gp = np.linspace(0.0, math.pi / 2, P)
     GU, GD, GP = np.meshgrid(gu, gd, gp, indexing="ij")
-    table, d0 = _idw(feat, vals, _half_features(GU.ravel(), GD.ravel(), GP.ravel()), neighbours, log)
-    return table.reshape(T, T, P, -1), (d0 <= radius).astype(float).reshape(T, T, P), "halfdiff"
+    GU, GD, GP = GU.ravel(), GD.ravel(), GP.ravel()
+    table, _ = _idw(feat, vals, _half_features(GU, GD, GP), neighbours, log)
+    # Coverage in the (θi, θo, φd) chord metric, as for "idw": a property of the data, the
+    # same pixels whatever the interpolant. Nodes below the horizon are not covered.
+    ti, to, pdr = _reduced_angles(wi, wo, np)
+    feat_c = np.concatenate([_features(ti, to, pdr), _features(to, ti, pdr)])
+    if radius is None:
+        radius = _default_radius(_features(ti, to, pdr))
+    nwi, nwo = _half_diff_dirs(GU**2 * (math.pi / 2), GD, GP)
+    nti, nto, npd = _reduced_angles(nwi, nwo, np)
+    _, d0 = _idw(feat_c, np.zeros((len(feat_c), 1)), _features(nti, nto, npd), 1, False)
+    covered = (d0 <= radius) & (nwi[:, 2] > 0) & (nwo[:, 2] > 0)
+    return table.reshape(T, T, P, -1), covered.astype(float).reshape(T, T, P), "halfdiff"
 
 
 #: Reference interpolants by name (:func:`tabulate_samples`): the table's parametrisation and
@@ -471,7 +490,7 @@ TABULATION_METHODS = {
 }
 
 #: The default of :func:`tabulate_samples` (chosen by benchmarks/reference_error.py).
-DEFAULT_TABULATION = "idw"
+DEFAULT_TABULATION = "halfdiff"
 
 
 def tabulate_samples(samples, *, resolution=(46, 61), neighbours: int = 8, radius: float | None = None,
