@@ -84,7 +84,7 @@ def main(argv=None) -> int:
     ap.add_argument("--data", type=pathlib.Path, default=DEFAULT_DATA)
     ap.add_argument("--methods", default=",".join(TABULATION_METHODS))
     ap.add_argument("--materials", default="acryl_blue,cayman,garnet_red,krylon_blue,mystique")
-    ap.add_argument("--presets", default="plastic,car_paint,ggx_fresnel")
+    ap.add_argument("--presets", default="plastic,car_paint,ggx_fresnel,near_mirror")
     ap.add_argument("--geometry-from", default="cayman", help="Cornell file whose directions the presets use")
     ap.add_argument("--holdout", default="every5")
     ap.add_argument("--scene", default="studio")

@@ -68,6 +68,8 @@ from ._spec import LobeSpec as LobeSpec, ModelSpec as ModelSpec, parse_spec as p
 from ._samples import Provenance as Provenance, Samples as Samples
 from ._scene import SCENES as SCENES, Scene as Scene, load_scene as load_scene
 from ._render import (
+    DEFAULT_TABULATION as DEFAULT_TABULATION,
+    TABULATION_METHODS as TABULATION_METHODS,
     ReferenceRender as ReferenceRender,
     TabulatedBRDF as TabulatedBRDF,
     render_sphere as render_sphere,

@@ -105,6 +105,76 @@ class TestReference:
         assert np.all(np.asarray(table(below, wo)) == 0)
 
 
+def _ring_geometry(step=8.0):
+    """Cornell-like campaign: θi = 10°…80°, wo on rings θo = 0, 8, …, 80° with ≈ 8° arcs in φo ∈ [0°, 180°]."""
+    rows = []
+    for ti in range(10, 81, 10):
+        for to in np.arange(0.0, 80.1, step):
+            n = 1 if to == 0 else int(math.ceil(180 * math.sin(math.radians(to)) / step)) + 1
+            rows += [(ti, 0.0, to, po) for po in np.linspace(0.0, 180.0, n)]
+    a = np.radians(np.array(rows))
+
+    def unit(t, p):
+        return np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], axis=-1)
+
+    return unit(a[:, 0], a[:, 1]), unit(a[:, 2], a[:, 3])
+
+
+def _heldout_highlight_error(samples, truth, method):
+    """Median relative luminance error at the held-out records (every 5th) with θh < 10°."""
+    from fitkit._render import _half_diff_angles
+
+    test = (np.arange(samples.n_samples) % 5) == 2
+    table = fitkit.tabulate_samples(samples.subset(~test), method=method)
+    wi, wo = np.asarray(samples.wi)[test], np.asarray(samples.wo)[test]
+    p, y = np.asarray(table(wi, wo)).sum(-1), np.asarray(truth(wi, wo)).sum(-1)
+    hl = _half_diff_angles(wi, wo, np)[0] < math.radians(10.0)
+    assert hl.sum() >= 10
+    return float(np.median(np.abs(p[hl] - y[hl]) / y[hl]))
+
+
+class TestReferenceMethods:
+    """The reference interpolant where the data are sparse (benchmarks/reference_error.py)."""
+
+    def test_halfdiff_predicts_held_out_highlight(self):
+        truth = data_synth.preset("car_paint")
+        samples = data_synth.synthesize(truth, _ring_geometry())
+        new = _heldout_highlight_error(samples, truth, "halfdiff")
+        old = _heldout_highlight_error(samples, truth, "idw")
+        assert new < 0.03, new  # measured 0.014
+        assert old > 5 * new, (old, new)  # idw: 0.236
+
+    def test_halfdiff_floor_on_a_sharp_peak(self):
+        # Blinn n = 5000 sampled on Cornell-like rings: the (θi, θo, φd) table smears the
+        # peak (ΔE 7.2 against the true render); in (√θh, θd, φd) it stays put (0.41).
+        truth = data_synth.preset("near_mirror")
+        samples = data_synth.synthesize(truth, _ring_geometry())
+        scene = fitkit.load_scene("studio")
+        img = fitkit.render_sphere(truth, scene, size=SIZE)
+        de = {}
+        for method in ("idw", "halfdiff"):
+            ref = fitkit.render_sphere_from_samples(samples, scene, size=SIZE, method=method)
+            assert ref.covered.sum() > 700
+            de[method] = fitkit.image_difference(img, ref.image, ref.covered, scene.exposure)["delta_e_mean"]
+        assert de["halfdiff"] < 1.0 and de["idw"] > 4 * de["halfdiff"], de
+
+    def test_default_method_table_is_jit_safe(self):
+        import equinox as eqx
+
+        samples = data_synth.synthesize("plastic", _ring_geometry(16.0))
+        table = fitkit.tabulate_samples(samples)
+        assert fitkit.DEFAULT_TABULATION == "halfdiff" and table.param == "halfdiff"
+        wi, wo = np.asarray(samples.wi[:20]), np.asarray(samples.wo[:20])
+        jitted = eqx.filter_jit(lambda t, a, b: t(a, b))(table, wi, wo)
+        np.testing.assert_allclose(np.asarray(jitted), np.asarray(table(wi, wo)), rtol=1e-12)
+        np.testing.assert_allclose(np.asarray(table(wi, wo)), np.asarray(samples.values[:20]), rtol=0.08)  # 0.053 measured
+
+    def test_unknown_method_lists_the_valid_ones(self):
+        samples = data_synth.synthesize("plastic", "hemisphere:n=200", seed=0)
+        with pytest.raises(ValueError, match=r"method='nearest'.*idw, idw_log, halfdiff, halfdiff_log"):
+            fitkit.tabulate_samples(samples, method="nearest")
+
+
 class TestSpectral:
     def test_spectral_model_renders_as_its_rgb_conversion(self):
         spec = data_synth.spectral_preset("rough_clay")
