@@ -1,6 +1,7 @@
 """Model selection on the five Cornell materials: the table in docs/select.md.
 
     python benchmarks/select_cornell.py [--scene studio] [--tolerance 2.0] [--size 48] [--data DIR]
+        [--reference halfdiff|idw|idw_log|halfdiff_log]
 
 Prints, per material, every candidate of the default ladder (cost, ΔE2000 mean/p95, SSIM,
 AIC, BIC, rel-RMSE, converged) and a summary table of what :func:`fitkit.select_model`
@@ -33,9 +34,15 @@ def main(argv=None) -> int:
     ap.add_argument("--scene", default="studio")
     ap.add_argument("--tolerance", type=float, default=fitkit.DEFAULT_TOLERANCE)
     ap.add_argument("--size", type=int, default=48)
+    ap.add_argument("--reference", default=None, choices=sorted(fitkit.TABULATION_METHODS),
+                    help="tabulation method of the reference (default fitkit.DEFAULT_TABULATION)")
     ap.add_argument("--json", type=pathlib.Path, default=None, help="also write all selections to this file")
     args = ap.parse_args(argv)
     fitkit.enable_compilation_cache()
+    if args.reference is not None:  # select_model tabulates with the module default
+        import fitkit._render
+
+        fitkit._render.DEFAULT_TABULATION = args.reference
     rows, out = [], {}
     for name in NAMES:
         t0 = time.perf_counter()
@@ -47,7 +54,7 @@ def main(argv=None) -> int:
         rows.append(f"| {name} | {sel.chosen} | {c['cost']} | {c['delta_e_mean']:.2f} | {c['delta_e_p95']:.2f} | "
                     f"{c['ssim']:.3f} | {'yes' if sel.met_tolerance else 'no'} | {sel.aic_choice} | {sel.bic_choice} |")
         out[name] = sel.to_dict()
-    print(f"scene {args.scene}, tolerance ΔE2000 mean ≤ {args.tolerance}, size {args.size}\n")
+    print(f"reference {args.reference or fitkit.DEFAULT_TABULATION}, scene {args.scene}, tolerance ΔE2000 mean ≤ {args.tolerance}, size {args.size}\n")
     print("| material | chosen | cost | ΔE mean | ΔE p95 | SSIM | met | AIC choice | BIC choice |")
     print("| --- | --- | ---: | ---: | ---: | ---: | --- | --- | --- |")
     print("\n".join(rows))
