@@ -40,9 +40,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     fitkit.enable_compilation_cache()
     if args.reference is not None:  # select_model tabulates with the module default
-        import fitkit._render
+        from fitkit import _render
 
-        fitkit._render.DEFAULT_TABULATION = args.reference
+        _render.DEFAULT_TABULATION = args.reference
     rows, out = [], {}
     for name in NAMES:
         t0 = time.perf_counter()
