@@ -1,7 +1,9 @@
 """Independent check of the minimax limit of fitkit.approximate (issue 4, docs/approximation.md).
 
-    python benchmarks/approx_limit.py            # ~8 min on one core
-    python benchmarks/approx_limit.py --quick    # fewer cutoffs, ~2 min
+    python benchmarks/approx_limit.py --degrees 2                                       # ~12 min
+    python benchmarks/approx_limit.py --degrees 3,4,5 --exponents 1,100,1000 --quick   # ~8 min
+
+(times on the shared 2-core machine, both running at once; all degrees and n: ~30 min)
 
 Problem (the issue's): p(s) = Σₖ cₖ sᵏ, s = (u − u0)/(1 − u0) on u ≥ u0, 0 below, minimising
 the max error relative to the peak over u ∈ [0, 1] (below u0 the error is the target itself),
@@ -55,7 +57,7 @@ sys.path.insert(0, str(ROOT))
 
 EXPONENTS = (1, 2, 5, 10, 30, 100, 300, 1000)
 LIMIT = math.inf
-C1_EXPONENTS = (1, 10, 1000, LIMIT)
+C1_EXPONENTS = (1, 1000, LIMIT)
 A_SQRT = 1.0 / math.sqrt(2.0)
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(12)
 
@@ -146,17 +148,20 @@ def scan(n: float, degree: int, count: int, s: np.ndarray, *, c1: bool = False):
     vals = np.array([lp_value(Problem(n, x), degree, s, c1=c1)[0] for x in L])
     i = int(np.argmin(vals))
     finite = np.isfinite(vals)
-    lv = np.log(L[finite])
     v = vals[finite]
     # strict local minima of the coarse curve (interior), ignoring flat plateaus at 0
     inner = (v[1:-1] < v[:-2]) & (v[1:-1] < v[2:]) & (v[1:-1] > 1e-9)
     step = float(np.diff(np.log(L)).max())
-    lo, hi = L[max(i - 1, 0)], L[min(i + 1, L.size - 1)]
-    Lf = np.geomspace(lo, hi, 41)
-    fine = np.array([lp_value(Problem(n, x), degree, s, c1=c1)[0] for x in Lf])
-    j = int(np.argmin(fine))
-    best_L = float(Lf[j]) if fine[j] < vals[i] else float(L[i])
-    best = float(min(fine[j], vals[i]))
+    # two refinement levels of 41 cutoffs within ±1 step of the current minimum (the curve
+    # has a kink at its minimum, so a coarse grid alone overestimates it)
+    best_L, best, grid = float(L[i]), float(vals[i]), L
+    for _ in range(2):
+        j = int(np.argmin(np.abs(grid - best_L)))
+        Lf = np.geomspace(grid[max(j - 1, 0)], grid[min(j + 1, grid.size - 1)], 41)
+        fine = np.array([lp_value(Problem(n, x), degree, s, c1=c1)[0] for x in Lf])
+        if fine.min() < best:
+            best_L, best = float(Lf[int(np.argmin(fine))]), float(fine.min())
+        grid = Lf
     # the LP solution at the best cutoff, measured continuously (upper bound at that cutoff)
     prob = Problem(n, best_L)
     t, c = lp_value(prob, degree, s, c1=c1)
@@ -164,13 +169,12 @@ def scan(n: float, degree: int, count: int, s: np.ndarray, *, c1: bool = False):
     pmin = float(np.min(np.polynomial.polynomial.polyval(dense, c))) if c is not None else math.nan
     return {"L": best_L, "lower": best, "coarse": float(vals[i]), "realised": true_error(prob, c, dense),
             "pmin": pmin, "local_minima": int(inner.sum()), "step_lnL": step,
-            "fine_step_lnL": float(np.log(Lf[1] / Lf[0])), "curve": (L, vals), "lv": lv, "v": v}
+            "fine_step_lnL": float(np.log(Lf[1] / Lf[0])),}
 
 
 def brute_deg2(n: float, count: int):
     """Degree 2 without an LP: grid over the cutoff × golden search over a (docstring)."""
     dense = np.linspace(0.0, 1.0, 20001)
-
     d2 = dense**2
 
     def err_a(prob, w, a):
@@ -201,22 +205,25 @@ def brute_deg2(n: float, count: int):
     L = cutoff_grid(n, count)
     vals = np.array([best_a(x)[0] for x in L])
     i = int(np.argmin(vals))
-    Lf = np.geomspace(L[max(i - 1, 0)], L[min(i + 1, L.size - 1)], 41)
-    res = [best_a(x) for x in Lf]
-    j = int(np.argmin([r[0] for r in res]))
-    if res[j][0] <= vals[i]:
-        return {"L": float(Lf[j]), "error": float(res[j][0]), "a": float(res[j][1])}
-    return {"L": float(L[i]), "error": float(vals[i]), "a": float(best_a(L[i])[1])}
+    best_L, best, grid = float(L[i]), float(vals[i]), L
+    for _ in range(2):  # two refinement levels, as in scan()
+        j = int(np.argmin(np.abs(grid - best_L)))
+        Lf = np.geomspace(grid[max(j - 1, 0)], grid[min(j + 1, grid.size - 1)], 41)
+        fine = np.array([best_a(x)[0] for x in Lf])
+        if fine.min() <= best:
+            best_L, best = float(Lf[int(np.argmin(fine))]), float(fine.min())
+        grid = Lf
+    return {"L": best_L, "error": best, "a": float(best_a(best_L)[1])}
 
 
-def fitkit_errors(degree: int, c1: bool = False):
+def fitkit_errors(degree: int, c1: bool = False, exponents=EXPONENTS):
     import jax
 
     jax.config.update("jax_enable_x64", True)
     import fitkit
 
     out = {}
-    for n in EXPONENTS:
+    for n in exponents:
         a = fitkit.approximate(("blinn", float(n)), degree, c1=c1)
         out[n] = (a.metrics.max_error, n * (1.0 - a.cutoff))
     return out
@@ -226,17 +233,20 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="120 cutoffs instead of 420/160")
     ap.add_argument("--degrees", default="2,3,4,5")
+    ap.add_argument("--exponents", default=",".join(map(str, EXPONENTS)),
+                    help="finite n to scan (the limit n = ∞ is always added; keep 1 and 1000 for the C¹ rows)")
     ap.add_argument("--no-fitkit", action="store_true")
     args = ap.parse_args(argv)
+    exponents = tuple(int(x) for x in args.exponents.split(","))
     degrees = [int(d) for d in args.degrees.split(",")]
     s = lp_points(2001)
-    print(f"LP points in s: {s.size}; exponents {EXPONENTS} and n = ∞ (limit)", flush=True)
+    print(f"LP points in s: {s.size}; exponents {exponents} and n = ∞ (limit)", flush=True)
     t0 = time.time()
     rows, fk_all = {}, {}
     for k in degrees:
         count = 120 if args.quick else (420 if k == 2 else 160)
-        fk = fk_all[k] = {} if args.no_fitkit else fitkit_errors(k)
-        for n in EXPONENTS + (LIMIT,):
+        fk = fk_all[k] = {} if args.no_fitkit else fitkit_errors(k, exponents=exponents)
+        for n in exponents + (LIMIT,):
             r = scan(n, k, count, s)
             rows[(k, n)] = r
             fkn = fk.get(n, (math.nan, math.nan))
@@ -246,13 +256,13 @@ def main(argv=None):
                   f"{r['local_minima']} interior local min) | fitkit {fkn[0]:.5%} at L={fkn[1]:.4f} "
                   f"| gap {100 * (fkn[0] - r['lower']):+.4f} pp  ({time.time() - t0:.0f}s)", flush=True)
     if 2 in degrees:
-        for n in EXPONENTS + (LIMIT,):
+        for n in exponents + (LIMIT,):
             b = brute_deg2(n, 420 if not args.quick else 120)
             print(f"deg 2 brute force n={n:>6}: {b['error']:.5%} at L={b['L']:.4f}, a = p'(0) = {b['a']:.3e} "
                   f"| LP {rows[(2, n)]['lower']:.5%}  ({time.time() - t0:.0f}s)", flush=True)
     print("C¹ (p'(0) = 0 too):", flush=True)
     for k in degrees:
-        fk = {} if args.no_fitkit else fitkit_errors(k, c1=True)
+        fk = {} if args.no_fitkit else fitkit_errors(k, c1=True, exponents=C1_EXPONENTS[:-1])
         for n in C1_EXPONENTS:
             r = scan(n, k, 120 if args.quick else 160, s, c1=True)
             rows[(k, n, "c1")] = r
@@ -267,7 +277,7 @@ def main(argv=None):
     for k in degrees:
         lim = rows[(k, LIMIT)]
         fkw = max((v[0] for v in fk_all[k].values()), default=math.nan)
-        lpw = max(rows[(k, n)]["lower"] for n in EXPONENTS)
+        lpw = max(rows[(k, n)]["lower"] for n in exponents)
         c1 = " / ".join(f"{rows[(k, n, 'c1')]['lower']:.3%}" for n in (1, 1000, LIMIT))
         print(f"| {k} | {fkw:.3%} | {lpw:.3%} | {lim['lower']:.3%} (L* = {lim['L']:.3f}) | {c1} "
               f"| {bound.get(k, '–')} |")
