@@ -4,11 +4,13 @@
     python benchmarks/bench_fit_batch.py --B 64 --N 500
 
 Lambert + normalized Blinn–Phong, RGB, 1% noise. The scipy peer fits the natural
-parameters (ρ_d per channel, k_s per channel, log n) with ``method="trf"`` and a
-finite-difference-free analytic Jacobian is NOT given (the hand-written-script
-baseline). Prints per-material time ratio (median over chunks), final losses ½Σr² of
-both (wall and CPU time: the CPU is shared), for each solver of ``--solvers``,
-and a single 10⁵-sample fit: time to first result (with compilation) and warm.
+parameters (ρ_d per channel, k_s per channel, log n) with ``method="trf"`` and box
+bounds, Jacobian by finite differences (the hand-written-script baseline). The
+materials are processed in interleaved rounds (``--round``): each round fits the same
+materials with scipy and then with each fitkit configuration, so the machine's load
+(shared, noisy) is nearly the same on both sides of each round's ratio; the summary is
+the median ratio over rounds, wall and CPU time, and the final losses ½Σr² of both.
+Then a single 10⁵-sample fit: time to first result (with compilation) and warm.
 The persistent compilation cache is enabled (``fitkit.enable_compilation_cache``), so
 a second run skips compilation.
 """
@@ -67,44 +69,79 @@ def scipy_fit(wi, wo, v):
     return res.cost
 
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--B", type=int, default=1000)
-    ap.add_argument("--N", type=int, default=2000)
-    ap.add_argument("--chunk", type=int, default=20)
-    ap.add_argument("--scipy-count", type=int, default=None, help="materials for the scipy loop (default: all)")
-    ap.add_argument("--single-N", type=int, default=100_000)
-    ap.add_argument("--solvers", nargs="+", default=["levenberg_marquardt", "dogleg"])
-    args = ap.parse_args()
-    print("compilation cache:", fitkit.enable_compilation_cache())
-    rng = np.random.default_rng(0)
-    wi, wo, v = problems(rng, args.B, args.N)
+def _batch(wi, wo, v):
     batch = fitkit.Samples.stack([fitkit.Samples(wi[0], wo[0], v[0])])
     object.__setattr__(batch, "wi", wi)
     object.__setattr__(batch, "wo", wo)
     object.__setattr__(batch, "values", v)
     object.__setattr__(batch, "weights", np.ones(v.shape[:2]))
-    count = args.scipy_count or args.B
-    t, c = time.perf_counter(), time.process_time()
-    costs = np.array([scipy_fit(wi[i], wo[i], v[i]) for i in range(count)])
-    t_scipy, c_scipy = (time.perf_counter() - t) / count, (time.process_time() - c) / count
-    print(f"scipy least_squares: {t_scipy * 1e3:.2f} ms/material wall, {c_scipy * 1e3:.2f} ms CPU (over {count})")
-    for solver in args.solvers:
+    return batch
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--B", type=int, default=1000)
+    ap.add_argument("--N", type=int, default=2000)
+    ap.add_argument("--chunk", type=int, default=20)
+    ap.add_argument("--round", type=int, default=100, help="materials per interleaved round")
+    ap.add_argument("--single-N", type=int, default=100_000)
+    ap.add_argument("--solvers", nargs="+", default=["levenberg_marquardt"])
+    ap.add_argument("--scales", nargs="+", default=["projected", "joint"])
+    args = ap.parse_args()
+    print("compilation cache:", fitkit.enable_compilation_cache())
+    rng = np.random.default_rng(0)
+    wi, wo, v = problems(rng, args.B, args.N)
+    configs = [(solver, scales) for solver in args.solvers for scales in args.scales]
+    # compile every configuration once, outside the timed rounds
+    warm = _batch(wi[: args.chunk], wo[: args.chunk], v[: args.chunk])
+    for solver, scales in configs:
         t = time.perf_counter()
-        res = fitkit.fit_batch("lambert+blinn", batch, chunk_size=args.chunk, solver=solver)
-        t_first = time.perf_counter() - t
+        fitkit.fit_batch("lambert+blinn", warm, chunk_size=args.chunk, solver=solver, scales=scales)
+        print(f"[{solver}, {scales}] first call (compile or cache load): {time.perf_counter() - t:.2f} s")
+    # Interleaved rounds: each round fits the same materials with scipy and with every fitkit
+    # configuration back to back, so a change of machine load hits both sides of a ratio.
+    ratios = {c: [] for c in configs}
+    cpu_ratios = {c: [] for c in configs}
+    per = {c: [] for c in configs}
+    losses = {c: [] for c in configs}
+    iters = {c: [] for c in configs}
+    codes = {c: [] for c in configs}
+    costs, t_sc = [], []
+    for start in range(0, args.B, args.round):
+        sl = slice(start, min(start + args.round, args.B))
+        n = sl.stop - sl.start
         t, c = time.perf_counter(), time.process_time()
-        res = fitkit.fit_batch("lambert+blinn", batch, chunk_size=args.chunk, solver=solver)
-        t_batch, c_batch = time.perf_counter() - t, time.process_time() - c
-        per, cper = t_batch / args.B, c_batch / args.B
-        print(f"[{solver}] B={args.B} N={args.N} chunk={args.chunk}: fit_batch {t_batch:.2f} s warm ({t_first:.2f} s "
-              f"first, with compile), {per * 1e3:.2f} ms/material wall, {cper * 1e3:.2f} ms CPU; "
-              f"ratio scipy/fitkit = {t_scipy / per:.1f}x wall, {c_scipy / cper:.1f}x CPU; "
-              f"iterations median {np.median(res.iterations):.0f}, max {res.iterations.max()}")
-        lk, ls = res.loss[:count], costs
-        print(f"[{solver}] converged {int(res.converged.sum())}/{args.B}; median loss fitkit {np.median(lk):.4g}, "
-              f"scipy {np.median(ls):.4g}; median ratio fitkit/scipy {np.median(lk / ls):.4f}; "
-              f"fitkit ≤ scipy·(1+1e-6) on {np.mean(lk <= ls * (1 + 1e-6)) * 100:.0f}%", flush=True)
+        costs += [scipy_fit(wi[i], wo[i], v[i]) for i in range(sl.start, sl.stop)]
+        ts, cs = (time.perf_counter() - t) / n, (time.process_time() - c) / n
+        t_sc.append(ts)
+        batch = _batch(wi[sl], wo[sl], v[sl])
+        for cfg in configs:
+            t, c = time.perf_counter(), time.process_time()
+            res = fitkit.fit_batch("lambert+blinn", batch, chunk_size=args.chunk, solver=cfg[0], scales=cfg[1])
+            tf, cf = (time.perf_counter() - t) / n, (time.process_time() - c) / n
+            ratios[cfg].append(ts / tf)
+            cpu_ratios[cfg].append(cs / cf)
+            per[cfg].append(tf)
+            losses[cfg].append(res.loss)
+            iters[cfg].append(res.iterations)
+            codes[cfg].append(res.result)
+        print(f"round {start // args.round}: scipy {ts * 1e3:.2f} ms/material; " + "; ".join(
+            f"{cfg[0]}/{cfg[1]} {per[cfg][-1] * 1e3:.2f} ms ({ratios[cfg][-1]:.1f}x)" for cfg in configs), flush=True)
+    costs = np.asarray(costs)
+    print(f"scipy least_squares (trf, finite differences): median {np.median(t_sc) * 1e3:.2f} ms/material wall")
+    for cfg in configs:
+        lk = np.concatenate(losses[cfg])
+        it = np.concatenate(iters[cfg])
+        ok = np.concatenate(codes[cfg]) == 0
+        print(f"[{cfg[0]}, scales={cfg[1]}] B={args.B} N={args.N} chunk={args.chunk}: median "
+              f"{np.median(per[cfg]) * 1e3:.2f} ms/material wall; median ratio scipy/fitkit over "
+              f"{len(ratios[cfg])} rounds = {np.median(ratios[cfg]):.1f}x wall, {np.median(cpu_ratios[cfg]):.1f}x CPU "
+              f"(min {np.min(ratios[cfg]):.1f}x, max {np.max(ratios[cfg]):.1f}x); iterations median "
+              f"{np.median(it):.0f}, max {it.max()}")
+        print(f"[{cfg[0]}, scales={cfg[1]}] converged {int(ok.sum())}/{args.B}; median loss fitkit "
+              f"{np.median(lk):.4g}, scipy {np.median(costs):.4g}; median ratio fitkit/scipy "
+              f"{np.median(lk / costs):.6f}, max {np.max(lk / costs):.6f}; fitkit ≤ scipy·(1+1e-6) on "
+              f"{np.mean(lk <= costs * (1 + 1e-6)) * 100:.1f}%", flush=True)
     wi1, wo1, v1 = problems(np.random.default_rng(1), 1, args.single_N)
     s = fitkit.Samples(wi1[0], wo1[0], v1[0])
     t = time.perf_counter()

@@ -573,10 +573,16 @@ def render_sphere_from_samples(samples, scene="studio", *, size: int = 128, min_
         raise ValueError(f"render_sphere_from_samples(min_coverage={min_coverage!r}) must be in [0, 1]")
     if table is None:
         table = tabulate_samples(samples, **tabulate)
-    weighted = TabulatedBRDF(table.values * table.covered[..., None], table.covered, table.channels, table.param)
     img, alpha = _render(rgb_view(table), scene, size)
+    # Coverage is a property of the data, not of the interpolant: always measured on the
+    # (θi, θo, φd) table. On the half/difference grid the radiance of a pixel comes mostly from
+    # peak nodes, and the same 300 MERL-cell samples covered 6 studio pixels instead of 25.
+    cov = table if table.param == "angles" else tabulate_samples(
+        samples, method="idw", **{k: v for k, v in tabulate.items() if k != "method"})
+    weighted = TabulatedBRDF(cov.values * cov.covered[..., None], cov.covered, cov.channels, cov.param)
+    full, _ = _render(rgb_view(cov), scene, size)
     cov_img, _ = _render(rgb_view(weighted), scene, size)
-    lum = img.sum(-1)
+    lum = full.sum(-1)
     eps = 1e-9 * max(float(lum.max()), 1e-30)
     frac = (cov_img.sum(-1) + eps) / (lum + eps)
     return ReferenceRender(img, alpha & (frac >= min_coverage))

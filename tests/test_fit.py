@@ -90,11 +90,15 @@ def test_lambert_ggx_fitted_by_polynomial_lobe():
     ggx = fitkit.GGX(0.15)
     truth = fitkit.Model([fitkit.Lambert(), ggx], np.stack([RHO, [0.06, 0.06, 0.06]]))
     s = synth(rng, truth, width=0.15, thetas=(10, 20, 30, 40))
-    r = fitkit.fit("lambert+poly3", s)
+    # Model mismatch has local minima: one start reaches loss 0.298 (projected scales) or 0.284
+    # (joint); three starts 0.2737 (projected) and 0.2822 (joint).
+    r = fitkit.fit("lambert+poly3", s, restarts=2)
     assert r.converged, r
+    assert r.loss < 0.275
     # A cut-off N·H polynomial cannot follow GGX's Smith and 1/(4 cos θi cos θo) factors, so
-    # the Lambert term absorbs part of the tails: measured 4.6–11 % off (2 % is not reached).
-    np.testing.assert_allclose(np.asarray(r.model.weights[0]), RHO, rtol=0.12)
+    # the Lambert term absorbs part of the tails: at the best of three starts 5.2 / 8.5 / 12.8 %
+    # off per channel (2 % is not reached).
+    np.testing.assert_allclose(np.asarray(r.model.weights[0]), RHO, rtol=0.14)
     assert r.rel_rmse < 0.1
     assert r.model.lobes[1].min_on_support() >= 0
     assert_energy(r.model)

@@ -38,7 +38,7 @@ def _as_arrays(batch):
 def fit_batch(spec, batch, *, chunk_size: int = 32, loss: str = "l2", robust: str | None = None,
               robust_scale: float | None = None, solver: str = "levenberg_marquardt", energy: str = "strict",
               restarts: int = 0, precision: str = "float64", max_steps: int = 256, rtol: float | None = None,
-              atol: float | None = None) -> BatchFitResult:
+              atol: float | None = None, scales: str = "auto") -> BatchFitResult:
     """Fit the same spec to B materials; one result code per element (never raises for one element).
 
     Parameters
@@ -59,7 +59,8 @@ def fit_batch(spec, batch, *, chunk_size: int = 32, loss: str = "l2", robust: st
     t0 = time.perf_counter()
     spec = _spec_of(spec)
     opts = FitOptions(loss=loss, robust=robust, robust_scale=robust_scale, solver=solver, energy=energy,
-                      restarts=restarts, precision=precision, max_steps=max_steps, rtol=rtol, atol=atol)
+                      restarts=restarts, precision=precision, max_steps=max_steps, rtol=rtol, atol=atol,
+                      scales=scales)
     if not isinstance(chunk_size, int) or chunk_size < 1:
         raise ValueError(f"fit_batch(chunk_size={chunk_size!r}) must be an integer ≥ 1")
     wi, wo, y, w, channels = _as_arrays(batch)

@@ -23,9 +23,11 @@ from .._samples import Samples
 from .._spec import ModelSpec, parse_spec
 from ._energy import MARGIN, albedo_bound, unit_bound
 from ._losses import get_loss, get_robust, robustify
+from ._projection import MAX_PROJECTED_LOBES, PROJECTABLE_LOSSES, budget, loss_weights, project_scales
 from ._params import (
     at_bound,
     check_energy,
+    fractions,
     lobes_and_scales,
     natural_names,
     raw_scales_from_fractions,
@@ -34,6 +36,9 @@ from ._result import RESULTS, FitResult, result_message
 from ._solvers import check_solver, solve
 
 PRECISIONS = {"float64": jnp.float64, "float32": jnp.float32}
+# "projected": scales solved exactly for the current shapes at every step (Golub & Pereyra 1973);
+# "joint": scales optimised with the shapes; "auto": projected where the loss allows it.
+SCALE_METHODS = ("auto", "projected", "joint")
 _TOL = {"float64": (1e-8, 1e-10), "float32": (1e-5, 1e-7)}
 _SINGLE_INCIDENCE_RAD = math.radians(0.5)
 _ENERGY_TOL = 1e-6
@@ -53,6 +58,7 @@ class FitOptions:
     max_steps: int = 256
     rtol: float | None = None
     atol: float | None = None
+    scales: str = "auto"
 
     def __post_init__(self):
         get_loss(self.loss)
@@ -67,6 +73,25 @@ class FitOptions:
             raise ValueError(f"fit(max_steps={self.max_steps!r}) must be an integer ≥ 1")
         if self.robust_scale is not None and not self.robust_scale > 0:
             raise ValueError(f"fit(robust_scale={self.robust_scale!r}) must be positive")
+        if self.scales not in SCALE_METHODS:
+            raise ValueError(f"fit(scales={self.scales!r}) must be one of {SCALE_METHODS}")
+        if self.scales == "projected" and not self._projectable:
+            raise ValueError(f"fit(scales='projected') needs a loss linear in the scales "
+                             f"({', '.join(PROJECTABLE_LOSSES)}) and robust=None; got loss={self.loss!r}, "
+                             f"robust={self.robust!r}; use scales='joint' or 'auto'")
+
+    @property
+    def _projectable(self) -> bool:
+        return self.loss in PROJECTABLE_LOSSES and self.robust is None
+
+    def projected(self, spec: ModelSpec) -> bool:
+        """True when the scales are solved exactly per step (variable projection, ``_projection``)."""
+        if self.scales == "joint":
+            return False
+        if self.scales == "projected" and len(spec.terms) > MAX_PROJECTED_LOBES:
+            raise ValueError(f"fit(scales='projected') supports at most {MAX_PROJECTED_LOBES} lobes, "
+                             f"got {len(spec.terms)} in '{spec}'")
+        return self._projectable and len(spec.terms) <= MAX_PROJECTED_LOBES
 
     @property
     def dtype(self):
@@ -104,19 +129,42 @@ def data_code(wi, wo, y, w):
     return w, code
 
 
-def initial_guess(spec: ModelSpec, opts: FitOptions, wi, wo, y, w, start: int):
+def masked_quantile(y, valid, q, *, iterations: int = 32):
+    """Per-column q-quantile of y (N, C) over the valid rows, by bisection on the count (traceable).
+
+    A sort costs ~0.9 ms for 2000 × 3 values on XLA's CPU backend (measured: more than the
+    whole solve of a lambert+blinn fit); 32 bisections of an O(N) count cost a fraction of that and
+    resolve the value to 2⁻³² of the range, more than a starting point needs. NaN where no
+    row is valid.
+    """
+    big = jnp.finfo(y.dtype).max
+    lo = jnp.min(jnp.where(valid[:, None], y, big), axis=0)
+    hi = jnp.max(jnp.where(valid[:, None], y, -big), axis=0)
+    target = q * jnp.sum(valid)
+
+    def step(_, bounds):
+        lo, hi = bounds
+        mid = 0.5 * (lo + hi)
+        below = jnp.sum(valid[:, None] & (y <= mid[None]), axis=0)
+        return jnp.where(below >= target, lo, mid), jnp.where(below >= target, mid, hi)
+
+    lo, hi = jax.lax.fori_loop(0, iterations, step, (lo, hi))
+    return jnp.where(jnp.any(valid), hi, jnp.nan)
+
+
+def initial_guess(spec: ModelSpec, opts: FitOptions, wi, wo, y, w, start: int, *, shapes_only: bool = False):
     """Data-driven starting point (traceable).
 
     Diffuse floor: the 10th percentile of each channel (ρ_d = π · floor). Peak: the
     brightest sample above the floor; width: the widest halfway angle whose value is
     above half the peak, giving a Blinn exponent n = ln ½ / ln cos θh. Each further
     specular term starts 4× wider at half the height. Start ``start`` multiplies
-    every exponent by ``_restart_factor(start)``.
+    every exponent by ``_restart_factor(start)``. ``shapes_only``: the shape block alone
+    (the projected fit solves the scales itself).
     """
     dtype = y.dtype
     valid = w > 0
-    masked = jnp.where(valid[:, None], y, jnp.nan)
-    floor = jnp.nan_to_num(jnp.nanquantile(masked, 0.1, axis=0), nan=0.0)
+    floor = jnp.nan_to_num(masked_quantile(y, valid, 0.1), nan=0.0)
     excess = jnp.where(valid[:, None], y - floor[None], -jnp.inf)
     lum = jnp.mean(excess, axis=-1)
     k = jnp.argmax(lum)
@@ -135,12 +183,16 @@ def initial_guess(spec: ModelSpec, opts: FitOptions, wi, wo, y, w, start: int):
             continue
         raw = term.init_raw(n0 / 4.0**j, dtype)
         shapes.append(raw)
+        j += 1
+        if shapes_only:
+            continue
         lobe = term.lobe_from_natural(term.natural(raw))
         z = jnp.array([0.0, 0.0, 1.0], dtype)
         top = jnp.maximum(lobe(z, z), 1e-12)
-        scale = peak / top / 2.0**j
+        scale = peak / top / 2.0 ** (j - 1)
         t_rows.append(scale * albedo_bound(term, lobe, dtype))
-        j += 1
+    if shapes_only:
+        return jnp.concatenate(shapes).astype(dtype) if shapes else jnp.zeros((0,), dtype)
     t = jnp.maximum(jnp.stack(t_rows), 1e-6)
     r = raw_scales_from_fractions(t, opts.energy)
     return jnp.concatenate(shapes + [r.reshape(-1)]).astype(dtype)
@@ -153,6 +205,72 @@ def _residual_parts(spec, opts, raw, args):
     f = Model(lobes, weights)(wi, wo)
     r = get_loss(opts.loss)(f, y, wi[:, 2], delta)
     return f, r * jnp.sqrt(w)[:, None]
+
+
+def _basis(spec, theta, wi, wo):
+    """ψ (N, L): each lobe over its albedo bound, for the shape block θ (traceable)."""
+    cols = []
+    for term, sl in zip(spec.terms, spec.shape_slices()):
+        lobe = term.lobe_from_natural(term.natural(theta[sl]))
+        cols.append(lobe(wi, wo) / albedo_bound(term, lobe, theta.dtype))
+    return jnp.stack(cols, axis=-1)
+
+
+def _projected_parts(spec, opts, theta, args):
+    """(t* (L, C), residual (N·C,)) of the variable-projection fit at shapes θ."""
+    wi, wo, y, w, delta = args
+    W = loss_weights(opts.loss, y, wi[:, 2], w, delta)
+    psi = _basis(spec, theta, wi, wo)
+    t = project_scales(psi, y, W, budget(y.dtype, opts.energy))
+    return t, (jnp.sqrt(W) * (psi @ t - y)).reshape(-1)
+
+
+def _projected_jacobians(spec, opts, raw, args):
+    """(J (N·C, P), G (P, P), f, natural, bounds, weights) at ``raw`` for a projectable loss.
+
+    J is the Jacobian of the residual √W (f − y) in the flat parameters (shapes, raw
+    scales) — the same matrix ``jax.jacfwd`` gives, built from its structure: f = Ψ(θ) t(r)
+    with t the softmax (or exp) of the raw scales per channel, so ∂f/∂θ needs k JVPs of
+    the basis at fixed t, and ∂f/∂r = Ψ · ∂t/∂r is a product of small matrices — instead of
+    P pushes of the whole model through its samples. G = ∂(natural)/∂(raw), sample-free.
+    """
+    wi, wo, y, w, delta = args
+    C = y.shape[-1]
+    L = len(spec.terms)
+    theta, r = raw[: spec.n_shape], raw[spec.n_shape:].reshape(L, C)
+    t = fractions(r, opts.energy)
+    sqW = jnp.sqrt(loss_weights(opts.loss, y, wi[:, 2], w, delta))
+    psi = _basis(spec, theta, wi, wo)
+    f = psi @ t
+    if spec.n_shape:
+        J_shape = jax.jacfwd(lambda q: _basis(spec, q, wi, wo) @ t)(theta)  # (N, C, k)
+    else:
+        J_shape = jnp.zeros(f.shape + (0,), f.dtype)
+    if opts.energy == "strict":  # t = softmax([r, 0])[:L]: ∂t_m/∂r_l = t_m (δ_ml − t_l)
+        S = jnp.eye(L, dtype=t.dtype)[None] * t.T[:, :, None] - t.T[:, :, None] * t.T[:, None, :]
+    else:  # t = exp(r)
+        S = jnp.eye(L, dtype=t.dtype)[None] * t.T[:, :, None]
+    dfdr = jnp.einsum("nm,cml->ncl", psi, S)  # (N, C, L): ∂f_{n,c}/∂r_{l,c}
+    J_scale = dfdr[:, :, :, None] * jnp.eye(C, dtype=f.dtype)[None, :, None, :]  # (N, C, L, C)
+    J = jnp.concatenate([J_shape, J_scale.reshape(f.shape + (L * C,))], axis=-1) * sqW[..., None]
+    J = J.reshape(f.size, -1)
+
+    def nat_fn(q):
+        _, naturals, bounds, weights = lobes_and_scales(spec, q, C, opts.energy)
+        nat = jnp.concatenate(naturals + [weights.reshape(-1)])
+        return nat, (nat, bounds, weights)
+
+    G, (natural, bounds, weights) = jax.jacfwd(nat_fn, has_aux=True)(raw)
+    return J, G, f, natural, bounds, weights
+
+
+def _raw_scales(t, energy):
+    """Raw scale block (L, C) whose ``fractions`` give back the budget t (t ≥ 0, Σt < 1 when strict)."""
+    small = jnp.finfo(t.dtype).tiny ** 0.5  # a scale at its bound 0: exp(−354) in float64
+    tt = jnp.maximum(t, small)
+    if energy == "strict":
+        return jnp.log(tt) - jnp.log(jnp.maximum(1.0 - jnp.sum(t, axis=0, keepdims=True), small))
+    return jnp.log(tt)
 
 
 def fit_core(spec: ModelSpec, opts: FitOptions, wi, wo, y, w):
@@ -182,6 +300,20 @@ def fit_core(spec: ModelSpec, opts: FitOptions, wi, wo, y, w):
 
     args = (wi, wo, y, w, delta)
 
+    def one_start_projected(start):
+        theta0 = initial_guess(spec, opts, wi, wo, y, w, start, shapes_only=True)
+        if spec.n_shape == 0:  # Lambert alone: nothing nonlinear left
+            theta, code, steps = theta0, RESULTS.successful._value, jnp.asarray(0)
+        else:
+            sol = solve(opts.solver, lambda q, a: _projected_parts(spec, opts, q, a)[1], theta0, args,
+                        rtol=rtol, atol=atol, max_steps=opts.max_steps)
+            theta, code, steps = sol.value, RESULTS.promote(sol.result)._value, sol.stats["num_steps"]
+        t, r = _projected_parts(spec, opts, theta, args)
+        raw = jnp.concatenate([theta, _raw_scales(t, opts.energy).reshape(-1)])
+        loss = 0.5 * jnp.sum(r * r)
+        loss = jnp.where(jnp.isfinite(loss), loss, jnp.inf)
+        return raw, loss, code, steps, jnp.asarray(1.0, dtype)
+
     def one_start(start):
         raw0 = initial_guess(spec, opts, wi, wo, y, w, start)
         if ratio is not None and opts.robust_scale is None:
@@ -198,7 +330,8 @@ def fit_core(spec: ModelSpec, opts: FitOptions, wi, wo, y, w):
         loss = jnp.where(jnp.isfinite(loss), loss, jnp.inf)
         return raw, loss, RESULTS.promote(sol.result)._value, sol.stats["num_steps"], scale
 
-    starts = [one_start(s) for s in range(opts.restarts + 1)]
+    start_fn = one_start_projected if opts.projected(spec) else one_start
+    starts = [start_fn(s) for s in range(opts.restarts + 1)]
     losses = jnp.stack([s[1] for s in starts])
     best = jnp.argmin(losses)
     pick = lambda i: jnp.stack([s[i] for s in starts])[best]  # noqa: E731
@@ -216,8 +349,11 @@ def fit_core(spec: ModelSpec, opts: FitOptions, wi, wo, y, w):
         nat = jnp.concatenate(naturals + [weights.reshape(-1)])
         return jnp.concatenate([r, nat]), (f, nat, bounds, weights)
 
-    Jfull, (f, natural, bounds, weights) = jax.jacfwd(diag, has_aux=True)(raw)
-    J, G = Jfull[:M], Jfull[M:]
+    if opts.projected(spec):
+        J, G, f, natural, bounds, weights = _projected_jacobians(spec, opts, raw, args)
+    else:
+        Jfull, (f, natural, bounds, weights) = jax.jacfwd(diag, has_aux=True)(raw)
+        J, G = Jfull[:M], Jfull[M:]
     err = (f - y) * good[:, None]
     sw = jnp.sum(w)
     rmse = jnp.sqrt(jnp.sum(w[:, None] * err**2) / jnp.maximum(C * sw, 1e-30))
@@ -274,7 +410,8 @@ def _spec_of(spec_or_model) -> ModelSpec:
 def fit(spec_or_model, samples: Samples, *, loss: str = "l2", robust: str | None = None,
         robust_scale: float | None = None, solver: str = "levenberg_marquardt", energy: str = "strict",
         restarts: int = 0, precision: str = "float64", max_steps: int = 256, rtol: float | None = None,
-        atol: float | None = None, throw: bool = True, check_energy: bool = True) -> FitResult:
+        atol: float | None = None, scales: str = "auto", throw: bool = True,
+        check_energy: bool = True) -> FitResult:
     """Fit a sum of lobes to BRDF samples under the energy constraint.
 
     Parameters
@@ -293,6 +430,12 @@ def fit(spec_or_model, samples: Samples, *, loss: str = "l2", robust: str | None
     precision : {"float64", "float32"}
         Needs ``jax_enable_x64`` for float64 (the library never flips it).
     max_steps : int
+    scales : {"auto", "projected", "joint"}
+        ``"projected"``: variable projection (Golub & Pereyra 1973): the solver moves the
+        shape parameters only and the per-channel scales are the exact constrained
+        least-squares optimum at every step (``fitkit/_fit/_projection.py``); needs a loss
+        linear in the scales (l2, cosine, relative) and no robust weighting. ``"joint"``:
+        scales and shapes optimised together. ``"auto"`` (default): projected where allowed.
     throw : bool
         Raise ``ValueError`` for bad data and ``RuntimeError`` for a failed fit; with
         ``throw=False`` the result carries the code and ``converged=False``.
@@ -313,7 +456,8 @@ def fit(spec_or_model, samples: Samples, *, loss: str = "l2", robust: str | None
     t0 = time.perf_counter()
     spec = _spec_of(spec_or_model)
     opts = FitOptions(loss=loss, robust=robust, robust_scale=robust_scale, solver=solver, energy=energy,
-                      restarts=restarts, precision=precision, max_steps=max_steps, rtol=rtol, atol=atol)
+                      restarts=restarts, precision=precision, max_steps=max_steps, rtol=rtol, atol=atol,
+                      scales=scales)
     if not isinstance(samples, Samples):
         raise TypeError(f"fit(samples=...) must be a fitkit.Samples, got {type(samples).__name__}")
     if samples.values.ndim != 2:

@@ -7,19 +7,77 @@ Gauss–Newton run through ``optx.least_squares`` on the residual vector; BFGS
 
 from __future__ import annotations
 
-import functools
+from collections.abc import Callable
 
+import equinox as eqx
+import jax
 import jax.numpy as jnp
 import lineax as lx
 import optimistix as optx
+from equinox.internal import ω
+
+class RoundingTolerantTrustRegion(optx.ClassicalTrustRegion):
+    """optimistix's classical trust region, accepting steps whose loss change is rounding noise.
+
+    The classical rule accepts a step when the true reduction is at least 1 % of the
+    predicted one (Gould et al. 2005). At the minimum both are below the loss's floating-
+    point resolution, so acceptance becomes a coin flip; every rejection shrinks the region
+    and costs an iteration, and optimistix only tests convergence on accepted steps
+    (measured: lambert+blinn batches took a median 6 and up to 23 iterations for a
+    5-iteration problem). Here a step whose loss changes by no more than ``rounding``
+    × the loss is also accepted — it cannot be told apart from an exact one — so the
+    Cauchy test of the solver sees it and stops.
+    """
+
+    rounding: float = 64.0
+
+    def step(self, first_step, y, y_eval, f_info, f_eval_info, state):
+        step_size, accept, result, new_state = super().step(first_step, y, y_eval, f_info, f_eval_info, state)
+        f_min = f_info.as_min()
+        noise = jnp.abs(f_eval_info.as_min() - f_min) <= self.rounding * jnp.finfo(f_min.dtype).eps * jnp.abs(f_min)
+        rescued = noise & ~accept
+        # a rescued step keeps the region's size (neither "good" nor "rejected")
+        step_size = jnp.where(rescued, state.step_size, step_size)
+        return step_size, accept | noise, result, eqx.tree_at(lambda s: s.step_size, new_state, step_size)
+
+
+class LevenbergMarquardt(optx.AbstractGaussNewton):
+    """Levenberg–Marquardt (Moré 1978) as ``optx.LevenbergMarquardt``, with two changes measured in
+    benchmarks/bench_fit_batch.py: the damped normal equations (JᵀJ + λI)δ = −Jᵀr are solved by
+    Cholesky (λ > 0 keeps them positive definite; the P × P factorisation is cheaper than the QR
+    of the (M + P) × P augmented system: 64 fits × 2000 samples, lambert+blinn, warm 0.91 s vs
+    1.45 s, same loss and iterations), and steps at the rounding floor are accepted
+    (:class:`RoundingTolerantTrustRegion`).
+    """
+
+    rtol: float
+    atol: float
+    norm: Callable = optx.max_norm
+    descent: optx.DampedNewtonDescent = optx.DampedNewtonDescent(linear_solver=lx.Normal(lx.Cholesky()))
+    search: optx.ClassicalTrustRegion = RoundingTolerantTrustRegion()
+    verbose: Callable = lambda **kwargs: None  # noqa: E731
+
+    def step(self, fn, y, args, options, state, tags):
+        """optimistix's step, plus MINPACK's ``ftol`` test (Moré, Garbow & Hillstrom 1980, §2).
+
+        optimistix stops when both the step and every residual's change are below
+        ``atol + rtol·|·|``. In a flat valley (a polynomial lobe whose coefficients trade off)
+        the parameters keep drifting while the loss is settled: a lambert+poly4 fit took 264
+        steps with the loss constant to 1e-12 after a few dozen. This also stops on an accepted
+        step whose actual and predicted reductions of ½‖r‖² are both ≤ rtol × the loss.
+        """
+        y_new, new_state, aux = super().step(fn, y, args, options, state, tags)
+        accepted = new_state.num_accepted_steps > state.num_accepted_steps
+        loss_old = 0.5 * jnp.sum(state.f_info.residual**2)
+        loss_new = 0.5 * jnp.sum(new_state.f_info.residual**2)
+        predicted = -self.search.predict_reduction((state.y_eval**ω - y**ω).ω, state.f_info)
+        small = (loss_old - loss_new <= self.rtol * loss_old) & (predicted <= self.rtol * loss_old)
+        settled = accepted & ~state.first_step & small
+        return y_new, eqx.tree_at(lambda s: s.terminate, new_state, new_state.terminate | settled), aux
+
 
 SOLVER_METHODS = {
-    # LM solves the damped normal equations (JᵀJ + λD)δ = −Jᵀr by Cholesky: λ > 0 keeps them positive
-    # definite, and the P × P factorisation is cheaper than optimistix's default QR of the (M + P) × P
-    # augmented system (measured: 64 fits × 2000 samples, lambert+blinn, warm 0.91 s vs 1.45 s, same loss
-    # and iterations). Gauss–Newton (no damping) keeps QR.
-    "levenberg_marquardt": (functools.partial(optx.LevenbergMarquardt, linear_solver=lx.Normal(lx.Cholesky())),
-                            "least_squares"),
+    "levenberg_marquardt": (LevenbergMarquardt, "least_squares"),  # Gauss–Newton (no damping) keeps QR
     "dogleg": (optx.Dogleg, "least_squares"),
     "gauss_newton": (optx.GaussNewton, "least_squares"),
     "bfgs": (optx.BFGS, "minimise"),
@@ -31,11 +89,34 @@ def check_solver(name):
         raise ValueError(f"fit(solver={name!r}) must be one of {tuple(SOLVER_METHODS)}")
 
 
+# Initial Levenberg–Marquardt damping relative to the curvature: λ₀ = τ · max diag(J₀ᵀJ₀)
+# (Madsen, Nielsen & Tingleff 2004, "Methods for non-linear least squares problems", eq. 3.14).
+_TAU = 1e-3
+
+
+def damping_scale(residual_fn, y0, args):
+    """c such that optimistix's absolute initial damping λ = 1 means λ₀ = τ · max diag(JᵀJ) for c·r.
+
+    optimistix starts LM at λ = 1 in the residual's own units, so a problem whose JᵀJ is
+    1e-4 first takes 10⁴× too short steps and spends iterations growing the trust region
+    (measured: lambert+blinn batches, median 7 and up to 23 iterations where Gauss–Newton
+    needs 5). Scaling the residual by c leaves the minimiser unchanged.
+    """
+    J = jax.jacfwd(residual_fn)(y0, args)
+    top = jnp.max(jnp.sum(J * J, axis=0))
+    ok = jnp.isfinite(top) & (top > 0)
+    return jnp.where(ok, 1.0 / jnp.sqrt(_TAU * jnp.where(ok, top, 1.0)), 1.0)
+
+
 def solve(name, residual_fn, y0, args, *, rtol, atol, max_steps):
     """Run solver ``name``; returns the optimistix Solution (``throw=False``)."""
     check_solver(name)
     cls, kind = SOLVER_METHODS[name]
     solver = cls(rtol=rtol, atol=atol)
+    if name == "levenberg_marquardt":
+        c = jax.lax.stop_gradient(damping_scale(residual_fn, y0, args))
+        scaled = lambda y, a: c * residual_fn(y, a)  # noqa: E731
+        return optx.least_squares(scaled, solver, y0, args, max_steps=max_steps, throw=False)
     if kind == "least_squares":
         return optx.least_squares(residual_fn, solver, y0, args, max_steps=max_steps, throw=False)
 

@@ -1,0 +1,121 @@
+"""Variable projection: the per-channel scales solved exactly inside the fit.
+
+Every fitkit model is linear in its per-channel scales: f_c = Σ_l t_{l,c} ψ_l with
+ψ_l = lobe_l / A_l (A_l the albedo bound of ``_energy``) and the energy budget
+t_{·,c} ≥ 0, Σ_l t_{l,c} ≤ β < 1 (``_params``). For the losses that are weighted
+least squares in f (l2, cosine, relative) the best t for given shapes is a small convex
+QP per channel, so the fit can minimise over the shape parameters alone,
+
+    min_θ ½ ‖√W (Ψ(θ) t*(θ) − y)‖²,    t*(θ) = argmin_{t ∈ budget} ½ ‖√W (Ψ(θ) t − y)‖²,
+
+the variable projection method of Golub & Pereyra (1973, "The differentiation of
+pseudo-inverses and nonlinear least squares problems whose variables separate", SIAM
+J. Numer. Anal. 10(2)); derivatives of t* come from differentiating through the exact
+solve (their "full" Jacobian, not Kaufman's 1975 approximation). The outer problem has
+only the shape parameters (1 for lambert+blinn instead of 1 + 2C), the scales are
+always at their optimum for the current shapes, and the energy budget is met exactly.
+
+The inner QP is solved by enumerating its active sets (Lawson & Hanson 1974, ch. 23):
+each face of {t ≥ 0, Σt ≤ β} — a subset S of free scales, with or without Σt = β —
+has a closed-form minimiser on its affine hull; the lowest objective among the feasible
+ones is the global minimum (any face's minimiser over its hull is at most the objective
+of the face's own best point, and each candidate is itself feasible). With L lobes
+there are 2^(L+1) − 1 candidates, all solved at once (static shapes, no loop), which
+is cheap for the L ≤ 4 lobes fitkit's specs use.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import jax.numpy as jnp
+import numpy as np
+
+# Losses whose residual is √W (f − y) with W independent of f: the scales enter linearly.
+PROJECTABLE_LOSSES = ("l2", "cosine", "relative")
+MAX_PROJECTED_LOBES = 6
+
+
+def budget(dtype, energy):
+    """β, the energy budget per channel: just below 1 so the raw softmax form stays finite."""
+    if energy != "strict":
+        return None
+    return 1.0 - 64.0 * float(jnp.finfo(dtype).eps)
+
+
+def loss_weights(loss, y, cos_i, w, delta):
+    """W (N, C) with residual = √W (f − y) for a projectable loss (see ``_losses``)."""
+    if loss == "l2":
+        return jnp.broadcast_to(w[:, None], y.shape)
+    if loss == "cosine":
+        return jnp.broadcast_to((w * cos_i**2)[:, None], y.shape)
+    if loss == "relative":
+        return w[:, None] / (jnp.abs(y) + delta[None]) ** 2
+    raise ValueError(f"loss {loss!r} is not linear in the scales; projectable: {PROJECTABLE_LOSSES}")
+
+
+def _faces(L: int, constrained: bool):
+    """(masks (K, L) of free scales, active (K,) flags of Σt = β) for every candidate face."""
+    masks, active = [], []
+    for bits in itertools.product((0, 1), repeat=L):
+        for on in ((False, True) if constrained else (False,)):
+            if on and not any(bits):
+                continue  # Σt = β with every t = 0 is empty
+            masks.append(bits)
+            active.append(on)
+    return np.asarray(masks, bool), np.asarray(active, bool)
+
+
+def project_scales(psi, y, W, beta):
+    """t* (L, C): argmin ½ Σ_n W_nc (Σ_l t_lc ψ_nl − y_nc)² over t ≥ 0 (and Σ_l t_lc ≤ β).
+
+    Parameters
+    ----------
+    psi : (N, L) basis values (lobes divided by their albedo bounds)
+    y, W : (N, C) data and residual weights
+    beta : float or None
+        The budget; None: non-negativity only (``energy="none"``).
+
+    Traceable and differentiable (almost everywhere: the active set is piecewise constant).
+    """
+    N, L = psi.shape
+    dtype = psi.dtype
+    G = jnp.einsum("nl,nc,nm->clm", psi, W, psi)  # (C, L, L)
+    b = jnp.einsum("nl,nc->cl", psi, W * y)  # (C, L)
+    # a relative ridge keeps every face's system regular (a lobe that misses every sample has ψ = 0)
+    diag = jnp.diagonal(G, axis1=-2, axis2=-1)
+    ridge = 1e-12 * jnp.mean(diag, axis=-1) + jnp.finfo(dtype).tiny ** 0.5
+    G = G + ridge[:, None, None] * jnp.eye(L, dtype=dtype)[None]
+    masks, active = _faces(L, beta is not None)
+    m = jnp.asarray(masks)
+    a = jnp.asarray(active)
+    K = m.shape[0]
+    pair = m[:, :, None] & m[:, None, :]  # (K, L, L)
+    eye = jnp.eye(L, dtype=bool)
+    # KKT system of each face on its affine hull: rows of fixed scales read t_l = 0, and
+    # the last row/column is the multiplier of Σ_S t = β (a dummy 1 when that row is inactive).
+    Gk = jnp.where(pair[None], G[:, None], jnp.where(eye[None, None], 1.0, 0.0))  # (C, K, L, L)
+    col = jnp.where(a[:, None], m, False).astype(dtype)  # (K, L)
+    top = jnp.concatenate([Gk, jnp.broadcast_to(col[None, :, :, None], Gk.shape[:-1] + (1,))], axis=-1)
+    last = jnp.concatenate([col, jnp.where(a, 0.0, 1.0)[:, None].astype(dtype)], axis=-1)  # (K, L+1)
+    A = jnp.concatenate([top, jnp.broadcast_to(last[None, :, None, :], top.shape[:2] + (1, L + 1))], axis=-2)
+    rhs_t = jnp.where(m[None], b[:, None], 0.0)  # (C, K, L)
+    rhs_s = jnp.broadcast_to(jnp.where(a, beta if beta is not None else 0.0, 0.0).astype(dtype), (A.shape[0], K))
+    rhs = jnp.concatenate([rhs_t, rhs_s[..., None]], axis=-1)
+    sol = jnp.linalg.solve(A, rhs[..., None])[..., 0]
+    t = sol[..., :L]  # (C, K, L)
+    obj = 0.5 * jnp.einsum("ckl,clm,ckm->ck", t, G, t) - jnp.einsum("ckl,cl->ck", t, b)
+    scale = jnp.maximum(jnp.max(jnp.abs(t), axis=-1), 1.0)
+    tol = 1e-9 * scale if dtype == jnp.float64 else 1e-5 * scale
+    feasible = jnp.all(t >= -tol[..., None], axis=-1)
+    if beta is not None:
+        feasible &= jnp.sum(t, axis=-1) <= beta + tol
+    feasible &= jnp.all(jnp.isfinite(t), axis=-1)
+    obj = jnp.where(feasible, obj, jnp.inf)
+    best = jnp.argmin(obj, axis=-1)  # (C,)
+    pick = (jnp.arange(K)[None] == best[:, None]).astype(dtype)  # one-hot: differentiable selection
+    t_best = jnp.einsum("ck,ckl->cl", pick, jnp.where(feasible[..., None], t, 0.0))
+    t_best = jnp.maximum(t_best, 0.0)
+    if beta is not None:  # rounding only: the chosen face already satisfies the budget to `tol`
+        t_best = t_best * jnp.minimum(1.0, beta / jnp.maximum(jnp.sum(t_best, axis=-1, keepdims=True), jnp.finfo(dtype).tiny))
+    return t_best.T
