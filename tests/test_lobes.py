@@ -244,7 +244,9 @@ class TestFloat32:
         f32 = np.asarray(lobe32(wi.astype(np.float32), wo.astype(np.float32)))
         assert f32.dtype == np.float32
         mask = f64 > 1e-4 * f64.max()
-        np.testing.assert_allclose(f32[mask], f64[mask], rtol=1e-4)
+        # near a cutoff u0 the rounding of u (ε₃₂ ≈ 6e-8) is amplified by 1/(1 − u0) in s: an
+        # absolute term ε₃₂ · max|p′| / (1 − u0) ≈ 1e-6 of the peak for the PolyLobe here
+        np.testing.assert_allclose(f32[mask], f64[mask], rtol=1e-4, atol=1e-6 * f64.max())
 
 
 class TestValidation:

@@ -37,7 +37,8 @@ from ._solvers import check_solver, solve
 
 PRECISIONS = {"float64": jnp.float64, "float32": jnp.float32}
 # "projected": scales solved exactly for the current shapes at every step (Golub & Pereyra 1973);
-# "joint": scales optimised with the shapes; "auto": projected where the loss allows it.
+# "joint": scales optimised with the shapes; "auto": projected where the loss allows it and
+# every term is closed-form (FitOptions.projected).
 SCALE_METHODS = ("auto", "projected", "joint")
 _TOL = {"float64": (1e-8, 1e-10), "float32": (1e-5, 1e-7)}
 _SINGLE_INCIDENCE_RAD = math.radians(0.5)
@@ -91,7 +92,13 @@ class FitOptions:
         if self.scales == "projected" and len(spec.terms) > MAX_PROJECTED_LOBES:
             raise ValueError(f"fit(scales='projected') supports at most {MAX_PROJECTED_LOBES} lobes, "
                              f"got {len(spec.terms)} in '{spec}'")
-        return self._projectable and len(spec.terms) <= MAX_PROJECTED_LOBES
+        if self.scales == "projected":
+            return True
+        # "auto": projected for closed-form terms only. With Fresnel or microfacet terms the joint
+        # path reached better minima on Cornell garnet_red (cosine loss, 3 starts: rel-RMSE
+        # lambert+ndfpoly4:fresnel 0.081 joint vs 0.277 projected; ndfpoly2:fresnel 0.123 vs 0.311).
+        closed = all(t.closed_form_max for t in spec.terms)
+        return self._projectable and closed and len(spec.terms) <= MAX_PROJECTED_LOBES
 
     @property
     def dtype(self):
@@ -129,12 +136,12 @@ def data_code(wi, wo, y, w):
     return w, code
 
 
-def masked_quantile(y, valid, q, *, iterations: int = 32):
+def masked_quantile(y, valid, q, *, iterations: int = 20):
     """Per-column q-quantile of y (N, C) over the valid rows, by bisection on the count (traceable).
 
     A sort costs ~0.9 ms for 2000 × 3 values on XLA's CPU backend (measured: more than the
-    whole solve of a lambert+blinn fit); 32 bisections of an O(N) count cost a fraction of that and
-    resolve the value to 2⁻³² of the range, more than a starting point needs. NaN where no
+    whole solve of a lambert+blinn fit); 20 bisections of an O(N) count cost a fifth of that and
+    resolve the value to 2⁻²⁰ of the range, more than a starting point needs. NaN where no
     row is valid.
     """
     big = jnp.finfo(y.dtype).max
@@ -360,11 +367,15 @@ def fit_core(spec: ModelSpec, opts: FitOptions, wi, wo, y, w):
     c2 = wi[:, 2] ** 2
     rel_rmse = jnp.sqrt(jnp.sum((w * c2)[:, None] * err**2) / jnp.maximum(jnp.sum((w * c2)[:, None] * y**2), 1e-300))
     JtJ = J.T @ J  # P × P only: an SVD of the M × P Jacobian may allocate M × M
-    ev = jnp.linalg.eigvalsh(JtJ)
-    cond = jnp.abs(ev[-1]) / jnp.maximum(jnp.abs(ev[0]), jnp.finfo(dtype).tiny)
+    # one eigendecomposition gives the condition number and the pseudo-inverse (as pinv(hermitian=True))
+    ev, V = jnp.linalg.eigh(JtJ)
+    big = jnp.max(jnp.abs(ev))
+    cond = big / jnp.maximum(jnp.min(jnp.abs(ev)), jnp.finfo(dtype).tiny)
     dof = jnp.maximum(n_valid * C - P, 1)
     sigma2 = 2.0 * loss / dof
-    cov = sigma2 * jnp.linalg.pinv(JtJ, rtol=jnp.finfo(dtype).eps * P, hermitian=True)
+    keep = jnp.abs(ev) > jnp.finfo(dtype).eps * P * big
+    inv = jnp.where(keep, 1.0 / jnp.where(keep, ev, 1.0), 0.0)
+    cov = sigma2 * (V * inv[None]) @ V.T
     stderr = jnp.sqrt(jnp.maximum(jnp.diag(G @ cov @ G.T), 0.0))
     # per-lobe max albedo: exact (closed form), the unit bound, or the quadrature bound / MARGIN
     per_lobe = jnp.stack([
@@ -435,7 +446,9 @@ def fit(spec_or_model, samples: Samples, *, loss: str = "l2", robust: str | None
         shape parameters only and the per-channel scales are the exact constrained
         least-squares optimum at every step (``fitkit/_fit/_projection.py``); needs a loss
         linear in the scales (l2, cosine, relative) and no robust weighting. ``"joint"``:
-        scales and shapes optimised together. ``"auto"`` (default): projected where allowed.
+        scales and shapes optimised together. ``"auto"`` (default): projected where allowed
+        and every term has a closed-form albedo (no Fresnel, no microfacet term: those reached
+        better minima jointly, docs/fitting.md).
     throw : bool
         Raise ``ValueError`` for bad data and ``RuntimeError`` for a failed fit; with
         ``throw=False`` the result carries the code and ``converged=False``.

@@ -44,11 +44,16 @@ def budget(dtype, energy):
 
 
 def loss_weights(loss, y, cos_i, w, delta):
-    """W (N, C) with residual = √W (f − y) for a projectable loss (see ``_losses``)."""
+    """W with residual = √W (f − y) for a projectable loss (see ``_losses``).
+
+    (N, 1) when the weight is the same for every channel (l2, cosine): the Gram matrix and
+    the face factorisations of :func:`project_scales` are then shared by the channels.
+    (N, C) for ``"relative"``.
+    """
     if loss == "l2":
-        return jnp.broadcast_to(w[:, None], y.shape)
+        return w[:, None]
     if loss == "cosine":
-        return jnp.broadcast_to((w * cos_i**2)[:, None], y.shape)
+        return (w * cos_i**2)[:, None]
     if loss == "relative":
         return w[:, None] / (jnp.abs(y) + delta[None]) ** 2
     raise ValueError(f"loss {loss!r} is not linear in the scales; projectable: {PROJECTABLE_LOSSES}")
@@ -72,15 +77,18 @@ def project_scales(psi, y, W, beta):
     Parameters
     ----------
     psi : (N, L) basis values (lobes divided by their albedo bounds)
-    y, W : (N, C) data and residual weights
+    y : (N, C) data
+    W : (N, C) or (N, 1) residual weights (one column: shared by every channel)
     beta : float or None
         The budget; None: non-negativity only (``energy="none"``).
 
     Traceable and differentiable (almost everywhere: the active set is piecewise constant).
     """
     N, L = psi.shape
+    C = y.shape[-1]
+    Cw = W.shape[-1]  # 1 or C
     dtype = psi.dtype
-    G = jnp.einsum("nl,nc,nm->clm", psi, W, psi)  # (C, L, L)
+    G = jnp.einsum("nl,nc,nm->clm", psi, W, psi)  # (Cw, L, L)
     b = jnp.einsum("nl,nc->cl", psi, W * y)  # (C, L)
     # a relative ridge keeps every face's system regular (a lobe that misses every sample has ψ = 0)
     diag = jnp.diagonal(G, axis1=-2, axis2=-1)
@@ -94,17 +102,22 @@ def project_scales(psi, y, W, beta):
     eye = jnp.eye(L, dtype=bool)
     # KKT system of each face on its affine hull: rows of fixed scales read t_l = 0, and
     # the last row/column is the multiplier of Σ_S t = β (a dummy 1 when that row is inactive).
-    Gk = jnp.where(pair[None], G[:, None], jnp.where(eye[None, None], 1.0, 0.0))  # (C, K, L, L)
+    Gk = jnp.where(pair[None], G[:, None], jnp.where(eye[None, None], 1.0, 0.0))  # (Cw, K, L, L)
     col = jnp.where(a[:, None], m, False).astype(dtype)  # (K, L)
     top = jnp.concatenate([Gk, jnp.broadcast_to(col[None, :, :, None], Gk.shape[:-1] + (1,))], axis=-1)
     last = jnp.concatenate([col, jnp.where(a, 0.0, 1.0)[:, None].astype(dtype)], axis=-1)  # (K, L+1)
     A = jnp.concatenate([top, jnp.broadcast_to(last[None, :, None, :], top.shape[:2] + (1, L + 1))], axis=-2)
     rhs_t = jnp.where(m[None], b[:, None], 0.0)  # (C, K, L)
-    rhs_s = jnp.broadcast_to(jnp.where(a, beta if beta is not None else 0.0, 0.0).astype(dtype), (A.shape[0], K))
-    rhs = jnp.concatenate([rhs_t, rhs_s[..., None]], axis=-1)
-    sol = jnp.linalg.solve(A, rhs[..., None])[..., 0]
+    rhs_s = jnp.broadcast_to(jnp.where(a, beta if beta is not None else 0.0, 0.0).astype(dtype), (C, K))
+    rhs = jnp.concatenate([rhs_t, rhs_s[..., None]], axis=-1)  # (C, K, L+1)
+    if Cw == 1:  # one factorisation per face, the channels as right-hand sides
+        sol = jnp.linalg.solve(A[0], jnp.transpose(rhs, (1, 2, 0)))  # (K, L+1, C)
+        sol = jnp.transpose(sol, (2, 0, 1))
+    else:
+        sol = jnp.linalg.solve(A, rhs[..., None])[..., 0]
     t = sol[..., :L]  # (C, K, L)
-    obj = 0.5 * jnp.einsum("ckl,clm,ckm->ck", t, G, t) - jnp.einsum("ckl,cl->ck", t, b)
+    Gc = jnp.broadcast_to(G, (C, L, L))
+    obj = 0.5 * jnp.einsum("ckl,clm,ckm->ck", t, Gc, t) - jnp.einsum("ckl,cl->ck", t, b)
     scale = jnp.maximum(jnp.max(jnp.abs(t), axis=-1), 1.0)
     tol = 1e-9 * scale if dtype == jnp.float64 else 1e-5 * scale
     feasible = jnp.all(t >= -tol[..., None], axis=-1)
@@ -117,5 +130,6 @@ def project_scales(psi, y, W, beta):
     t_best = jnp.einsum("ck,ckl->cl", pick, jnp.where(feasible[..., None], t, 0.0))
     t_best = jnp.maximum(t_best, 0.0)
     if beta is not None:  # rounding only: the chosen face already satisfies the budget to `tol`
-        t_best = t_best * jnp.minimum(1.0, beta / jnp.maximum(jnp.sum(t_best, axis=-1, keepdims=True), jnp.finfo(dtype).tiny))
+        t_best = t_best * jnp.minimum(1.0, beta / jnp.maximum(jnp.sum(t_best, axis=-1, keepdims=True),
+                                                              jnp.finfo(dtype).tiny))
     return t_best.T

@@ -99,8 +99,8 @@ def damping_scale(residual_fn, y0, args):
 
     optimistix starts LM at λ = 1 in the residual's own units, so a problem whose JᵀJ is
     1e-4 first takes 10⁴× too short steps and spends iterations growing the trust region
-    (measured: lambert+blinn batches, median 7 and up to 23 iterations where Gauss–Newton
-    needs 5). Scaling the residual by c leaves the minimiser unchanged.
+    (with :class:`RoundingTolerantTrustRegion`, 200 lambert+blinn fits: at most 6 iterations
+    unscaled, 4 scaled). Scaling the residual by c leaves the minimiser unchanged.
     """
     J = jax.jacfwd(residual_fn)(y0, args)
     top = jnp.max(jnp.sum(J * J, axis=0))
