@@ -378,6 +378,9 @@ class TabulatedBRDF(eqx.Module):
     covered: object
     channels: tuple = eqx.field(static=True)
     param: str = eqx.field(static=True, default="angles")
+    #: Optional smooth trend (a callable (wi, wo) → (..., C) in the table's channels): the table
+    #: then holds the samples' residuals from it and a lookup returns max(trend + residual, 0).
+    trend: object = None
 
     def _lookup(self, grid, wi, wo):
         gi, go, gp = _grid_coords(self.param, wi, wo, jnp)
@@ -401,7 +404,12 @@ class TabulatedBRDF(eqx.Module):
         return jnp.where(jnp.reshape(above, above.shape + (1,) * extra), out, 0.0)
 
     def __call__(self, wi, wo):
-        return self._lookup(jnp.asarray(self.values), wi, wo)
+        out = self._lookup(jnp.asarray(self.values), wi, wo)
+        if self.trend is None:
+            return out
+        above = (wi[..., 2] > 0) & (wo[..., 2] > 0)
+        total = jnp.maximum(out + self.trend(wi, wo), 0.0)
+        return jnp.where(above[..., None], total, 0.0)
 
     def coverage(self, wi, wo):
         """Interpolated coverage in [0, 1] at (wi, wo)."""
@@ -494,7 +502,7 @@ DEFAULT_TABULATION = "halfdiff"
 
 
 def tabulate_samples(samples, *, resolution=(46, 61), neighbours: int = 8, radius: float | None = None,
-                     rgb: bool = True, method: str | None = None) -> TabulatedBRDF:
+                     rgb: bool = True, method: str | None = None, trend=None) -> TabulatedBRDF:
     """Interpolate samples onto a table of isotropic coordinates (NumPy/SciPy; once, outside jit).
 
     Parameters
@@ -520,6 +528,12 @@ def tabulate_samples(samples, *, resolution=(46, 61), neighbours: int = 8, radiu
         specular peak is a function of θh mostly, so samples at other θi inform it;
         ``"halfdiff_log"`` — the same averaging log(value + ε).
         docs/report.md reports the held-out error of each.
+    trend : fitkit.Model, optional
+        A smooth model fitted to the same samples ("regression kriging": trend plus
+        interpolated residual, e.g. Hengl et al. 2007). The table then interpolates the
+        residuals y − trend, and a lookup returns max(trend + residual, 0): it still passes
+        through the samples, and between sparse samples of a sharp peak it follows the trend's
+        shape instead of averaging the peak into its neighbours. docs/select.md measures it.
     """
     method = DEFAULT_TABULATION if method is None else method
     if method not in TABULATION_METHODS:
@@ -534,9 +548,17 @@ def tabulate_samples(samples, *, resolution=(46, 61), neighbours: int = 8, radiu
         m = rgb_matrix_for(channels, owner="render_sphere_from_samples")
         if m is not None:
             vals, channels = vals @ m, ("r", "g", "b")
+    trend_rgb = None
+    if trend is not None:
+        trend_rgb = rgb_view(trend) if rgb else trend
+        if not rgb and len(_channels_of(trend)) != vals.shape[-1]:
+            raise ValueError(f"tabulate_samples(trend=...): the trend has channels {_channels_of(trend)}, "
+                             f"the samples {tuple(samples.channels)}")
+        vals = vals - np.asarray(eqx.filter_jit(lambda f, a, b: f(a, b))(trend_rgb, jnp.asarray(wi), jnp.asarray(wo)),
+                                 float)
     table, covered, param = TABULATION_METHODS[method](wi, wo, vals, T, P, neighbours, radius)
     dtype = jnp.result_type(float)
-    return TabulatedBRDF(jnp.asarray(table, dtype), jnp.asarray(covered, dtype), channels, param)
+    return TabulatedBRDF(jnp.asarray(table, dtype), jnp.asarray(covered, dtype), channels, param, trend_rgb)
 
 
 class ReferenceRender(NamedTuple):
@@ -577,8 +599,8 @@ def render_sphere_from_samples(samples, scene="studio", *, size: int = 128, min_
     # Coverage is a property of the data, not of the interpolant: always measured on the
     # (θi, θo, φd) table. On the half/difference grid the radiance of a pixel comes mostly from
     # peak nodes, and the same 300 MERL-cell samples covered 6 studio pixels instead of 25.
-    cov = table if table.param == "angles" else tabulate_samples(
-        samples, method="idw", **{k: v for k, v in tabulate.items() if k != "method"})
+    cov = table if (table.param == "angles" and table.trend is None) else tabulate_samples(
+        samples, method="idw", **{k: v for k, v in tabulate.items() if k not in ("method", "trend")})
     weighted = TabulatedBRDF(cov.values * cov.covered[..., None], cov.covered, cov.channels, cov.param)
     full, _ = _render(rgb_view(cov), scene, size)
     cov_img, _ = _render(rgb_view(weighted), scene, size)

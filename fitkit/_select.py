@@ -41,7 +41,8 @@ import numpy as np
 
 from ._samples import Samples
 from ._scene import load_scene
-from ._spec import parse_spec
+from ._model import Model
+from ._spec import ModelSpec, parse_spec
 
 __all__ = ["DEFAULT_LADDER", "DEFAULT_TOLERANCE", "METRICS", "Selection", "canonical_model", "estimate_cost",
            "information_criteria", "select_model", "spec_cost"]
@@ -319,7 +320,7 @@ def _check_tolerance(tolerance):
 
 def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT_TOLERANCE,
                  metric: str = "delta_e_mean", ladder=None, size: int = 64, output=None,
-                 cost: str = "auto", **fit_options) -> Selection:
+                 cost: str = "auto", trend=None, **fit_options) -> Selection:
     """Fit a ladder of specs and pick the cheapest whose scene error is within ``tolerance``.
 
     Parameters
@@ -342,6 +343,10 @@ def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT
         Write the chosen model there (:func:`fitkit.save_model`, atomic).
     cost : {"auto", "callgrind", "estimate"}
         ``"auto"``: callgrind when gcc and valgrind are on PATH, else the estimate.
+    trend : str or fitkit.Model, optional
+        Build the reference as trend + interpolated residual (:func:`fitkit.tabulate_samples`):
+        a spec string is fitted to the samples first (with ``fit_options``), a Model is used
+        as given. Default None: the reference interpolates the samples alone.
     **fit_options
         Passed to :func:`fitkit.fit` (``loss``, ``solver``, ``restarts``, …); ``throw`` is
         forced to False: a candidate whose fit fails is kept with ``converged=False``.
@@ -384,7 +389,15 @@ def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT
         raise RuntimeError("select_model(cost='callgrind'): gcc or valgrind not found on PATH")
 
     sc = load_scene(scene)
-    table = tabulate_samples(samples)
+    trend_model = None
+    if isinstance(trend, (str, ModelSpec)):
+        trend_model = fit(trend, samples, throw=False, **fit_options).model
+    elif trend is not None:
+        if not isinstance(trend, Model):
+            raise TypeError(f"select_model(trend=...) must be a spec string or a fitkit.Model, "
+                            f"got {type(trend).__name__}")
+        trend_model = trend
+    table = tabulate_samples(samples, trend=trend_model)
     ref = render_sphere_from_samples(samples, sc, size=size, table=table)
     n_covered = int(np.count_nonzero(ref.covered))
     if n_covered == 0:

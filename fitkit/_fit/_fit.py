@@ -313,7 +313,7 @@ def fit_core(spec: ModelSpec, opts: FitOptions, wi, wo, y, w):
             theta, code, steps = theta0, RESULTS.successful._value, jnp.asarray(0)
         else:
             sol = solve(opts.solver, lambda q, a: _projected_parts(spec, opts, q, a)[1], theta0, args,
-                        rtol=rtol, atol=atol, max_steps=opts.max_steps)
+                        rtol=rtol, atol=atol, max_steps=opts.max_steps, scale_damping=True)
             theta, code, steps = sol.value, RESULTS.promote(sol.result)._value, sol.stats["num_steps"]
         t, r = _projected_parts(spec, opts, theta, args)
         raw = jnp.concatenate([theta, _raw_scales(t, opts.energy).reshape(-1)])

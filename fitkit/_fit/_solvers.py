@@ -108,12 +108,19 @@ def damping_scale(residual_fn, y0, args):
     return jnp.where(ok, 1.0 / jnp.sqrt(_TAU * jnp.where(ok, top, 1.0)), 1.0)
 
 
-def solve(name, residual_fn, y0, args, *, rtol, atol, max_steps):
-    """Run solver ``name``; returns the optimistix Solution (``throw=False``)."""
+def solve(name, residual_fn, y0, args, *, rtol, atol, max_steps, scale_damping=False):
+    """Run solver ``name``; returns the optimistix Solution (``throw=False``).
+
+    ``scale_damping``: start Levenberg–Marquardt at λ₀ = τ · max diag(J₀ᵀJ₀)
+    (:func:`damping_scale`) instead of optimistix's λ₀ = 1 in the residual's units. The fit
+    uses it for the projected (shape-only) problems, where it saves iterations; on the joint
+    problems of glossy Cornell fits the near-Gauss–Newton first steps jumped to worse basins
+    (mystique, lambert+ndfpoly4:fresnel, log loss: ½‖r‖² 15.05 scaled vs 4.13 unscaled).
+    """
     check_solver(name)
     cls, kind = SOLVER_METHODS[name]
     solver = cls(rtol=rtol, atol=atol)
-    if name == "levenberg_marquardt":
+    if name == "levenberg_marquardt" and scale_damping:
         c = jax.lax.stop_gradient(damping_scale(residual_fn, y0, args))
         scaled = lambda y, a: c * residual_fn(y, a)  # noqa: E731
         return optx.least_squares(scaled, solver, y0, args, max_steps=max_steps, throw=False)
