@@ -376,6 +376,8 @@ def _select_args(p):
     p.add_argument("--ladder", default=None, help="comma-separated candidate specs, cheapest first (default: docs/select.md)")
     p.add_argument("--loss", default=None, help="loss passed to every fit")
     p.add_argument("--size", type=int, default=64, help="render size in pixels")
+    p.add_argument("--trend", default=None,
+                   help="spec of the reference's trend (default lambert+ggx:fresnel+ggx), or 'none' to interpolate alone")
     p.add_argument("-o", "--output", default=None, help="write the chosen model here (.json)")
 
 
@@ -383,6 +385,8 @@ def _select_run(args, out):
     import fitkit
 
     options = {"loss": args.loss} if args.loss else {}
+    if args.trend is not None:
+        options["trend"] = None if args.trend.lower() == "none" else args.trend
     ladder = [s.strip() for s in args.ladder.split(",")] if args.ladder else None
     sel = fitkit.select_model(fitkit.read_samples(args.data, rgb=args.rgb), scene=args.scene,
                               tolerance=args.tolerance, metric=args.metric, ladder=ladder, size=args.size,

@@ -261,6 +261,11 @@ class Selection:
         Pixels the scene error is computed over.
     aic_choice, bic_choice : str
         The candidates with the lowest AIC and BIC, for comparison.
+    trend : str or None
+        The spec of the reference's trend (None: interpolation alone, also when the trend
+        lost the held-out check of :func:`reference_trend`).
+    reference_check : dict
+        Held-out relative RMS error of the reference with and without the trend.
     """
 
     chosen: str
@@ -277,6 +282,8 @@ class Selection:
     bic_choice: str
     size: int
     wall_time: float
+    trend: str | None = None
+    reference_check: dict = dataclasses.field(default_factory=dict)
 
     def to_dict(self) -> dict:
         """A JSON-ready dict: ``chosen``, ``candidates`` and the settings (no model)."""
@@ -293,6 +300,8 @@ class Selection:
             "bic_choice": self.bic_choice,
             "size": self.size,
             "wall_time": self.wall_time,
+            "trend": self.trend,
+            "reference_check": dict(self.reference_check),
         }
 
     def table(self) -> str:
@@ -318,9 +327,49 @@ def _check_tolerance(tolerance):
     return t
 
 
+def _holdout(n: int) -> np.ndarray:
+    return (np.arange(n) % 5) == 2
+
+
+def reference_trend(samples: Samples, spec, **fit_options):
+    """(trend model or None, its spec or None, {method: held-out error}) for the scene reference.
+
+    The trend is fitted to four fifths of the samples; the reference with it (trend +
+    interpolated residual) and without it (interpolation alone) are both built from the same
+    four fifths and predict the fifth held out (every 5th record); the trend is kept only
+    when it predicts better (relative RMS error over all channels). A trend that fits the
+    data badly (a microfacet lobe on a paint whose peak it cannot follow) would otherwise
+    put its own error between the samples. The final reference uses all samples.
+    """
+    from ._fit import fit
+    from ._render import rgb_matrix_for, tabulate_samples
+
+    test = _holdout(samples.n_samples)
+    if test.sum() < 5 or (~test).sum() < 5:
+        return None, None, {}
+    train = samples.subset(~test)
+    model = fit(spec, train, throw=False, **fit_options).model
+    wi, wo = np.asarray(samples.wi)[test], np.asarray(samples.wo)[test]
+    y = np.asarray(samples.values, float)[test]
+    m = rgb_matrix_for(samples.channels, owner="select_model")  # the tables hold linear sRGB
+    y = y if m is None else y @ m
+    errors = {}
+    for name, tr in (("interpolation", None), ("trend", model)):
+        p = np.asarray(tabulate_samples(train, trend=tr)(wi, wo))
+        errors[name] = float(np.linalg.norm(p - y) / max(np.linalg.norm(y), 1e-300))
+    if errors["trend"] < errors["interpolation"]:
+        return model, str(parse_spec(spec)), errors
+    return None, None, errors
+
+
+#: The trend of the reference (:func:`select_model`): a two-lobe microfacet model (GGX with
+#: Schlick Fresnel plus a second GGX lobe) over Lambert — richer than any default candidate.
+DEFAULT_TREND = "lambert+ggx:fresnel+ggx"
+
+
 def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT_TOLERANCE,
                  metric: str = "delta_e_mean", ladder=None, size: int = 64, output=None,
-                 cost: str = "auto", trend=None, **fit_options) -> Selection:
+                 cost: str = "auto", trend=DEFAULT_TREND, **fit_options) -> Selection:
     """Fit a ladder of specs and pick the cheapest whose scene error is within ``tolerance``.
 
     Parameters
@@ -343,10 +392,14 @@ def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT
         Write the chosen model there (:func:`fitkit.save_model`, atomic).
     cost : {"auto", "callgrind", "estimate"}
         ``"auto"``: callgrind when gcc and valgrind are on PATH, else the estimate.
-    trend : str or fitkit.Model, optional
-        Build the reference as trend + interpolated residual (:func:`fitkit.tabulate_samples`):
-        a spec string is fitted to the samples first (with ``fit_options``), a Model is used
-        as given. Default None: the reference interpolates the samples alone.
+    trend : str, fitkit.Model or None
+        The reference is trend + interpolated residual (:func:`fitkit.tabulate_samples`):
+        a spec string is fitted to the samples and kept only when it predicts held-out
+        samples better than interpolation alone (:func:`reference_trend`); a Model is used
+        as given; None interpolates the samples alone. Default :data:`DEFAULT_TREND`
+        (Cornell files, every 5th record held out: relative RMS error 0.09–0.55 with the
+        trend vs 0.65–2.1 without on four of five; acryl_blue keeps interpolation,
+        docs/select.md).
     **fit_options
         Passed to :func:`fitkit.fit` (``loss``, ``solver``, ``restarts``, …); ``throw`` is
         forced to False: a candidate whose fit fails is kept with ``converged=False``.
@@ -389,14 +442,14 @@ def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT
         raise RuntimeError("select_model(cost='callgrind'): gcc or valgrind not found on PATH")
 
     sc = load_scene(scene)
-    trend_model = None
+    trend_model, trend_name, reference_check = None, None, {}
     if isinstance(trend, (str, ModelSpec)):
-        trend_model = fit(trend, samples, throw=False, **fit_options).model
+        trend_model, trend_name, reference_check = reference_trend(samples, trend, **fit_options)
     elif trend is not None:
         if not isinstance(trend, Model):
             raise TypeError(f"select_model(trend=...) must be a spec string or a fitkit.Model, "
                             f"got {type(trend).__name__}")
-        trend_model = trend
+        trend_model, trend_name = trend, "model"
     table = tabulate_samples(samples, trend=trend_model)
     ref = render_sphere_from_samples(samples, sc, size=size, table=table)
     n_covered = int(np.count_nonzero(ref.covered))
@@ -457,6 +510,7 @@ def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT
         tolerance=tolerance, metric=metric, scene=sc.name,
         cost_source="callgrind" if use_callgrind else "estimate", met_tolerance=met, n_covered=n_covered,
         aic_choice=_argmin("aic"), bic_choice=_argmin("bic"), size=size, wall_time=time.perf_counter() - t0,
+        trend=trend_name, reference_check=reference_check,
     )
     if output is not None:
         save_model(results[best], output)

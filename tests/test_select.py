@@ -16,9 +16,11 @@ import fitkit
 import fitkit.io
 from fitkit._select import (
     DEFAULT_LADDER,
+    DEFAULT_TREND,
     canonical_model,
     estimate_cost,
     information_criteria,
+    reference_trend,
     select_model,
     spec_cost,
 )
@@ -98,11 +100,27 @@ def test_synthetic_campaign_rule_and_order(plastic_selection):
 
 def test_cornell_material(cornell_dir):
     s = _subset(fitkit.io.read_cornell(cornell_dir / "acryl_blue.brdf", rgb=True))
-    sel = select_model(s, ladder=LADDER, size=SIZE, tolerance=3.0)
+    # the interpolation-only reference (trend=None); against the default trend reference nothing on
+    # this short ladder meets 3.0 (measured ΔE 6.5 / 5.5 / 5.5), see test_reference_trend_check
+    sel = select_model(s, ladder=LADDER, size=SIZE, tolerance=3.0, trend=None)
     c = _check_rule(sel)
-    assert sel.n_covered > 100
-    assert sel.chosen == "lambert+poly2"  # measured ΔE 6.0 / 2.1 / 2.1 on this subset
+    assert sel.n_covered > 100 and sel.trend is None
+    assert sel.chosen == "lambert+poly2"  # measured ΔE 6.1 / 1.5 / 1.5 on this subset
     assert c["max_albedo"] <= 1.0 + 1e-6
+
+
+def test_reference_trend_check(cornell_dir):
+    # every 5th record held out: the trend reference predicts them far better on this subset
+    # (measured relative RMS 0.18 vs 1.41), so select_model keeps it
+    s = _subset(fitkit.io.read_cornell(cornell_dir / "acryl_blue.brdf", rgb=True))
+    model, name, errors = reference_trend(s, DEFAULT_TREND)
+    assert name == DEFAULT_TREND and model is not None
+    assert errors["trend"] < 0.3 < 1.0 < errors["interpolation"]
+    # a pure Lambert material: a trend cannot beat interpolating noise-free data by much, but must not be worse
+    truth = fitkit.Model([fitkit.Lambert()], np.array([[0.7, 0.5, 0.3]]), channels=("r", "g", "b"))
+    flat = ds.synthesize(truth, f"cosine:n={N}", noise="mult:0.02", seed=3)
+    _, _, e = reference_trend(flat, "lambert")
+    assert e["trend"] <= e["interpolation"] + 1e-9
 
 
 def test_json_output_and_model_file(plastic_selection, tmp_path):
