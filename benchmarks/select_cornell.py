@@ -1,7 +1,7 @@
 """Model selection on the five Cornell materials: the table in docs/select.md.
 
     python benchmarks/select_cornell.py [--scene studio] [--tolerance 2.0] [--size 48] [--data DIR]
-        [--reference halfdiff|idw|idw_log|halfdiff_log]
+        [--reference halfdiff|idw|idw_log|halfdiff_log] [--loss cosine] [--trend SPEC|none]
 
 Prints, per material, every candidate of the default ladder (cost, ΔE2000 mean/p95, SSIM,
 AIC, BIC, rel-RMSE, converged) and a summary table of what :func:`fitkit.select_model`
@@ -37,6 +37,9 @@ def main(argv=None) -> int:
     ap.add_argument("--reference", default=None, choices=sorted(fitkit.TABULATION_METHODS),
                     help="tabulation method of the reference (default fitkit.DEFAULT_TABULATION)")
     ap.add_argument("--json", type=pathlib.Path, default=None, help="also write all selections to this file")
+    ap.add_argument("--loss", default=None, help="loss of every fit (default: fitkit.fit's, l2)")
+    ap.add_argument("--trend", default=fitkit.DEFAULT_TREND,
+                    help="trend spec of the reference, or 'none' (default fitkit.DEFAULT_TREND)")
     args = ap.parse_args(argv)
     fitkit.enable_compilation_cache()
     if args.reference is not None:  # select_model tabulates with the module default
@@ -47,16 +50,22 @@ def main(argv=None) -> int:
     for name in NAMES:
         t0 = time.perf_counter()
         samples = fitkit.io.read_cornell(args.data / f"{name}.brdf", rgb=True)
-        sel = fitkit.select_model(samples, scene=args.scene, tolerance=args.tolerance, size=args.size)
-        print(f"## {name} ({time.perf_counter() - t0:.0f} s, cost from {sel.cost_source})\n\n{sel.table()}\n",
-              flush=True)
+        options = {"loss": args.loss} if args.loss else {}
+        trend = None if args.trend.lower() == "none" else args.trend
+        sel = fitkit.select_model(samples, scene=args.scene, tolerance=args.tolerance, size=args.size, trend=trend,
+                                  **options)
+        check = ", ".join(f"{k} {v:.3f}" for k, v in sel.reference_check.items())
+        print(f"## {name} ({time.perf_counter() - t0:.0f} s, cost from {sel.cost_source}; reference trend "
+              f"{sel.trend}; held-out check: {check or '-'})\n\n{sel.table()}\n", flush=True)
         c = next(c for c in sel.candidates if c["chosen"])
         rows.append(f"| {name} | {sel.chosen} | {c['cost']} | {c['delta_e_mean']:.2f} | {c['delta_e_p95']:.2f} | "
-                    f"{c['ssim']:.3f} | {'yes' if sel.met_tolerance else 'no'} | {sel.aic_choice} | {sel.bic_choice} |")
+                    f"{c['ssim']:.3f} | {'yes' if sel.met_tolerance else 'no'} | {sel.trend or 'none'} | "
+                    f"{sel.aic_choice} | {sel.bic_choice} |")
         out[name] = sel.to_dict()
-    print(f"reference {args.reference or fitkit.DEFAULT_TABULATION}, scene {args.scene}, tolerance ΔE2000 mean ≤ {args.tolerance}, size {args.size}\n")
-    print("| material | chosen | cost | ΔE mean | ΔE p95 | SSIM | met | AIC choice | BIC choice |")
-    print("| --- | --- | ---: | ---: | ---: | ---: | --- | --- | --- |")
+    print(f"reference {args.reference or fitkit.DEFAULT_TABULATION}, trend {args.trend}, loss {args.loss or 'l2'}, "
+          f"scene {args.scene}, tolerance ΔE2000 mean ≤ {args.tolerance}, size {args.size}\n")
+    print("| material | chosen | cost | ΔE mean | ΔE p95 | SSIM | met | reference trend | AIC choice | BIC choice |")
+    print("| --- | --- | ---: | ---: | ---: | ---: | --- | --- | --- | --- |")
     print("\n".join(rows))
     if args.json is not None:
         from fitkit._atomic import write_text

@@ -81,7 +81,9 @@ from ._imagemetrics import image_difference as image_difference
 from ._select import (
     DEFAULT_LADDER as DEFAULT_LADDER,
     DEFAULT_TOLERANCE as DEFAULT_TOLERANCE,
+    DEFAULT_TREND as DEFAULT_TREND,
     Selection as Selection,
+    reference_trend as reference_trend,
     select_model as select_model,
     spec_cost as spec_cost,
 )

@@ -58,7 +58,7 @@ def _check_rule(sel):
 
 @pytest.fixture(scope="module")
 def plastic_selection():
-    # 300 MERL-cell samples cover few studio pixels (≈ 25): a lenient tolerance (measured ΔE 7.6 / 4.0 / 3.6)
+    # 300 MERL-cell samples cover few studio pixels (25): a lenient tolerance (measured ΔE 9.6 / 1.5 / 1.9)
     return select_model(_merl_campaign("plastic"), ladder=LADDER, size=SIZE, tolerance=5.0)
 
 
@@ -74,13 +74,12 @@ def test_diffuse_material_picks_lambert_alone():
 
 
 def test_near_mirror_does_not_pick_a_degree_2_lobe():
-    # at the default tolerance nothing on this ladder is good enough (measured ΔE 20.4 / 13.6 / 12.9):
+    # at the default tolerance nothing on this ladder is good enough (measured ΔE 28.2 / 8.8 / 5.9):
     # the lowest error wins, flagged, and it is not the quadratic
     sel = select_model(_merl_campaign("near_mirror"), ladder=LADDER, size=SIZE)
     by = {c["spec"]: c for c in sel.candidates}
     assert sel.chosen != "lambert+poly2"
-    # too blunt for a mirror lobe (measured ΔE 13.6 against 12.9; most of the remaining error is the
-    # reference render's interpolation of the sparsely sampled peak, docs/report.md)
+    # too blunt for a mirror lobe (measured ΔE 8.8 against 5.9)
     assert by["lambert+poly2"]["error"] > by["lambert+poly4"]["error"] + 0.3
     assert sel.chosen == "lambert+poly4" and not sel.met_tolerance
     assert by["lambert+poly2"]["error"] > sel.tolerance
@@ -195,7 +194,8 @@ def test_bad_arguments_name_the_argument(kwargs, match):
 
 def test_cornell_garnet_meets_default_tolerance(cornell_dir):
     # the full measurement, the default tolerance (ΔE2000 mean ≤ 2), the cosine loss of docs/cornell_heldout.md;
-    # a shortened ladder whose order matches the default one (measured ΔE 6.5 / 3.75 / 1.66 at size 48)
+    # a shortened ladder whose order matches the default one (measured at size 48 with the trend reference:
+    # ΔE 6.6 / 3.9 / 1.57)
     s = fitkit.io.read_cornell(cornell_dir / "garnet_red.brdf", rgb=True)
     sel = select_model(s, ladder=("lambert", "lambert+poly4+poly2", "lambert+ggx:fresnel"), size=SIZE,
                        loss="cosine")
