@@ -56,7 +56,7 @@ def loss_weights(loss, y, cos_i, w, delta):
         return (w * cos_i**2)[:, None]
     if loss == "relative":
         return w[:, None] / (jnp.abs(y) + delta[None]) ** 2
-    raise ValueError(f"loss {loss!r} is not linear in the scales; projectable: {PROJECTABLE_LOSSES}")
+    raise ValueError(f"loss {loss!r} is not linear in the scales; projectable: {', '.join(PROJECTABLE_LOSSES)}")
 
 
 def _faces(L: int, constrained: bool):
