@@ -550,6 +550,9 @@ def tabulate_samples(samples, *, resolution=(46, 61), neighbours: int = 8, radiu
             vals, channels = vals @ m, ("r", "g", "b")
     trend_rgb = None
     if trend is not None:
+        if method.endswith("_log"):
+            raise ValueError(f"tabulate_samples(method={method!r}, trend=...): residuals from a trend can be "
+                             "negative; use a linear method (idw or halfdiff) with a trend")
         trend_rgb = rgb_view(trend) if rgb else trend
         if not rgb and len(_channels_of(trend)) != vals.shape[-1]:
             raise ValueError(f"tabulate_samples(trend=...): the trend has channels {_channels_of(trend)}, "

@@ -256,3 +256,33 @@ class TestScenes:
         path.write_text("{lights: ")
         with pytest.raises(ValueError, match="not a JSON scene file"):
             fitkit.load_scene(path)
+
+
+class TestTrendReference:
+    """tabulate_samples(trend=...): trend + interpolated residual (regression kriging)."""
+
+    def test_exact_trend_gives_the_truth_between_samples(self):
+        truth = data_synth.preset("car_paint")
+        samples = data_synth.synthesize(truth, _ring_geometry())
+        test = (np.arange(samples.n_samples) % 5) == 2
+        table = fitkit.tabulate_samples(samples.subset(~test), trend=truth)
+        wi, wo = np.asarray(samples.wi)[test], np.asarray(samples.wo)[test]
+        np.testing.assert_allclose(np.asarray(table(wi, wo)), np.asarray(truth(wi, wo)), rtol=1e-9, atol=1e-12)
+
+    def test_a_wrong_trend_still_passes_through_the_samples(self):
+        # trend = half the truth: the residuals carry the rest, at the samples the table is the data
+        truth = data_synth.preset("plastic")
+        samples = data_synth.synthesize(truth, _ring_geometry(16.0))
+        half = fitkit.Model(truth.lobes, np.asarray(truth.weights) * 0.5, channels=truth.channels)
+        table = fitkit.tabulate_samples(samples, trend=half)
+        wi, wo = np.asarray(samples.wi[:40]), np.asarray(samples.wo[:40])
+        got, want = np.asarray(table(wi, wo)), np.asarray(samples.values[:40])
+        assert np.all(got >= 0)
+        np.testing.assert_allclose(got, want, rtol=0.08)
+        wi_below = wi * [1, 1, -1]
+        assert np.all(np.asarray(table(wi_below, wo)) == 0)
+
+    def test_log_methods_refuse_a_trend(self):
+        samples = data_synth.synthesize("plastic", "hemisphere:n=200", seed=0)
+        with pytest.raises(ValueError, match="halfdiff_log.*linear method"):
+            fitkit.tabulate_samples(samples, method="halfdiff_log", trend=data_synth.preset("plastic"))

@@ -16,6 +16,7 @@ import lineax as lx
 import optimistix as optx
 from equinox.internal import ω
 
+
 class RoundingTolerantTrustRegion(optx.ClassicalTrustRegion):
     """optimistix's classical trust region, accepting steps whose loss change is rounding noise.
 
@@ -42,12 +43,12 @@ class RoundingTolerantTrustRegion(optx.ClassicalTrustRegion):
 
 
 class LevenbergMarquardt(optx.AbstractGaussNewton):
-    """Levenberg–Marquardt (Moré 1978) as ``optx.LevenbergMarquardt``, with two changes measured in
+    """Levenberg–Marquardt (Moré 1978) as ``optx.LevenbergMarquardt``, with three changes measured in
     benchmarks/bench_fit_batch.py: the damped normal equations (JᵀJ + λI)δ = −Jᵀr are solved by
     Cholesky (λ > 0 keeps them positive definite; the P × P factorisation is cheaper than the QR
     of the (M + P) × P augmented system: 64 fits × 2000 samples, lambert+blinn, warm 0.91 s vs
-    1.45 s, same loss and iterations), and steps at the rounding floor are accepted
-    (:class:`RoundingTolerantTrustRegion`).
+    1.45 s, same loss and iterations), steps at the rounding floor are accepted
+    (:class:`RoundingTolerantTrustRegion`), and MINPACK's ``ftol`` test (:meth:`step`).
     """
 
     rtol: float
@@ -60,11 +61,13 @@ class LevenbergMarquardt(optx.AbstractGaussNewton):
     def step(self, fn, y, args, options, state, tags):
         """optimistix's step, plus MINPACK's ``ftol`` test (Moré, Garbow & Hillstrom 1980, §2).
 
-        optimistix stops when both the step and every residual's change are below
-        ``atol + rtol·|·|``. In a flat valley (a polynomial lobe whose coefficients trade off)
-        the parameters keep drifting while the loss is settled: a lambert+poly4 fit took 264
-        steps with the loss constant to 1e-12 after a few dozen. This also stops on an accepted
-        step whose actual and predicted reductions of ½‖r‖² are both ≤ rtol × the loss.
+        optimistix stops when both the step and every residual's change (in the max norm) are
+        below ``atol + rtol·|·|``, which a well-determined loss can satisfy long after it has
+        settled. This also stops on an accepted step whose actual and predicted reductions of
+        ½‖r‖² are both ≤ rtol × the loss (measured: 1000 projected lambert+blinn fits, median / max
+        iterations 5 / 6 → 4 / 4, same losses). It does not shorten a genuine crawl: lambert+poly4
+        on the 300-sample plastic campaign still takes 232 steps, each still gaining ~4e-8 of the
+        loss along a curved valley of the Bernstein coefficients.
         """
         y_new, new_state, aux = super().step(fn, y, args, options, state, tags)
         accepted = new_state.num_accepted_steps > state.num_accepted_steps
