@@ -476,6 +476,9 @@ def main(argv=None):
     rows = []
     for m in methods(args.quick):
         rows += run_method(m, cases, log)
+        # each method compiles its own programs; drop them before the next method (the full run
+        # ran out of memory in LLVM at the 21st method on this 23 GB machine without this)
+        jax.clear_caches()
     runtime = time.perf_counter() - t0
     meta = dict(command="python benchmarks/stability.py" + (" --quick" if args.quick else ""),
                 runtime_s=runtime, cores=os.cpu_count(), n_fits=len(rows), jax=jax.__version__,
