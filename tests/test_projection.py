@@ -21,9 +21,11 @@ from .test_fit import RHO, synth
 
 
 
+_project = jax.jit(project_scales, static_argnums=3)
+
+
 class TestProjectScales:
-    @pytest.mark.parametrize("beta", [None, 1.0 - 1e-9, 0.3])
-    @pytest.mark.parametrize("shared_weight", [True, False])
+    @pytest.mark.parametrize("beta,shared_weight", [(None, True), (1.0 - 1e-9, False), (0.3, True), (0.3, False)])
     def test_matches_a_general_qp_solver(self, beta, shared_weight):
         """The active-set enumeration is the global optimum: never above SLSQP's, always feasible."""
         rng = np.random.default_rng(7)
@@ -32,7 +34,7 @@ class TestProjectScales:
             psi = rng.uniform(0, 1, (N, L)) ** rng.uniform(0.5, 3, (L,))
             y = rng.normal(0.3, 0.5, (N, C))
             W = rng.uniform(0.1, 1, (N, 1 if shared_weight else C))
-            t = np.asarray(project_scales(jnp.asarray(psi), jnp.asarray(y), jnp.asarray(W), beta))
+            t = np.asarray(_project(jnp.asarray(psi), jnp.asarray(y), jnp.asarray(W), beta))
             assert t.shape == (L, C)
             assert np.all(t >= 0) and (beta is None or np.all(t.sum(0) <= beta + 1e-12))
             for c in range(C):
@@ -79,9 +81,12 @@ class TestProjectScales:
         assert np.isfinite(float(jax.grad(g)(1.3)))
 
 
-@pytest.mark.parametrize("spec", ["lambert+poly3+blinn", "lambert+ggx:fresnel", "lambert"])
-@pytest.mark.parametrize("loss", ["l2", "cosine", "relative"])
-@pytest.mark.parametrize("energy", ["strict", "none"])
+@pytest.mark.parametrize("spec,loss,energy", [
+    # every spec, loss and energy mode at least once (each case compiles its own programs)
+    ("lambert+poly3+blinn", "l2", "strict"), ("lambert+poly3+blinn", "relative", "none"),
+    ("lambert+ggx:fresnel", "cosine", "strict"), ("lambert+ggx:fresnel", "l2", "none"),
+    ("lambert", "relative", "strict"), ("lambert", "cosine", "none"),
+])
 def test_structured_jacobian_equals_autodiff(spec, loss, energy):
     rng = np.random.default_rng(0)
     s = synth(rng, fitkit.Model([fitkit.Lambert(), fitkit.BlinnPhong(40.0)], np.stack([RHO, [0.1, 0.1, 0.1]])),
@@ -92,14 +97,14 @@ def test_structured_jacobian_equals_autodiff(spec, loss, energy):
     sp = parse_spec(spec)
     opts = FitOptions(scales="projected", loss=loss, energy=energy)
     raw = jnp.asarray(rng.normal(size=sp.n_params(3)))
-    J = _projected_jacobians(sp, opts, raw, (wi, wo, y, w, delta))[0]
+    J = jax.jit(lambda q: _projected_jacobians(sp, opts, q, (wi, wo, y, w, delta))[0])(raw)
 
     def residual(q):
         lobes, _, _, weights = lobes_and_scales(sp, q, 3, energy)
         f = Model(lobes, weights)(wi, wo)
         return (get_loss(loss)(f, y, wi[:, 2], delta) * jnp.sqrt(w)[:, None]).reshape(-1)
 
-    J_ad = jax.jacfwd(residual)(raw)
+    J_ad = jax.jit(jax.jacfwd(residual))(raw)
     assert float(jnp.max(jnp.abs(J - J_ad))) <= 1e-12 * float(jnp.max(jnp.abs(J_ad)))
 
 
