@@ -501,6 +501,10 @@ TABULATION_METHODS = {
 DEFAULT_TABULATION = "halfdiff"
 
 
+# one compiled evaluation per BRDF structure and sample shape (a fresh lambda per call would recompile)
+_evaluate = eqx.filter_jit(lambda brdf, wi, wo: brdf(wi, wo))
+
+
 def tabulate_samples(samples, *, resolution=(46, 61), neighbours: int = 8, radius: float | None = None,
                      rgb: bool = True, method: str | None = None, trend=None) -> TabulatedBRDF:
     """Interpolate samples onto a table of isotropic coordinates (NumPy/SciPy; once, outside jit).
@@ -557,8 +561,7 @@ def tabulate_samples(samples, *, resolution=(46, 61), neighbours: int = 8, radiu
         if not rgb and len(_channels_of(trend)) != vals.shape[-1]:
             raise ValueError(f"tabulate_samples(trend=...): the trend has channels {_channels_of(trend)}, "
                              f"the samples {tuple(samples.channels)}")
-        vals = vals - np.asarray(eqx.filter_jit(lambda f, a, b: f(a, b))(trend_rgb, jnp.asarray(wi), jnp.asarray(wo)),
-                                 float)
+        vals = vals - np.asarray(_evaluate(trend_rgb, jnp.asarray(wi), jnp.asarray(wo)), float)
     table, covered, param = TABULATION_METHODS[method](wi, wo, vals, T, P, neighbours, radius)
     dtype = jnp.result_type(float)
     return TabulatedBRDF(jnp.asarray(table, dtype), jnp.asarray(covered, dtype), channels, param, trend_rgb)

@@ -339,7 +339,8 @@ def reference_trend(samples: Samples, spec, **fit_options):
     four fifths and predict the fifth held out (every 5th record); the trend is kept only
     when it predicts better (relative RMS error over all channels). A trend that fits the
     data badly (a microfacet lobe on a paint whose peak it cannot follow) would otherwise
-    put its own error between the samples. The final reference uses all samples.
+    put its own error between the samples. The final reference interpolates the residuals of
+    all samples from this trend (fitted to the four fifths; it is not refitted).
     """
     from ._fit import fit
     from ._render import rgb_matrix_for, tabulate_samples
@@ -397,9 +398,8 @@ def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT
         a spec string is fitted to the samples and kept only when it predicts held-out
         samples better than interpolation alone (:func:`reference_trend`); a Model is used
         as given; None interpolates the samples alone. Default :data:`DEFAULT_TREND`
-        (Cornell files, every 5th record held out: relative RMS error 0.09–0.55 with the
-        trend vs 0.65–2.1 without on four of five; acryl_blue keeps interpolation,
-        docs/select.md).
+        (Cornell files, every 5th record held out, cosine loss: relative RMS error 0.09–3.08
+        with the trend vs 0.65–3.41 without; the trend won on all five, docs/select.md).
     **fit_options
         Passed to :func:`fitkit.fit` (``loss``, ``solver``, ``restarts``, …); ``throw`` is
         forced to False: a candidate whose fit fails is kept with ``converged=False``.
