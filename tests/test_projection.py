@@ -9,7 +9,7 @@ import pytest
 import scipy.optimize
 
 import fitkit
-from fitkit._fit._fit import FitOptions, _projected_jacobians, masked_quantile
+from fitkit._fit._fit import FitOptions, _projected_data, _projected_jacobians, masked_quantile
 from fitkit._fit._losses import get_loss
 from fitkit._fit._params import lobes_and_scales
 from fitkit._fit._projection import loss_weights, project_scales
@@ -34,7 +34,7 @@ class TestProjectScales:
             psi = rng.uniform(0, 1, (N, L)) ** rng.uniform(0.5, 3, (L,))
             y = rng.normal(0.3, 0.5, (N, C))
             W = rng.uniform(0.1, 1, (N, 1 if shared_weight else C))
-            t = np.asarray(_project(jnp.asarray(psi), jnp.asarray(y), jnp.asarray(W), beta))
+            t = np.asarray(_project(jnp.asarray(psi.T), jnp.asarray(y.T), jnp.asarray(W.T), beta))  # samples last
             assert t.shape == (L, C)
             assert np.all(t >= 0) and (beta is None or np.all(t.sum(0) <= beta + 1e-12))
             for c in range(C):
@@ -53,20 +53,20 @@ class TestProjectScales:
         psi = rng.uniform(0.1, 1, (30, 2))
         t_true = np.array([[0.2, 0.1], [0.3, 0.05]])
         y = psi @ t_true
-        t = np.asarray(project_scales(jnp.asarray(psi), jnp.asarray(y), jnp.ones((30, 1)), 1.0 - 1e-9))
+        t = np.asarray(project_scales(jnp.asarray(psi.T), jnp.asarray(y.T), jnp.ones((1, 30)), 1.0 - 1e-9))
         np.testing.assert_allclose(t, t_true, rtol=1e-9, atol=1e-12)
 
     def test_budget_binds(self):
         # data twice as bright as the budget allows: the scales sum to β exactly
         psi = np.ones((10, 2))
         y = np.full((10, 1), 2.0)
-        t = np.asarray(project_scales(jnp.asarray(psi), jnp.asarray(y), jnp.ones((10, 1)), 0.5))
+        t = np.asarray(project_scales(jnp.asarray(psi.T), jnp.asarray(y.T), jnp.ones((1, 10)), 0.5))
         assert t.sum() == pytest.approx(0.5, abs=1e-12) and np.all(t >= 0)
 
     def test_lobe_missing_every_sample_gets_zero(self):
         psi = np.stack([np.ones(10), np.zeros(10)], -1)
         y = np.full((10, 1), 0.3)
-        t = np.asarray(project_scales(jnp.asarray(psi), jnp.asarray(y), jnp.ones((10, 1)), 1.0 - 1e-9))
+        t = np.asarray(project_scales(jnp.asarray(psi.T), jnp.asarray(y.T), jnp.ones((1, 10)), 1.0 - 1e-9))
         assert np.all(np.isfinite(t)) and t[1, 0] == 0.0 and t[0, 0] == pytest.approx(0.3, rel=1e-9)
 
     def test_gradient_is_finite(self):
@@ -75,7 +75,7 @@ class TestProjectScales:
         y = rng.uniform(0, 1, (20, 3))
 
         def g(a):
-            t = project_scales(jnp.asarray(psi0) * a, jnp.asarray(y), jnp.ones((20, 1)), 0.4)
+            t = project_scales(jnp.asarray(psi0.T) * a, jnp.asarray(y.T), jnp.ones((1, 20)), 0.4)
             return jnp.sum(t**2)
 
         assert np.isfinite(float(jax.grad(g)(1.3)))
@@ -97,14 +97,17 @@ def test_structured_jacobian_equals_autodiff(spec, loss, energy):
     sp = parse_spec(spec)
     opts = FitOptions(scales="projected", loss=loss, energy=energy)
     raw = jnp.asarray(rng.normal(size=sp.n_params(3)))
-    J = jax.jit(lambda q: _projected_jacobians(sp, opts, q, (wi, wo, y, w, delta))[0])(raw)
+    # the prepared geometry (AbstractLobe.prepare) against the plain Model evaluation below
+    data = _projected_data(sp, opts, raw[: sp.n_shape], wi, wo, y, w, delta)
+    J = jax.jit(lambda q: _projected_jacobians(sp, opts, q, data)[0])(raw)
 
     def residual(q):
         lobes, _, _, weights = lobes_and_scales(sp, q, 3, energy)
         f = Model(lobes, weights)(wi, wo)
         return (get_loss(loss)(f, y, wi[:, 2], delta) * jnp.sqrt(w)[:, None]).reshape(-1)
 
-    J_ad = jax.jit(jax.jacfwd(residual))(raw)
+    J_ad = jax.jit(jax.jacfwd(residual))(raw)  # rows (N, C); the structured J's rows are (C, N)
+    J_ad = J_ad.reshape(y.shape + (-1,)).transpose(1, 0, 2).reshape(J_ad.shape)
     assert float(jnp.max(jnp.abs(J - J_ad))) <= 1e-12 * float(jnp.max(jnp.abs(J_ad)))
 
 
@@ -113,9 +116,9 @@ def test_loss_weights_shared_and_per_channel():
     w = jnp.array([1.0, 0.5])
     cos_i = jnp.array([0.5, 1.0])
     delta = jnp.array([0.0, 0.0])
-    assert loss_weights("l2", y, cos_i, w, delta).shape == (2, 1)
-    np.testing.assert_allclose(loss_weights("cosine", y, cos_i, w, delta)[:, 0], [0.25, 0.5])
-    np.testing.assert_allclose(loss_weights("relative", y, cos_i, w, delta), [[1.0, 0.25], [0.5 / 9, 0.5 / 16]])
+    assert loss_weights("l2", y, cos_i, w, delta).shape == (1, 2)  # (Cw, N): samples last
+    np.testing.assert_allclose(loss_weights("cosine", y, cos_i, w, delta)[0], [0.25, 0.5])
+    np.testing.assert_allclose(loss_weights("relative", y, cos_i, w, delta), [[1.0, 0.5 / 9], [0.25, 0.5 / 16]])
     with pytest.raises(ValueError, match="l2, cosine, relative"):
         loss_weights("cbrt", y, cos_i, w, delta)
 

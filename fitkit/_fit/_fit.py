@@ -11,6 +11,7 @@ import dataclasses
 import hashlib
 import math
 import time
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -33,7 +34,7 @@ from ._params import (
     raw_scales_from_fractions,
 )
 from ._result import RESULTS, FitResult, result_message
-from ._solvers import check_solver, solve
+from ._solvers import check_solver, materialised_jacobian, solve
 
 PRECISIONS = {"float64": jnp.float64, "float32": jnp.float32}
 # "projected": scales solved exactly for the current shapes at every step (Golub & Pereyra 1973);
@@ -214,52 +215,77 @@ def _residual_parts(spec, opts, raw, args):
     return f, r * jnp.sqrt(w)[:, None]
 
 
-def _basis(spec, theta, wi, wo):
-    """ψ (N, L): each lobe over its albedo bound, for the shape block θ (traceable)."""
-    cols = []
-    for term, sl in zip(spec.terms, spec.shape_slices()):
-        lobe = term.lobe_from_natural(term.natural(theta[sl]))
-        cols.append(lobe(wi, wo) / albedo_bound(term, lobe, theta.dtype))
-    return jnp.stack(cols, axis=-1)
+def _lobes_at(spec, theta):
+    return [term.lobe_from_natural(term.natural(theta[sl])) for term, sl in zip(spec.terms, spec.shape_slices())]
 
 
-def _projected_parts(spec, opts, theta, args):
-    """(t* (L, C), residual (N·C,)) of the variable-projection fit at shapes θ."""
-    wi, wo, y, w, delta = args
+class _ProjectedData(NamedTuple):
+    """The data of a projected fit in the layout the solver loop uses, computed once per fit.
+
+    ``geometry``: each term's parameter-free geometry (``AbstractLobe.prepare``): the solver
+    evaluates the basis at the same samples at every step, and with the halfway cosine and
+    its logarithm hoisted out of the loop a step of lambert+blinn is one exp() per sample.
+    ``y`` (C, N) and ``sqrt_w`` (Cw, N): data and √W with samples last (``_projection.gram``).
+    """
+
+    geometry: tuple
+    y: jax.Array
+    weights: jax.Array
+    sqrt_w: jax.Array
+
+
+def _projected_data(spec, opts, theta, wi, wo, y, w, delta) -> _ProjectedData:
     W = loss_weights(opts.loss, y, wi[:, 2], w, delta)
-    psi = _basis(spec, theta, wi, wo)
-    t = project_scales(psi, y, W, budget(y.dtype, opts.energy))
-    return t, (jnp.sqrt(W) * (psi @ t - y)).reshape(-1)
+    geometry = tuple(lobe.prepare(wi, wo) for lobe in _lobes_at(spec, theta))
+    return _ProjectedData(geometry, y.T, W, jnp.sqrt(W))
 
 
-def _projected_jacobians(spec, opts, raw, args):
-    """(J (N·C, P), G (P, P), f, natural, bounds, weights) at ``raw`` for a projectable loss.
+def _basis(spec, theta, geometry):
+    """ψ (L, N): each lobe over its albedo bound, for the shape block θ (traceable)."""
+    rows = [lobe.evaluate_prepared(g) / albedo_bound(term, lobe, theta.dtype)
+            for term, lobe, g in zip(spec.terms, _lobes_at(spec, theta), geometry)]
+    return jnp.stack(rows, axis=0)
+
+
+def _combine(t, psi):
+    """f (C, N) = tᵀ ψ, as a broadcast sum over the few lobes."""
+    return jnp.sum(t[:, :, None] * psi[:, None, :], axis=0)
+
+
+def _projected_parts(spec, opts, theta, data: _ProjectedData):
+    """(t* (L, C), residual (C·N,)) of the variable-projection fit at shapes θ."""
+    psi = _basis(spec, theta, data.geometry)
+    t = project_scales(psi, data.y, data.weights, budget(data.y.dtype, opts.energy))
+    return t, (data.sqrt_w * (_combine(t, psi) - data.y)).reshape(-1)
+
+
+def _projected_jacobians(spec, opts, raw, data: _ProjectedData):
+    """(J (C·N, P), G (P, P), f (N, C), natural, bounds, weights) at ``raw`` for a projectable loss.
 
     J is the Jacobian of the residual √W (f − y) in the flat parameters (shapes, raw
-    scales) — the same matrix ``jax.jacfwd`` gives, built from its structure: f = Ψ(θ) t(r)
-    with t the softmax (or exp) of the raw scales per channel, so ∂f/∂θ needs k JVPs of
-    the basis at fixed t, and ∂f/∂r = Ψ · ∂t/∂r is a product of small matrices — instead of
-    P pushes of the whole model through its samples. G = ∂(natural)/∂(raw), sample-free.
+    scales) — the same matrix ``jax.jacfwd`` gives (rows in the (C, N) order of
+    ``_projected_parts``), built from its structure: f = Ψ(θ) t(r) with t the softmax (or
+    exp) of the raw scales per channel, so ∂f/∂θ needs k JVPs of the basis at fixed t, and
+    ∂f/∂r = Ψ · ∂t/∂r is a product of small matrices — instead of P pushes of the whole model
+    through its samples. G = ∂(natural)/∂(raw), sample-free.
     """
-    wi, wo, y, w, delta = args
-    C = y.shape[-1]
+    C, N = data.y.shape
     L = len(spec.terms)
     theta, r = raw[: spec.n_shape], raw[spec.n_shape:].reshape(L, C)
     t = fractions(r, opts.energy)
-    sqW = jnp.sqrt(loss_weights(opts.loss, y, wi[:, 2], w, delta))
-    psi = _basis(spec, theta, wi, wo)
-    f = psi @ t
+    psi = _basis(spec, theta, data.geometry)
+    f = _combine(t, psi)  # (C, N)
     if spec.n_shape:
-        J_shape = jax.jacfwd(lambda q: _basis(spec, q, wi, wo) @ t)(theta)  # (N, C, k)
+        J_shape = jax.jacfwd(lambda q: _combine(t, _basis(spec, q, data.geometry)))(theta)  # (C, N, k)
     else:
         J_shape = jnp.zeros(f.shape + (0,), f.dtype)
     if opts.energy == "strict":  # t = softmax([r, 0])[:L]: ∂t_m/∂r_l = t_m (δ_ml − t_l)
         S = jnp.eye(L, dtype=t.dtype)[None] * t.T[:, :, None] - t.T[:, :, None] * t.T[:, None, :]
     else:  # t = exp(r)
         S = jnp.eye(L, dtype=t.dtype)[None] * t.T[:, :, None]
-    dfdr = jnp.einsum("nm,cml->ncl", psi, S)  # (N, C, L): ∂f_{n,c}/∂r_{l,c}
-    J_scale = dfdr[:, :, :, None] * jnp.eye(C, dtype=f.dtype)[None, :, None, :]  # (N, C, L, C)
-    J = jnp.concatenate([J_shape, J_scale.reshape(f.shape + (L * C,))], axis=-1) * sqW[..., None]
+    dfdr = jnp.einsum("mn,cml->cnl", psi, S)  # (C, N, L): ∂f_{c,n}/∂r_{l,c}
+    J_scale = dfdr[:, :, :, None] * jnp.eye(C, dtype=f.dtype)[:, None, None, :]  # (C, N, L, C)
+    J = jnp.concatenate([J_shape, J_scale.reshape(f.shape + (L * C,))], axis=-1) * data.sqrt_w[..., None]
     J = J.reshape(f.size, -1)
 
     def nat_fn(q):
@@ -268,7 +294,7 @@ def _projected_jacobians(spec, opts, raw, args):
         return nat, (nat, bounds, weights)
 
     G, (natural, bounds, weights) = jax.jacfwd(nat_fn, has_aux=True)(raw)
-    return J, G, f, natural, bounds, weights
+    return J, G, f.T, natural, bounds, weights
 
 
 def _raw_scales(t, energy):
@@ -312,10 +338,11 @@ def fit_core(spec: ModelSpec, opts: FitOptions, wi, wo, y, w):
         if spec.n_shape == 0:  # Lambert alone: nothing nonlinear left
             theta, code, steps = theta0, RESULTS.successful._value, jnp.asarray(0)
         else:
-            sol = solve(opts.solver, lambda q, a: _projected_parts(spec, opts, q, a)[1], theta0, args,
+            residual = materialised_jacobian(lambda q, a: _projected_parts(spec, opts, q, a)[1])
+            sol = solve(opts.solver, residual, theta0, data,
                         rtol=rtol, atol=atol, max_steps=opts.max_steps, scale_damping=True)
             theta, code, steps = sol.value, RESULTS.promote(sol.result)._value, sol.stats["num_steps"]
-        t, r = _projected_parts(spec, opts, theta, args)
+        t, r = _projected_parts(spec, opts, theta, data)
         raw = jnp.concatenate([theta, _raw_scales(t, opts.energy).reshape(-1)])
         loss = 0.5 * jnp.sum(r * r)
         loss = jnp.where(jnp.isfinite(loss), loss, jnp.inf)
@@ -337,6 +364,9 @@ def fit_core(spec: ModelSpec, opts: FitOptions, wi, wo, y, w):
         loss = jnp.where(jnp.isfinite(loss), loss, jnp.inf)
         return raw, loss, RESULTS.promote(sol.result)._value, sol.stats["num_steps"], scale
 
+    if opts.projected(spec):
+        data = _projected_data(spec, opts, initial_guess(spec, opts, wi, wo, y, w, 0, shapes_only=True),
+                               wi, wo, y, w, delta)
     start_fn = one_start_projected if opts.projected(spec) else one_start
     starts = [start_fn(s) for s in range(opts.restarts + 1)]
     losses = jnp.stack([s[1] for s in starts])
@@ -357,7 +387,7 @@ def fit_core(spec: ModelSpec, opts: FitOptions, wi, wo, y, w):
         return jnp.concatenate([r, nat]), (f, nat, bounds, weights)
 
     if opts.projected(spec):
-        J, G, f, natural, bounds, weights = _projected_jacobians(spec, opts, raw, args)
+        J, G, f, natural, bounds, weights = _projected_jacobians(spec, opts, raw, data)
     else:
         Jfull, (f, natural, bounds, weights) = jax.jacfwd(diag, has_aux=True)(raw)
         J, G = Jfull[:M], Jfull[M:]

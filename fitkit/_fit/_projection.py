@@ -44,18 +44,18 @@ def budget(dtype, energy):
 
 
 def loss_weights(loss, y, cos_i, w, delta):
-    """W with residual = √W (f − y) for a projectable loss (see ``_losses``).
+    """W with residual = √W (f − y) for a projectable loss (see ``_losses``), laid out (Cw, N).
 
-    (N, 1) when the weight is the same for every channel (l2, cosine): the Gram matrix and
-    the face factorisations of :func:`project_scales` are then shared by the channels.
-    (N, C) for ``"relative"``.
+    Samples on the last axis, as :func:`project_scales` takes them. Cw = 1 when the weight
+    is the same for every channel (l2, cosine): the Gram matrix and the face factorisations
+    are then shared by the channels; Cw = C for ``"relative"``. ``y`` is (N, C).
     """
     if loss == "l2":
-        return w[:, None]
+        return w[None, :]
     if loss == "cosine":
-        return (w * cos_i**2)[:, None]
+        return (w * cos_i**2)[None, :]
     if loss == "relative":
-        return w[:, None] / (jnp.abs(y) + delta[None]) ** 2
+        return (w[:, None] / (jnp.abs(y) + delta[None]) ** 2).T
     raise ValueError(f"loss {loss!r} is not linear in the scales; projectable: {', '.join(PROJECTABLE_LOSSES)}")
 
 
@@ -71,25 +71,40 @@ def _faces(L: int, constrained: bool):
     return np.asarray(masks, bool), np.asarray(active, bool)
 
 
+def gram(psi, y, W):
+    """(G (Cw, L, L), b (C, L)) with G_clm = Σ_n W_cn ψ_ln ψ_mn and b_cl = Σ_n W_cn ψ_ln y_cn.
+
+    Broadcast products summed over the contiguous sample axis: on XLA's CPU backend this is
+    one fused loop, 2.2× faster than ``einsum`` over an (N, L) layout (2000 samples, L = 2,
+    C = 3, float64: 0.012 vs 0.026 ms) — and the fit forms it three times per solver step.
+    """
+    L, C, Cw = psi.shape[0], y.shape[0], W.shape[0]
+    if Cw == 1:
+        M = jnp.sum((psi * W)[:, None, :] * jnp.concatenate([psi, y], axis=0)[None], axis=-1)  # (L, L + C)
+        return M[None, :, :L], M[:, L:].T
+    G = jnp.sum(W[:, None, None, :] * psi[None, :, None, :] * psi[None, None, :, :], axis=-1)
+    b = jnp.sum(psi[None] * (W * y)[:, None, :], axis=-1)
+    return G, b
+
+
 def project_scales(psi, y, W, beta):
-    """t* (L, C): argmin ½ Σ_n W_nc (Σ_l t_lc ψ_nl − y_nc)² over t ≥ 0 (and Σ_l t_lc ≤ β).
+    """t* (L, C): argmin ½ Σ_n W_cn (Σ_l t_lc ψ_ln − y_cn)² over t ≥ 0 (and Σ_l t_lc ≤ β).
 
     Parameters
     ----------
-    psi : (N, L) basis values (lobes divided by their albedo bounds)
-    y : (N, C) data
-    W : (N, C) or (N, 1) residual weights (one column: shared by every channel)
+    psi : (L, N) basis values (lobes divided by their albedo bounds), samples last
+    y : (C, N) data
+    W : (C, N) or (1, N) residual weights (one row: shared by every channel)
     beta : float or None
         The budget; None: non-negativity only (``energy="none"``).
 
     Traceable and differentiable (almost everywhere: the active set is piecewise constant).
     """
-    N, L = psi.shape
-    C = y.shape[-1]
-    Cw = W.shape[-1]  # 1 or C
+    L = psi.shape[0]
+    C = y.shape[0]
+    Cw = W.shape[0]  # 1 or C
     dtype = psi.dtype
-    G = jnp.einsum("nl,nc,nm->clm", psi, W, psi)  # (Cw, L, L)
-    b = jnp.einsum("nl,nc->cl", psi, W * y)  # (C, L)
+    G, b = gram(psi, y, W)
     # a relative ridge keeps every face's system regular (a lobe that misses every sample has ψ = 0)
     diag = jnp.diagonal(G, axis1=-2, axis2=-1)
     ridge = 1e-12 * jnp.mean(diag, axis=-1) + jnp.finfo(dtype).tiny ** 0.5

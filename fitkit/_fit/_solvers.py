@@ -31,8 +31,18 @@ class RoundingTolerantTrustRegion(optx.ClassicalTrustRegion):
     """
 
     rounding: float = 64.0
+    relative_damping: float | None = None
 
     def step(self, first_step, y, y_eval, f_info, f_eval_info, state):
+        if self.relative_damping is not None:
+            # First step: λ₀ = τ · max diag(J₀ᵀJ₀) (Madsen, Nielsen & Tingleff 2004, eq. 3.14) instead of
+            # optimistix's λ₀ = 1 in the residual's units; the step size is 1/λ.
+            J = f_eval_info.jac.as_matrix()
+            top = jnp.max(jnp.sum(J * J, axis=0))
+            ok = jnp.isfinite(top) & (top > 0)
+            first = jnp.where(ok, 1.0 / (self.relative_damping * jnp.where(ok, top, 1.0)), 1.0)
+            state = eqx.tree_at(lambda s: s.step_size, state,
+                                jnp.where(first_step, first.astype(state.step_size.dtype), state.step_size))
         step_size, accept, result, new_state = super().step(first_step, y, y_eval, f_info, f_eval_info, state)
         f_min = f_info.as_min()
         noise = jnp.abs(f_eval_info.as_min() - f_min) <= self.rounding * jnp.finfo(f_min.dtype).eps * jnp.abs(f_min)
@@ -79,6 +89,42 @@ class LevenbergMarquardt(optx.AbstractGaussNewton):
         return y_new, eqx.tree_at(lambda s: s.terminate, new_state, new_state.terminate | settled), aux
 
 
+def materialised_jacobian(residual_fn):
+    """``residual_fn(y, args)`` whose forward-mode derivative is one stored Jacobian matrix.
+
+    optimistix linearises the residual at every trial point and then applies the linear map
+    several times per step (materialising the damped normal equations, the transpose for
+    Jᵀr, the predicted reduction), each a pass over every sample. For the few parameters of
+    a projected fit it is cheaper to compute J once with ``jax.jacfwd`` (P pushes, together
+    with the value) and let every later application be a small matrix product (measured in
+    benchmarks/bench_fit_batch.py, docs/fitting.md). Derivatives with respect to ``args``
+    are passed through unchanged (a JVP of ``residual_fn`` in ``args``).
+    """
+
+    @jax.custom_jvp
+    def fn(y, args):
+        return residual_fn(y, args)
+
+    def fn_jvp(primals, tangents):
+        y, args = primals
+        dy, dargs = tangents
+        J, r = jax.jacfwd(lambda q: (residual_fn(q, args),) * 2, has_aux=True)(y)
+        if isinstance(dy, jax.custom_derivatives.SymbolicZero):
+            dr = jnp.zeros_like(r)
+        else:
+            dr = J @ dy
+        if not all(isinstance(d, jax.custom_derivatives.SymbolicZero) for d in jax.tree_util.tree_leaves(
+                dargs, is_leaf=lambda d: isinstance(d, jax.custom_derivatives.SymbolicZero))):
+            dargs = jax.tree_util.tree_map(
+                lambda d, a: jnp.zeros_like(a) if isinstance(d, jax.custom_derivatives.SymbolicZero) else d,
+                dargs, args, is_leaf=lambda d: isinstance(d, jax.custom_derivatives.SymbolicZero))
+            dr = dr + jax.jvp(lambda a: residual_fn(y, a), (args,), (dargs,))[1]
+        return r, dr
+
+    fn.defjvp(fn_jvp, symbolic_zeros=True)
+    return fn
+
+
 SOLVER_METHODS = {
     "levenberg_marquardt": (LevenbergMarquardt, "least_squares"),  # Gauss–Newton (no damping) keeps QR
     "dogleg": (optx.Dogleg, "least_squares"),
@@ -97,36 +143,24 @@ def check_solver(name):
 _TAU = 1e-3
 
 
-def damping_scale(residual_fn, y0, args):
-    """c such that optimistix's absolute initial damping λ = 1 means λ₀ = τ · max diag(JᵀJ) for c·r.
-
-    optimistix starts LM at λ = 1 in the residual's own units, so a problem whose JᵀJ is
-    1e-4 first takes 10⁴× too short steps and spends iterations growing the trust region
-    (with :class:`RoundingTolerantTrustRegion`, 200 lambert+blinn fits: at most 6 iterations
-    unscaled, 4 scaled). Scaling the residual by c leaves the minimiser unchanged.
-    """
-    J = jax.jacfwd(residual_fn)(y0, args)
-    top = jnp.max(jnp.sum(J * J, axis=0))
-    ok = jnp.isfinite(top) & (top > 0)
-    return jnp.where(ok, 1.0 / jnp.sqrt(_TAU * jnp.where(ok, top, 1.0)), 1.0)
-
-
 def solve(name, residual_fn, y0, args, *, rtol, atol, max_steps, scale_damping=False):
     """Run solver ``name``; returns the optimistix Solution (``throw=False``).
 
     ``scale_damping``: start Levenberg–Marquardt at λ₀ = τ · max diag(J₀ᵀJ₀)
-    (:func:`damping_scale`) instead of optimistix's λ₀ = 1 in the residual's units. The fit
-    uses it for the projected (shape-only) problems, where it saves iterations; on the joint
-    problems of glossy Cornell fits the near-Gauss–Newton first steps jumped to worse basins
-    (mystique, lambert+ndfpoly4:fresnel, log loss: ½‖r‖² 15.05 scaled vs 4.13 unscaled).
+    (``RoundingTolerantTrustRegion.relative_damping``) instead of optimistix's λ₀ = 1 in the
+    residual's units: a problem whose JᵀJ is 1e-4 otherwise first takes 10⁴× too short steps
+    and spends iterations growing the trust region (200 lambert+blinn fits: at most 6
+    iterations unscaled, 4 scaled). The fit uses it for the projected (shape-only) problems;
+    on the joint problems of glossy Cornell fits the near-Gauss–Newton first steps jumped to
+    worse basins (mystique, lambert+ndfpoly4:fresnel, log loss: ½‖r‖² 15.05 scaled vs 4.13
+    unscaled).
     """
     check_solver(name)
     cls, kind = SOLVER_METHODS[name]
-    solver = cls(rtol=rtol, atol=atol)
     if name == "levenberg_marquardt" and scale_damping:
-        c = jax.lax.stop_gradient(damping_scale(residual_fn, y0, args))
-        scaled = lambda y, a: c * residual_fn(y, a)  # noqa: E731
-        return optx.least_squares(scaled, solver, y0, args, max_steps=max_steps, throw=False)
+        solver = cls(rtol=rtol, atol=atol, search=RoundingTolerantTrustRegion(relative_damping=_TAU))
+    else:
+        solver = cls(rtol=rtol, atol=atol)
     if kind == "least_squares":
         return optx.least_squares(residual_fn, solver, y0, args, max_steps=max_steps, throw=False)
 

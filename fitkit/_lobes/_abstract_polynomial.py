@@ -25,8 +25,14 @@ class AbstractPolynomialLobe(AbstractLobe):
     def support_cutoff(self):
         """The cutoff u0 ∈ [0, 1)."""
 
+    @classmethod
+    def geometry(cls, wi, wo):
+        return cos_theta(halfway(wi, wo))
+
     def _eval(self, wi, wo):
-        u = cos_theta(halfway(wi, wo))
+        return self.shade(self.geometry(wi, wo))
+
+    def shade(self, u):
         u0 = self.support_cutoff()
         s = (u - u0) / (1.0 - u0)
         return jnp.where(u >= u0, horner(self.power_coeffs(), s), 0.0)

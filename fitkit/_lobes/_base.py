@@ -51,15 +51,21 @@ def as_float(x):
     return x
 
 
-def safe_pow(base: Values, exponent) -> Values:
-    """base**exponent for base ≥ 0, zero where base ≤ 0, with finite gradients.
+def safe_log(base: Values):
+    """(base > 0, log of the positive part): the parameter-free half of a lobe's power.
 
-    Evaluated as exp(n·log u) on the positive part: a plain pow has a NaN gradient
-    with respect to the exponent at base 0, and ``where`` alone does not stop it.
+    Lobe powers are evaluated as exp(n·log u) on the positive part (:func:`pow_from_log`):
+    a plain pow has a NaN gradient with respect to the exponent at base 0, and ``where``
+    alone does not stop it.
     """
     positive = base > 0
-    safe = jnp.where(positive, base, 1.0)
-    return jnp.where(positive, jnp.exp(exponent * jnp.log(safe)), 0.0)
+    return positive, jnp.log(jnp.where(positive, base, 1.0))
+
+
+def pow_from_log(log_base, exponent) -> Values:
+    """base**exponent from ``safe_log(base)`` for base ≥ 0: zero where base ≤ 0, finite gradients."""
+    positive, log = log_base
+    return jnp.where(positive, jnp.exp(exponent * log), 0.0)
 
 
 class QuadratureHint(eqx.Module):
@@ -87,6 +93,12 @@ class AbstractLobe(eqx.Module):
     Concrete lobes implement :meth:`_eval` (the formula, on directions known to be
     above the horizon) and :meth:`quadrature_hint`. Lobes with a closed-form albedo
     at normal incidence implement :meth:`normal_albedo`.
+
+    A lobe whose parameters enter only after a parameter-free stage (the halfway cosine
+    and its logarithm for Blinn) also splits its formula into :meth:`geometry` and
+    :meth:`shade`: a fit evaluates the same samples at every solver step, and
+    :meth:`prepare` lets it compute that stage once (``fitkit/_fit/_fit.py``; measured in
+    benchmarks/bench_fit_batch.py).
     """
 
     reciprocal: ClassVar[bool] = True
@@ -106,8 +118,24 @@ class AbstractLobe(eqx.Module):
             "use fitkit.albedo(lobe, 0.0) (numerical quadrature) instead"
         )
 
-    @eqx.filter_jit
-    def __call__(self, wi, wo) -> Values:
+    @classmethod
+    def geometry(cls, wi: Direction, wo: Direction):
+        """The parameter-free quantities the formula needs (a pytree of per-sample arrays).
+
+        Depends on the class only, never on the parameters; the default is the pair of
+        directions itself, with :meth:`shade` calling :meth:`_eval`.
+        """
+        return wi, wo
+
+    def shade(self, geometry) -> Values:
+        """The formula from :meth:`geometry` of directions above the horizon."""
+        return self._eval(*geometry)
+
+    def prepare(self, wi, wo):
+        """(above-horizon mask, :meth:`geometry`) of sample directions, for :meth:`evaluate_prepared`.
+
+        Valid for every lobe of the same class whatever its parameters.
+        """
         wi = jnp.asarray(wi)
         wo = jnp.asarray(wo)
         ok = above_horizon(wi, wo)
@@ -115,7 +143,16 @@ class AbstractLobe(eqx.Module):
         up = jnp.zeros_like(wi).at[..., 2].set(1.0)
         wi_s = jnp.where(ok[..., None], wi, up)
         wo_s = jnp.where(ok[..., None], wo, up)
-        return jnp.where(ok, self._eval(wi_s, wo_s), 0.0)
+        return ok, self.geometry(wi_s, wo_s)
+
+    def evaluate_prepared(self, prepared) -> Values:
+        """The lobe at samples prepared by :meth:`prepare` (zero below the horizon)."""
+        ok, geometry = prepared
+        return jnp.where(ok, self.shade(geometry), 0.0)
+
+    @eqx.filter_jit
+    def __call__(self, wi, wo) -> Values:
+        return self.evaluate_prepared(self.prepare(wi, wo))
 
 
 PI = math.pi

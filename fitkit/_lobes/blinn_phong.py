@@ -3,7 +3,7 @@
 import jax.numpy as jnp
 
 from .._geometry import cos_theta, halfway
-from ._base import AbstractLobe, QuadratureHint, as_float, check_scalar, safe_pow
+from ._base import AbstractLobe, QuadratureHint, as_float, check_scalar, pow_from_log, safe_log
 from ._polynomial import blinn_normal_albedo
 
 
@@ -29,8 +29,15 @@ class BlinnPhong(AbstractLobe):
         check_scalar("BlinnPhong", "n", n, lower=0.0)
         self.n = as_float(n)
 
+    @classmethod
+    def geometry(cls, wi, wo):
+        return safe_log(cos_theta(halfway(wi, wo)))
+
+    def shade(self, geometry):
+        return pow_from_log(geometry, self.n)
+
     def _eval(self, wi, wo):
-        return safe_pow(cos_theta(halfway(wi, wo)), self.n)
+        return self.shade(self.geometry(wi, wo))
 
     def normal_albedo(self):
         return blinn_normal_albedo(self.n)

@@ -5,7 +5,7 @@ import math
 import jax.numpy as jnp
 
 from .._geometry import dot, reflect
-from ._base import AbstractLobe, QuadratureHint, as_float, check_scalar, safe_pow
+from ._base import AbstractLobe, QuadratureHint, as_float, check_scalar, pow_from_log, safe_log
 
 
 class Phong(AbstractLobe):
@@ -28,8 +28,15 @@ class Phong(AbstractLobe):
         check_scalar("Phong", "n", n, lower=0.0)
         self.n = as_float(n)
 
+    @classmethod
+    def geometry(cls, wi, wo):
+        return safe_log(dot(reflect(wi), wo))
+
+    def shade(self, geometry):
+        return pow_from_log(geometry, self.n)
+
     def _eval(self, wi, wo):
-        return safe_pow(dot(reflect(wi), wo), self.n)
+        return self.shade(self.geometry(wi, wo))
 
     def normal_albedo(self):
         return 2.0 * math.pi / (self.n + 2.0)
