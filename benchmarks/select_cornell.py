@@ -1,7 +1,7 @@
 """Model selection on the five Cornell materials: the table in docs/select.md.
 
     python benchmarks/select_cornell.py [--scene studio] [--tolerance 2.0] [--size 48] [--data DIR]
-        [--reference halfdiff|idw|idw_log|halfdiff_log] [--loss cosine] [--trend SPEC|none]
+        [--reference halfdiff|idw|idw_log|halfdiff_log] [--loss cosine] [--trend SPEC|none] [--materials NAME ...]
 
 Prints, per material, every candidate of the default ladder (cost, ΔE2000 mean/p95, SSIM,
 AIC, BIC, rel-RMSE, converged) and a summary table of what :func:`fitkit.select_model`
@@ -40,6 +40,7 @@ def main(argv=None) -> int:
     ap.add_argument("--loss", default=None, help="loss of every fit (default: fitkit.fit's, l2)")
     ap.add_argument("--trend", default=fitkit.DEFAULT_TREND,
                     help="trend spec of the reference, or 'none' (default fitkit.DEFAULT_TREND)")
+    ap.add_argument("--materials", nargs="+", default=list(NAMES), choices=NAMES)
     args = ap.parse_args(argv)
     fitkit.enable_compilation_cache()
     if args.reference is not None:  # select_model tabulates with the module default
@@ -47,7 +48,7 @@ def main(argv=None) -> int:
 
         _render.DEFAULT_TABULATION = args.reference
     rows, out = [], {}
-    for name in NAMES:
+    for name in args.materials:
         t0 = time.perf_counter()
         samples = fitkit.io.read_cornell(args.data / f"{name}.brdf", rgb=True)
         options = {"loss": args.loss} if args.loss else {}

@@ -2,6 +2,7 @@
 
 import math
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -183,6 +184,18 @@ class TestInvariants:
         wi, wo = _pairs(64)
         np.testing.assert_allclose(np.asarray(jax.jit(lambda a, b: lobe(a, b))(wi, wo)),
                                    np.asarray(lobe(wi, wo)), rtol=1e-12)
+
+    @pytest.mark.parametrize("lobe", ALL_LOBES, ids=IDS)
+    def test_prepared_geometry_is_parameter_free(self, lobe):
+        """``prepare`` with one lobe's parameters serves another of its class (the fit hoists it)."""
+        wi, wo = _pairs(64)
+        below = wo * np.array([1, 1, -1])
+        wo = np.concatenate([wo, below[:8]])
+        wi = np.concatenate([wi, wi[:8]])
+        other = jax.tree_util.tree_map(lambda x: x * 0.9 if eqx.is_inexact_array(x) else x, lobe)
+        np.testing.assert_allclose(np.asarray(other.evaluate_prepared(lobe.prepare(wi, wo))),
+                                   np.asarray(other(wi, wo)), rtol=1e-12, atol=0)
+        assert not np.allclose(np.asarray(other(wi, wo)), np.asarray(lobe(wi, wo))) or isinstance(lobe, fitkit.Lambert)
 
     def test_nan_direction_propagates_not_hides(self):
         wi = np.array([np.nan, 0.0, 1.0])

@@ -13,6 +13,7 @@ from fitkit._fit._fit import FitOptions, _projected_data, _projected_jacobians, 
 from fitkit._fit._losses import get_loss
 from fitkit._fit._params import lobes_and_scales
 from fitkit._fit._projection import loss_weights, project_scales
+from fitkit._fit._solvers import materialised_jacobian
 from fitkit._model import Model
 from fitkit._spec import parse_spec
 
@@ -111,6 +112,45 @@ def test_structured_jacobian_equals_autodiff(spec, loss, energy):
     assert float(jnp.max(jnp.abs(J - J_ad))) <= 1e-12 * float(jnp.max(jnp.abs(J_ad)))
 
 
+class TestMaterialisedJacobian:
+    @staticmethod
+    def residual(q, a):
+        x, y = a
+        return jnp.exp(-q[0] * x) * q[1] - y * q[0] ** 2
+
+    def test_linearisation_equals_autodiff(self):
+        x = jnp.linspace(0.0, 2.0, 50)
+        args = (x, jnp.cos(x))
+        q = jnp.array([0.7, 1.3])
+        fn = materialised_jacobian(self.residual)
+        np.testing.assert_allclose(fn(q, args), self.residual(q, args), rtol=0)
+        np.testing.assert_allclose(jax.jacfwd(fn)(q, args), jax.jacfwd(self.residual)(q, args), rtol=1e-14)
+        # optimistix's use: linearise, then apply and transpose the linear map
+        _, lin = jax.linearize(lambda p: fn(p, args), q)
+        _, lin_ref = jax.linearize(lambda p: self.residual(p, args), q)
+        d = jnp.array([0.3, -2.0])
+        np.testing.assert_allclose(lin(d), lin_ref(d), rtol=1e-14)
+        v = jnp.sin(x)
+        np.testing.assert_allclose(jax.linear_transpose(lin, q)(v)[0], jax.linear_transpose(lin_ref, q)(v)[0],
+                                   rtol=1e-13)
+
+    def test_derivative_in_args_passes_through(self):
+        x = jnp.linspace(0.0, 2.0, 50)
+        q = jnp.array([0.7, 1.3])
+        fn = materialised_jacobian(self.residual)
+        g = jax.jacfwd(lambda y: fn(q, (x, y)))(jnp.cos(x))
+        g_ref = jax.jacfwd(lambda y: self.residual(q, (x, y)))(jnp.cos(x))
+        np.testing.assert_allclose(g, g_ref, rtol=1e-14)
+
+    def test_vmap(self):
+        x = jnp.linspace(0.0, 2.0, 50)
+        qs = jnp.array([[0.7, 1.3], [0.2, 0.5], [1.5, -1.0]])
+        fn = materialised_jacobian(self.residual)
+        J = jax.vmap(jax.jacfwd(fn), in_axes=(0, None))(qs, (x, jnp.cos(x)))
+        J_ref = jax.vmap(jax.jacfwd(self.residual), in_axes=(0, None))(qs, (x, jnp.cos(x)))
+        np.testing.assert_allclose(J, J_ref, rtol=1e-14)
+
+
 def test_loss_weights_shared_and_per_channel():
     y = jnp.array([[1.0, 2.0], [3.0, 4.0]])
     w = jnp.array([1.0, 0.5])
@@ -130,8 +170,10 @@ class TestMaskedQuantile:
         valid = rng.uniform(size=500) < 0.8
         q = np.asarray(masked_quantile(jnp.asarray(y), jnp.asarray(valid), 0.1))
         ref = np.quantile(y[valid], 0.1, axis=0, method="inverted_cdf")
-        # 20 bisections: within 2⁻²⁰ of the range (a starting point, not a statistic)
-        np.testing.assert_allclose(q, ref, rtol=0, atol=(y.max() - y.min()) * 2.0**-19)
+        # 12 bisections: within 2⁻¹² of the range (a starting point, not a statistic)
+        np.testing.assert_allclose(q, ref, rtol=0, atol=(y.max() - y.min()) * 2.0**-12)
+        q = np.asarray(masked_quantile(jnp.asarray(y), jnp.asarray(valid), 0.1, iterations=30))
+        np.testing.assert_allclose(q, ref, rtol=0, atol=(y.max() - y.min()) * 2.0**-29)
 
     def test_no_valid_row_is_nan(self):
         q = masked_quantile(jnp.ones((4, 2)), jnp.zeros(4, bool), 0.1)

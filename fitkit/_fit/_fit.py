@@ -137,13 +137,13 @@ def data_code(wi, wo, y, w):
     return w, code
 
 
-def masked_quantile(y, valid, q, *, iterations: int = 20):
+def masked_quantile(y, valid, q, *, iterations: int = 12):
     """Per-column q-quantile of y (N, C) over the valid rows, by bisection on the count (traceable).
 
     A sort costs ~0.9 ms for 2000 × 3 values on XLA's CPU backend (measured: more than the
-    whole solve of a lambert+blinn fit); 20 bisections of an O(N) count cost a fifth of that and
-    resolve the value to 2⁻²⁰ of the range, more than a starting point needs. NaN where no
-    row is valid.
+    whole solve of a lambert+blinn fit); 12 bisections of an O(N) count cost 0.05 ms and
+    resolve the value to 2⁻¹² of the range, more than a starting point needs (20: 0.076 ms).
+    NaN where no row is valid.
     """
     big = jnp.finfo(y.dtype).max
     lo = jnp.min(jnp.where(valid[:, None], y, big), axis=0)
@@ -339,12 +339,14 @@ def fit_core(spec: ModelSpec, opts: FitOptions, wi, wo, y, w):
             theta, code, steps = theta0, RESULTS.successful._value, jnp.asarray(0)
         else:
             residual = materialised_jacobian(lambda q, a: _projected_parts(spec, opts, q, a)[1])
-            sol = solve(opts.solver, residual, theta0, data,
-                        rtol=rtol, atol=atol, max_steps=opts.max_steps, scale_damping=True)
+            sol = solve(opts.solver, residual, theta0, data, rtol=rtol, atol=atol, max_steps=opts.max_steps,
+                        scale_damping=True)
             theta, code, steps = sol.value, RESULTS.promote(sol.result)._value, sol.stats["num_steps"]
+        # recomputed, not the solver's aux: optimistix's Gauss–Newton family returns the aux of the
+        # previous accepted step (measured: losses off by up to 1e-9 relative)
         t, r = _projected_parts(spec, opts, theta, data)
-        raw = jnp.concatenate([theta, _raw_scales(t, opts.energy).reshape(-1)])
         loss = 0.5 * jnp.sum(r * r)
+        raw = jnp.concatenate([theta, _raw_scales(t, opts.energy).reshape(-1)])
         loss = jnp.where(jnp.isfinite(loss), loss, jnp.inf)
         return raw, loss, code, steps, jnp.asarray(1.0, dtype)
 
@@ -365,8 +367,8 @@ def fit_core(spec: ModelSpec, opts: FitOptions, wi, wo, y, w):
         return raw, loss, RESULTS.promote(sol.result)._value, sol.stats["num_steps"], scale
 
     if opts.projected(spec):
-        data = _projected_data(spec, opts, initial_guess(spec, opts, wi, wo, y, w, 0, shapes_only=True),
-                               wi, wo, y, w, delta)
+        # the geometry depends on the lobe classes only: any shape parameters will do
+        data = _projected_data(spec, opts, jnp.zeros((spec.n_shape,), dtype), wi, wo, y, w, delta)
     start_fn = one_start_projected if opts.projected(spec) else one_start
     starts = [start_fn(s) for s in range(opts.restarts + 1)]
     losses = jnp.stack([s[1] for s in starts])

@@ -98,26 +98,24 @@ def materialised_jacobian(residual_fn):
     a projected fit it is cheaper to compute J once with ``jax.jacfwd`` (P pushes, together
     with the value) and let every later application be a small matrix product (measured in
     benchmarks/bench_fit_batch.py, docs/fitting.md). Derivatives with respect to ``args``
-    are passed through unchanged (a JVP of ``residual_fn`` in ``args``).
+    are passed through (a JVP of ``residual_fn`` in ``args``).
     """
 
     @jax.custom_jvp
     def fn(y, args):
         return residual_fn(y, args)
 
+    def is_zero(d):
+        return isinstance(d, jax.custom_derivatives.SymbolicZero)
+
     def fn_jvp(primals, tangents):
         y, args = primals
         dy, dargs = tangents
         J, r = jax.jacfwd(lambda q: (residual_fn(q, args),) * 2, has_aux=True)(y)
-        if isinstance(dy, jax.custom_derivatives.SymbolicZero):
-            dr = jnp.zeros_like(r)
-        else:
-            dr = J @ dy
-        if not all(isinstance(d, jax.custom_derivatives.SymbolicZero) for d in jax.tree_util.tree_leaves(
-                dargs, is_leaf=lambda d: isinstance(d, jax.custom_derivatives.SymbolicZero))):
-            dargs = jax.tree_util.tree_map(
-                lambda d, a: jnp.zeros_like(a) if isinstance(d, jax.custom_derivatives.SymbolicZero) else d,
-                dargs, args, is_leaf=lambda d: isinstance(d, jax.custom_derivatives.SymbolicZero))
+        dr = jnp.zeros_like(r) if is_zero(dy) else J @ dy
+        if not all(is_zero(d) for d in jax.tree_util.tree_leaves(dargs, is_leaf=is_zero)):
+            dargs = jax.tree_util.tree_map(lambda d, a: jnp.zeros_like(a) if is_zero(d) else d,
+                                           dargs, args, is_leaf=is_zero)
             dr = dr + jax.jvp(lambda a: residual_fn(y, a), (args,), (dargs,))[1]
         return r, dr
 

@@ -15,6 +15,14 @@ class Lambert(AbstractLobe):
     Scale it by a colour in a :class:`fitkit.Model` for a diffuse albedo ρ.
     """
 
+    @classmethod
+    def geometry(cls, wi, wo):
+        # a zero of the samples' dtype, not a per-sample array: a fit carries nothing for this lobe
+        return jnp.zeros((), jnp.asarray(wi).dtype)
+
+    def shade(self, geometry):
+        return geometry + 1.0 / math.pi
+
     def _eval(self, wi, wo):
         return jnp.zeros_like(cos_theta(wi)) + 1.0 / math.pi
 
