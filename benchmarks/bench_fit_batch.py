@@ -6,10 +6,14 @@
 Lambert + normalized Blinn–Phong, RGB, 1% noise. The scipy peer fits the natural
 parameters (ρ_d per channel, k_s per channel, log n) with ``method="trf"`` and box
 bounds, Jacobian by finite differences (the hand-written-script baseline). The
-materials are processed in interleaved rounds (``--round``): each round fits the same
-materials with scipy and then with each fitkit configuration, so the machine's load
+materials are processed in interleaved rounds (``--round``, default 250): each round fits
+the same materials with scipy and then with each fitkit configuration, so the machine's load
 (shared, noisy) is nearly the same on both sides of each round's ratio; the summary is
 the median ratio over rounds, wall and CPU time, and the final losses ½Σr² of both.
+The first fit_batch call after a long stretch of scipy pays a fixed 20–60 ms (measured:
+100 materials 115–145 ms right after scipy, 84–91 ms when repeated; CPU time too, so
+caches and XLA's thread pool rather than load): rounds of 250 keep that at a few percent
+of a round, as in a pipeline where batches run back to back (``--round 100`` shows it).
 Then a single 10⁵-sample fit: time to first result (with compilation) and warm.
 The persistent compilation cache is enabled (``fitkit.enable_compilation_cache``), so
 a second run skips compilation.
@@ -83,7 +87,7 @@ def main():
     ap.add_argument("--B", type=int, default=1000)
     ap.add_argument("--N", type=int, default=2000)
     ap.add_argument("--chunk", type=int, default=20)
-    ap.add_argument("--round", type=int, default=100, help="materials per interleaved round")
+    ap.add_argument("--round", type=int, default=250, help="materials per interleaved round")
     ap.add_argument("--single-N", type=int, default=100_000)
     ap.add_argument("--solvers", nargs="+", default=["levenberg_marquardt"])
     ap.add_argument("--scales", nargs="+", default=["projected", "joint"])

@@ -37,7 +37,8 @@ def main(argv=None) -> int:
     ap.add_argument("--reference", default=None, choices=sorted(fitkit.TABULATION_METHODS),
                     help="tabulation method of the reference (default fitkit.DEFAULT_TABULATION)")
     ap.add_argument("--json", type=pathlib.Path, default=None, help="also write all selections to this file")
-    ap.add_argument("--loss", default=None, help="loss of every fit (default: fitkit.fit's, l2)")
+    ap.add_argument("--loss", default=None,
+                    help="loss of every fit, or comma-separated losses (default fitkit.DEFAULT_SELECT_LOSSES)")
     ap.add_argument("--trend", default=fitkit.DEFAULT_TREND,
                     help="trend spec of the reference, or 'none' (default fitkit.DEFAULT_TREND)")
     ap.add_argument("--materials", nargs="+", default=list(NAMES), choices=NAMES)
@@ -51,7 +52,7 @@ def main(argv=None) -> int:
     for name in args.materials:
         t0 = time.perf_counter()
         samples = fitkit.io.read_cornell(args.data / f"{name}.brdf", rgb=True)
-        options = {"loss": args.loss} if args.loss else {}
+        options = {"loss": args.loss.split(",")} if args.loss else {}
         trend = None if args.trend.lower() == "none" else args.trend
         sel = fitkit.select_model(samples, scene=args.scene, tolerance=args.tolerance, size=args.size, trend=trend,
                                   **options)
@@ -59,14 +60,17 @@ def main(argv=None) -> int:
         print(f"## {name} ({time.perf_counter() - t0:.0f} s, cost from {sel.cost_source}; reference trend "
               f"{sel.trend}; held-out check: {check or '-'})\n\n{sel.table()}\n", flush=True)
         c = next(c for c in sel.candidates if c["chosen"])
-        rows.append(f"| {name} | {sel.chosen} | {c['cost']} | {c['delta_e_mean']:.2f} | {c['delta_e_p95']:.2f} | "
-                    f"{c['ssim']:.3f} | {'yes' if sel.met_tolerance else 'no'} | {sel.trend or 'none'} | "
+        trend_txt = f"{sel.trend} ({sel.trend_loss})" if sel.trend and sel.trend_loss else (sel.trend or "none")
+        rows.append(f"| {name} | {sel.chosen} | {c['loss']} | {c['cost']} | {c['delta_e_mean']:.2f} | "
+                    f"{c['delta_e_p95']:.2f} | {c['ssim']:.3f} | {'yes' if sel.met_tolerance else 'no'} | {trend_txt} | "
                     f"{sel.aic_choice} | {sel.bic_choice} |")
         out[name] = sel.to_dict()
-    print(f"reference {args.reference or fitkit.DEFAULT_TABULATION}, trend {args.trend}, loss {args.loss or 'l2'}, "
+    losses = args.loss or ",".join(fitkit.DEFAULT_SELECT_LOSSES)
+    print(f"reference {args.reference or fitkit.DEFAULT_TABULATION}, trend {args.trend}, losses {losses}, "
           f"scene {args.scene}, tolerance ΔE2000 mean ≤ {args.tolerance}, size {args.size}\n")
-    print("| material | chosen | cost | ΔE mean | ΔE p95 | SSIM | met | reference trend | AIC choice | BIC choice |")
-    print("| --- | --- | ---: | ---: | ---: | ---: | --- | --- | --- | --- |")
+    print("| material | chosen | loss | cost | ΔE mean | ΔE p95 | SSIM | met | reference trend (loss) | AIC choice "
+          "| BIC choice |")
+    print("| --- | --- | --- | ---: | ---: | ---: | ---: | --- | --- | --- | --- |")
     print("\n".join(rows))
     if args.json is not None:
         from fitkit._atomic import write_text

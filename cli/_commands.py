@@ -374,7 +374,8 @@ def _select_args(p):
     p.add_argument("--tolerance", type=float, default=2.0, help="largest acceptable scene error (default 2 ΔE2000)")
     p.add_argument("--metric", default="delta_e_mean", help="delta_e_mean | delta_e_p95 | delta_e_max | dssim")
     p.add_argument("--ladder", default=None, help="comma-separated candidate specs, cheapest first (default: docs/select.md)")
-    p.add_argument("--loss", default=None, help="loss passed to every fit")
+    p.add_argument("--loss", default=None,
+                   help="loss of every fit, or comma-separated losses (each candidate keeps its best; default cosine,cbrt)")
     p.add_argument("--size", type=int, default=64, help="render size in pixels")
     p.add_argument("--trend", default=None,
                    help="spec of the reference's trend (default lambert+ggx:fresnel+ggx), or 'none' to interpolate alone")
@@ -384,7 +385,7 @@ def _select_args(p):
 def _select_run(args, out):
     import fitkit
 
-    options = {"loss": args.loss} if args.loss else {}
+    options = {"loss": [x.strip() for x in args.loss.split(",")]} if args.loss else {}
     if args.trend is not None:
         options["trend"] = None if args.trend.lower() == "none" else args.trend
     ladder = [s.strip() for s in args.ladder.split(",")] if args.ladder else None

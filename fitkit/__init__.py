@@ -81,6 +81,7 @@ from ._imagemetrics import image_difference as image_difference
 from ._select import (
     DEFAULT_LADDER as DEFAULT_LADDER,
     DEFAULT_TOLERANCE as DEFAULT_TOLERANCE,
+    DEFAULT_SELECT_LOSSES as DEFAULT_SELECT_LOSSES,
     DEFAULT_TREND as DEFAULT_TREND,
     Selection as Selection,
     reference_trend as reference_trend,

@@ -247,7 +247,8 @@ class Selection:
         One per ladder entry, in ladder order: ``spec``, ``cost``, ``error`` (the chosen
         metric), ``ssim``, ``delta_e_mean``, ``delta_e_p95``, ``delta_e_max``, ``aic``,
         ``bic``, ``rss``, ``n_params``, ``rel_rmse``, ``converged``, ``result``,
-        ``max_albedo`` (max over channels), ``under_tolerance``, ``chosen``, ``fit_time``.
+        ``max_albedo`` (max over channels), ``under_tolerance``, ``loss`` (of the kept fit),
+        ``chosen``, ``fit_time`` (all its fits).
     tolerance : float
     metric : str
     scene : str
@@ -265,7 +266,9 @@ class Selection:
         The spec of the reference's trend (None: interpolation alone, also when the trend
         lost the held-out check of :func:`reference_trend`).
     reference_check : dict
-        Held-out relative RMS error of the reference with and without the trend.
+        Held-out relative RMS error of the reference with and without the trend (per loss).
+    trend_loss : str or None
+        The loss the kept trend was fitted with.
     """
 
     chosen: str
@@ -284,6 +287,7 @@ class Selection:
     wall_time: float
     trend: str | None = None
     reference_check: dict = dataclasses.field(default_factory=dict)
+    trend_loss: str | None = None
 
     def to_dict(self) -> dict:
         """A JSON-ready dict: ``chosen``, ``candidates`` and the settings (no model)."""
@@ -302,16 +306,17 @@ class Selection:
             "wall_time": self.wall_time,
             "trend": self.trend,
             "reference_check": dict(self.reference_check),
+            "trend_loss": self.trend_loss,
         }
 
     def table(self) -> str:
         """The candidates as a Markdown table (the ``*`` row is the chosen one)."""
-        head = ("| spec | cost | ΔE mean | ΔE p95 | SSIM | AIC | BIC | rel-RMSE | converged | chosen |\n"
-                "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- |")
+        head = ("| spec | cost | loss | ΔE mean | ΔE p95 | SSIM | AIC | BIC | rel-RMSE | converged | chosen |\n"
+                "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- |")
         rows = [head]
         for c in self.candidates:
             rows.append(
-                f"| {c['spec']} | {c['cost']} | {c['delta_e_mean']:.2f} | {c['delta_e_p95']:.2f} | "
+                f"| {c['spec']} | {c['cost']} | {c['loss']} | {c['delta_e_mean']:.2f} | {c['delta_e_p95']:.2f} | "
                 f"{c['ssim']:.3f} | {c['aic']:.0f} | {c['bic']:.0f} | {c['rel_rmse']:.3f} | "
                 f"{'yes' if c['converged'] else 'no'} | {'*' if c['chosen'] else ''} |")
         return "\n".join(rows)
@@ -331,35 +336,49 @@ def _holdout(n: int) -> np.ndarray:
     return (np.arange(n) % 5) == 2
 
 
-def reference_trend(samples: Samples, spec, **fit_options):
-    """(trend model or None, its spec or None, {method: held-out error}) for the scene reference.
+def reference_trend(samples: Samples, spec, *, loss=None, **fit_options):
+    """(trend model or None, its spec or None, {name: held-out error}) for the scene reference.
 
-    The trend is fitted to four fifths of the samples; the reference with it (trend +
-    interpolated residual) and without it (interpolation alone) are both built from the same
-    four fifths and predict the fifth held out (every 5th record); the trend is kept only
-    when it predicts better (relative RMS error over all channels). A trend that fits the
-    data badly (a microfacet lobe on a paint whose peak it cannot follow) would otherwise
-    put its own error between the samples. The final reference interpolates the residuals of
-    all samples from this trend (fitted to the four fifths; it is not refitted).
+    The trend is fitted to four fifths of the samples, once per loss in ``loss`` (a name or a
+    sequence; default: :func:`fitkit.fit`'s); the reference with it (trend + interpolated
+    residual) and without it (interpolation alone) are built from the same four fifths and
+    predict the fifth held out (every 5th record); the best of them is kept (relative RMS
+    error over all channels). A trend that fits the data badly (a microfacet lobe on a paint
+    whose peak it cannot follow) would otherwise put its own error between the samples. The
+    final reference interpolates the residuals of all samples from this trend (fitted to the
+    four fifths; it is not refitted). The errors are keyed ``"interpolation"``, ``"trend"``
+    (the best trend) and, when ``loss`` is given, ``"trend:LOSS"`` per loss
+    (:func:`trend_loss` names the best).
     """
     from ._fit import fit
     from ._render import rgb_matrix_for, tabulate_samples
 
+    losses = _losses(loss)
     test = _holdout(samples.n_samples)
     if test.sum() < 5 or (~test).sum() < 5:
         return None, None, {}
     train = samples.subset(~test)
-    model = fit(spec, train, throw=False, **fit_options).model
     wi, wo = np.asarray(samples.wi)[test], np.asarray(samples.wo)[test]
     y = np.asarray(samples.values, float)[test]
     m = rgb_matrix_for(samples.channels, owner="select_model")  # the tables hold linear sRGB
     y = y if m is None else y @ m
-    errors = {}
-    for name, tr in (("interpolation", None), ("trend", model)):
-        p = np.asarray(tabulate_samples(train, trend=tr)(wi, wo))
-        errors[name] = float(np.linalg.norm(p - y) / max(np.linalg.norm(y), 1e-300))
-    if errors["trend"] < errors["interpolation"]:
-        return model, str(parse_spec(spec)), errors
+
+    def held_out(trend_model):
+        p = np.asarray(tabulate_samples(train, trend=trend_model)(wi, wo))
+        return float(np.linalg.norm(p - y) / max(np.linalg.norm(y), 1e-300))
+
+    errors = {"interpolation": held_out(None)}
+    best_model, best_error = None, math.inf
+    for name in losses:
+        options = dict(fit_options) if name is None else dict(fit_options, loss=name)
+        model = fit(spec, train, throw=False, **options).model
+        e = held_out(model)
+        errors["trend" if name is None else f"trend:{name}"] = e
+        if e < best_error:
+            best_model, best_error = model, e
+    errors["trend"] = best_error
+    if best_error < errors["interpolation"]:
+        return best_model, str(parse_spec(spec)), errors
     return None, None, errors
 
 
@@ -367,10 +386,38 @@ def reference_trend(samples: Samples, spec, **fit_options):
 #: Schlick Fresnel plus a second GGX lobe) over Lambert — richer than any default candidate.
 DEFAULT_TREND = "lambert+ggx:fresnel+ggx"
 
+#: Losses every candidate (and the trend) is fitted with by :func:`select_model`; the fit with
+#: the lowest scene error is kept. The cosine-weighted L2 of Ngan et al. (2005) follows the
+#: bright peak; the cube-root loss weighs errors closer to how ΔE2000 sees them (L* ∝ Y^⅓),
+#: so dim regions count. Neither wins on every Cornell file (docs/select.md).
+DEFAULT_SELECT_LOSSES = ("cosine", "cbrt")
+
+
+def trend_loss(errors: dict):
+    """The loss of the best trend in :func:`reference_trend`'s errors (None: fit's default or no trend)."""
+    per_loss = [k for k in errors if k.startswith("trend:")]
+    return min(per_loss, key=errors.get)[len("trend:"):] if per_loss else None
+
+
+def _losses(loss):
+    """A loss name, a sequence of names, or None (fitkit.fit's default) as a tuple."""
+    from ._fit._losses import LOSS_METHODS
+
+    if loss is None:
+        return (None,)
+    losses = (loss,) if isinstance(loss, str) else tuple(loss)
+    if not losses or not all(isinstance(x, str) for x in losses) or len(set(losses)) != len(losses):
+        raise ValueError(f"select_model(loss={loss!r}) must be a loss name or a non-empty sequence of "
+                         "distinct loss names")
+    for x in losses:
+        if x not in LOSS_METHODS:
+            raise ValueError(f"select_model(loss={loss!r}): {x!r} is not one of {', '.join(LOSS_METHODS)}")
+    return losses
+
 
 def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT_TOLERANCE,
                  metric: str = "delta_e_mean", ladder=None, size: int = 64, output=None,
-                 cost: str = "auto", trend=DEFAULT_TREND, **fit_options) -> Selection:
+                 cost: str = "auto", trend=DEFAULT_TREND, loss=DEFAULT_SELECT_LOSSES, **fit_options) -> Selection:
     """Fit a ladder of specs and pick the cheapest whose scene error is within ``tolerance``.
 
     Parameters
@@ -400,8 +447,12 @@ def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT
         as given; None interpolates the samples alone. Default :data:`DEFAULT_TREND`
         (Cornell files, every 5th record held out, cosine loss: relative RMS error 0.09–3.08
         with the trend vs 0.65–3.41 without; the trend won on all five, docs/select.md).
+    loss : str or sequence of str
+        Each candidate is fitted with each loss and the fit with the lowest scene error is
+        kept (its ``loss`` is recorded); the trend is fitted with each too and the best on
+        the held-out check kept. Default :data:`DEFAULT_SELECT_LOSSES` (cosine, cbrt).
     **fit_options
-        Passed to :func:`fitkit.fit` (``loss``, ``solver``, ``restarts``, …); ``throw`` is
+        Passed to :func:`fitkit.fit` (``solver``, ``restarts``, …); ``throw`` is
         forced to False: a candidate whose fit fails is kept with ``converged=False``.
 
     Returns
@@ -441,10 +492,11 @@ def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT
     if cost == "callgrind" and not _have_callgrind():
         raise RuntimeError("select_model(cost='callgrind'): gcc or valgrind not found on PATH")
 
+    losses = _losses(loss)
     sc = load_scene(scene)
     trend_model, trend_name, reference_check = None, None, {}
     if isinstance(trend, (str, ModelSpec)):
-        trend_model, trend_name, reference_check = reference_trend(samples, trend, **fit_options)
+        trend_model, trend_name, reference_check = reference_trend(samples, trend, loss=losses, **fit_options)
     elif trend is not None:
         if not isinstance(trend, Model):
             raise TypeError(f"select_model(trend=...) must be a spec string or a fitkit.Model, "
@@ -457,17 +509,25 @@ def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT
         raise ValueError(f"select_model: the data cover no pixel of scene {sc.name!r} (view range "
                          f"{sc.min_angle}–{sc.max_angle}°); pick a scene the measurement covers")
 
-    candidates, results = [], []
-    for spec, name in zip(specs, names):
-        t1 = time.perf_counter()
-        r = fit(spec, samples, throw=False, **fit_options)
+    def scene_error(r):
         img = render_sphere(r.model, sc, size=size)
         if np.all(np.isfinite(img)):
             m = image_difference(img, ref.image, ref.covered, sc.exposure)
-            err = error_of(m)
-        else:
-            m = {"ssim": math.nan, "delta_e_mean": math.inf, "delta_e_p95": math.inf, "delta_e_max": math.inf}
-            err = math.inf
+            return error_of(m), m
+        return math.inf, {"ssim": math.nan, "delta_e_mean": math.inf, "delta_e_p95": math.inf,
+                          "delta_e_max": math.inf}
+
+    candidates, results = [], []
+    for spec, name in zip(specs, names):
+        t1 = time.perf_counter()
+        best = None
+        for name_loss in losses:
+            options = dict(fit_options) if name_loss is None else dict(fit_options, loss=name_loss)
+            r = fit(spec, samples, throw=False, **options)
+            err, m = scene_error(r)
+            if best is None or err < best[0]:
+                best = (err, m, r, name_loss)
+        err, m, r, kept_loss = best
         k = spec.n_params(samples.n_channels)
         rss, aic, bic = information_criteria(r.model, samples, k)
         candidates.append({
@@ -487,6 +547,7 @@ def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT
             "result": r.result_name,
             "max_albedo": float(np.max(np.asarray(r.max_albedo))),
             "under_tolerance": bool(err <= tolerance),
+            "loss": kept_loss if kept_loss is not None else r.loss_name,
             "chosen": False,
             "fit_time": time.perf_counter() - t1,
         })
@@ -511,6 +572,7 @@ def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT
         cost_source="callgrind" if use_callgrind else "estimate", met_tolerance=met, n_covered=n_covered,
         aic_choice=_argmin("aic"), bic_choice=_argmin("bic"), size=size, wall_time=time.perf_counter() - t0,
         trend=trend_name, reference_check=reference_check,
+        trend_loss=trend_loss(reference_check) if trend_name is not None else None,
     )
     if output is not None:
         save_model(results[best], output)

@@ -88,7 +88,7 @@ class TestProjectScales:
     ("lambert+ggx:fresnel", "cosine", "strict"), ("lambert+ggx:fresnel", "l2", "none"),
     ("lambert", "relative", "strict"), ("lambert", "cosine", "none"),
 ])
-def test_structured_jacobian_equals_autodiff(spec, loss, energy):
+def test_structured_normal_matrix_equals_autodiff(spec, loss, energy):
     rng = np.random.default_rng(0)
     s = synth(rng, fitkit.Model([fitkit.Lambert(), fitkit.BlinnPhong(40.0)], np.stack([RHO, [0.1, 0.1, 0.1]])),
               width=0.15, thetas=(10, 40))
@@ -100,16 +100,16 @@ def test_structured_jacobian_equals_autodiff(spec, loss, energy):
     raw = jnp.asarray(rng.normal(size=sp.n_params(3)))
     # the prepared geometry (AbstractLobe.prepare) against the plain Model evaluation below
     data = _projected_data(sp, opts, raw[: sp.n_shape], wi, wo, y, w, delta)
-    J = jax.jit(lambda q: _projected_jacobians(sp, opts, q, data)[0])(raw)
+    JtJ = jax.jit(lambda q: _projected_jacobians(sp, opts, q, data)[0])(raw)
 
     def residual(q):
         lobes, _, _, weights = lobes_and_scales(sp, q, 3, energy)
         f = Model(lobes, weights)(wi, wo)
         return (get_loss(loss)(f, y, wi[:, 2], delta) * jnp.sqrt(w)[:, None]).reshape(-1)
 
-    J_ad = jax.jit(jax.jacfwd(residual))(raw)  # rows (N, C); the structured J's rows are (C, N)
-    J_ad = J_ad.reshape(y.shape + (-1,)).transpose(1, 0, 2).reshape(J_ad.shape)
-    assert float(jnp.max(jnp.abs(J - J_ad))) <= 1e-12 * float(jnp.max(jnp.abs(J_ad)))
+    J_ad = jax.jit(jax.jacfwd(residual))(raw)
+    ref = J_ad.T @ J_ad
+    assert float(jnp.max(jnp.abs(JtJ - ref))) <= 1e-12 * float(jnp.max(jnp.abs(ref)))
 
 
 class TestMaterialisedJacobian:
@@ -170,8 +170,8 @@ class TestMaskedQuantile:
         valid = rng.uniform(size=500) < 0.8
         q = np.asarray(masked_quantile(jnp.asarray(y), jnp.asarray(valid), 0.1))
         ref = np.quantile(y[valid], 0.1, axis=0, method="inverted_cdf")
-        # 12 bisections: within 2⁻¹² of the range (a starting point, not a statistic)
-        np.testing.assert_allclose(q, ref, rtol=0, atol=(y.max() - y.min()) * 2.0**-12)
+        # 20 bisections: within 2⁻²⁰ of the range (a starting point, not a statistic)
+        np.testing.assert_allclose(q, ref, rtol=0, atol=(y.max() - y.min()) * 2.0**-19)
         q = np.asarray(masked_quantile(jnp.asarray(y), jnp.asarray(valid), 0.1, iterations=30))
         np.testing.assert_allclose(q, ref, rtol=0, atol=(y.max() - y.min()) * 2.0**-29)
 

@@ -185,11 +185,30 @@ def test_information_criteria_by_hand():
     ({"ladder": ("lambert", "poly")}, "valid lobe names"),
     ({"ladder": ()}, "ladder"),
     ({"cost": "guess"}, "auto, callgrind, estimate"),
+    ({"loss": "psnr"}, "'psnr' is not one of l2, cosine"),
+    ({"loss": ("cosine", "cosine")}, "distinct loss names"),
+    ({"loss": ()}, "non-empty sequence"),
 ])
 def test_bad_arguments_name_the_argument(kwargs, match):
     s = fitkit.Samples(np.array([[0.0, 0.0, 1.0]]), np.array([[0.0, 0.0, 1.0]]), np.array([[0.1]]))
     with pytest.raises((ValueError, TypeError), match=match):
         select_model(s, **kwargs)
+
+
+def test_each_candidate_keeps_its_best_loss():
+    """loss=(a, b): per candidate, the lower scene error of the single-loss selections (same reference)."""
+    s = _merl_campaign("plastic")
+    single = {name: select_model(s, ladder=LADDER, size=SIZE, tolerance=5.0, trend=None, loss=name)
+              for name in ("cosine", "cbrt")}
+    both = select_model(s, ladder=LADDER, size=SIZE, tolerance=5.0, trend=None, loss=("cosine", "cbrt"))
+    for k, c in enumerate(both.candidates):
+        errors = {name: sel.candidates[k]["error"] for name, sel in single.items()}
+        assert c["error"] == min(errors.values())
+        assert c["loss"] == min(errors, key=errors.get)
+        assert single[c["loss"]].candidates[k]["error"] == c["error"]
+    _check_rule(both)
+    assert both.trend is None and both.trend_loss is None
+    assert json.loads(json.dumps(both.to_dict()))["candidates"][0]["loss"] in ("cosine", "cbrt")
 
 
 def test_cornell_garnet_meets_default_tolerance(cornell_dir):

@@ -137,13 +137,14 @@ def data_code(wi, wo, y, w):
     return w, code
 
 
-def masked_quantile(y, valid, q, *, iterations: int = 12):
+def masked_quantile(y, valid, q, *, iterations: int = 20):
     """Per-column q-quantile of y (N, C) over the valid rows, by bisection on the count (traceable).
 
     A sort costs ~0.9 ms for 2000 × 3 values on XLA's CPU backend (measured: more than the
-    whole solve of a lambert+blinn fit); 12 bisections of an O(N) count cost 0.05 ms and
-    resolve the value to 2⁻¹² of the range, more than a starting point needs (20: 0.076 ms).
-    NaN where no row is valid.
+    whole solve of a lambert+blinn fit); 20 bisections of an O(N) count cost 0.058 ms and
+    resolve the value to 2⁻²⁰ of the range. Fewer would do for a start, but the start moves:
+    with 12 (0.05 ms) the joint lambert+ggx:fresnel+ggx fit of Cornell mystique (four fifths,
+    cosine loss) ended at ½‖r‖² 7145 at a parameter bound instead of 97. NaN where no row is valid.
     """
     big = jnp.finfo(y.dtype).max
     lo = jnp.min(jnp.where(valid[:, None], y, big), axis=0)
@@ -156,7 +157,8 @@ def masked_quantile(y, valid, q, *, iterations: int = 12):
         below = jnp.sum(valid[:, None] & (y <= mid[None]), axis=0)
         return jnp.where(below >= target, lo, mid), jnp.where(below >= target, mid, hi)
 
-    lo, hi = jax.lax.fori_loop(0, iterations, step, (lo, hi))
+    # unrolled: the same bisections as one straight-line program (0.076 → 0.058 ms, bit-identical)
+    lo, hi = jax.lax.fori_loop(0, iterations, step, (lo, hi), unroll=True)
     return jnp.where(jnp.any(valid), hi, jnp.nan)
 
 
@@ -260,33 +262,42 @@ def _projected_parts(spec, opts, theta, data: _ProjectedData):
 
 
 def _projected_jacobians(spec, opts, raw, data: _ProjectedData):
-    """(J (C·N, P), G (P, P), f (N, C), natural, bounds, weights) at ``raw`` for a projectable loss.
+    """(JᵀJ (P, P), G (P, P), f (N, C), natural, bounds, weights) at ``raw`` for a projectable loss.
 
     J is the Jacobian of the residual √W (f − y) in the flat parameters (shapes, raw
-    scales) — the same matrix ``jax.jacfwd`` gives (rows in the (C, N) order of
-    ``_projected_parts``), built from its structure: f = Ψ(θ) t(r) with t the softmax (or
-    exp) of the raw scales per channel, so ∂f/∂θ needs k JVPs of the basis at fixed t, and
-    ∂f/∂r = Ψ · ∂t/∂r is a product of small matrices — instead of P pushes of the whole model
-    through its samples. G = ∂(natural)/∂(raw), sample-free.
+    scales) — the matrix ``jax.jacfwd`` gives — and only JᵀJ is formed, block by block from
+    its structure: f = Ψ(θ) t(r) with t the softmax (or exp) of the raw scales per channel,
+    so ∂f/∂θ needs k JVPs of the basis at fixed t (J_θ, (C, N, k)), and ∂f_c/∂r_{·,c} =
+    Ψᵀ ∂t_c/∂r_c touches channel c only (D, (C, N, L)): the scale block of JᵀJ is block
+    diagonal by channel. That is N·(k² + kL + L²) products per channel instead of the
+    (N·C) × P² of a dense J (measured: 0.11 → 0.05 ms per lambert+blinn fit). G =
+    ∂(natural)/∂(raw), sample-free.
     """
     C, N = data.y.shape
     L = len(spec.terms)
-    theta, r = raw[: spec.n_shape], raw[spec.n_shape:].reshape(L, C)
+    k = spec.n_shape
+    theta, r = raw[:k], raw[k:].reshape(L, C)
     t = fractions(r, opts.energy)
     psi = _basis(spec, theta, data.geometry)
     f = _combine(t, psi)  # (C, N)
-    if spec.n_shape:
-        J_shape = jax.jacfwd(lambda q: _combine(t, _basis(spec, q, data.geometry)))(theta)  # (C, N, k)
-    else:
-        J_shape = jnp.zeros(f.shape + (0,), f.dtype)
+    W = data.weights  # (Cw, N), broadcasts over channels
     if opts.energy == "strict":  # t = softmax([r, 0])[:L]: ∂t_m/∂r_l = t_m (δ_ml − t_l)
         S = jnp.eye(L, dtype=t.dtype)[None] * t.T[:, :, None] - t.T[:, :, None] * t.T[:, None, :]
     else:  # t = exp(r)
         S = jnp.eye(L, dtype=t.dtype)[None] * t.T[:, :, None]
-    dfdr = jnp.einsum("mn,cml->cnl", psi, S)  # (C, N, L): ∂f_{c,n}/∂r_{l,c}
-    J_scale = dfdr[:, :, :, None] * jnp.eye(C, dtype=f.dtype)[:, None, None, :]  # (C, N, L, C)
-    J = jnp.concatenate([J_shape, J_scale.reshape(f.shape + (L * C,))], axis=-1) * data.sqrt_w[..., None]
-    J = J.reshape(f.size, -1)
+    D = jnp.sum(psi[None, :, None, :] * S[:, :, :, None], axis=1)  # (C, L, N): ∂f_{c,n}/∂r_{l,c}
+    # scale block: channel c's L × L block Σ_n W D_l D_m on the diagonal
+    B_rr = jnp.sum((W[:, None, None, :] * D[:, :, None, :]) * D[:, None, :, :], axis=-1)  # (C, L, L)
+    rr = jnp.einsum("clm,cd->lcmd", B_rr, jnp.eye(C, dtype=f.dtype)).reshape(L * C, L * C)
+    if k:
+        Js = jnp.moveaxis(jax.jacfwd(lambda q: _combine(t, _basis(spec, q, data.geometry)))(theta), -1, 1)  # (C, k, N)
+        WJs = W[:, None, :] * Js
+        ss = jnp.sum(jnp.sum(WJs[:, :, None, :] * Js[:, None, :, :], axis=-1), axis=0)  # (k, k)
+        sr = jnp.sum(WJs[:, :, None, :] * D[:, None, :, :], axis=-1)  # (C, k, L)
+        sr = jnp.transpose(sr, (1, 2, 0)).reshape(k, L * C)  # column (l, c) = l·C + c
+        JtJ = jnp.concatenate([jnp.concatenate([ss, sr], axis=1), jnp.concatenate([sr.T, rr], axis=1)], axis=0)
+    else:
+        JtJ = rr
 
     def nat_fn(q):
         _, naturals, bounds, weights = lobes_and_scales(spec, q, C, opts.energy)
@@ -294,7 +305,7 @@ def _projected_jacobians(spec, opts, raw, data: _ProjectedData):
         return nat, (nat, bounds, weights)
 
     G, (natural, bounds, weights) = jax.jacfwd(nat_fn, has_aux=True)(raw)
-    return J, G, f.T, natural, bounds, weights
+    return JtJ, G, f.T, natural, bounds, weights
 
 
 def _raw_scales(t, energy):
@@ -389,16 +400,16 @@ def fit_core(spec: ModelSpec, opts: FitOptions, wi, wo, y, w):
         return jnp.concatenate([r, nat]), (f, nat, bounds, weights)
 
     if opts.projected(spec):
-        J, G, f, natural, bounds, weights = _projected_jacobians(spec, opts, raw, data)
+        JtJ, G, f, natural, bounds, weights = _projected_jacobians(spec, opts, raw, data)
     else:
         Jfull, (f, natural, bounds, weights) = jax.jacfwd(diag, has_aux=True)(raw)
         J, G = Jfull[:M], Jfull[M:]
+        JtJ = J.T @ J  # P × P only: an SVD of the M × P Jacobian may allocate M × M
     err = (f - y) * good[:, None]
     sw = jnp.sum(w)
     rmse = jnp.sqrt(jnp.sum(w[:, None] * err**2) / jnp.maximum(C * sw, 1e-30))
     c2 = wi[:, 2] ** 2
     rel_rmse = jnp.sqrt(jnp.sum((w * c2)[:, None] * err**2) / jnp.maximum(jnp.sum((w * c2)[:, None] * y**2), 1e-300))
-    JtJ = J.T @ J  # P × P only: an SVD of the M × P Jacobian may allocate M × M
     # one eigendecomposition gives the condition number and the pseudo-inverse (as pinv(hermitian=True))
     ev, V = jnp.linalg.eigh(JtJ)
     big = jnp.max(jnp.abs(ev))
