@@ -73,16 +73,25 @@ def test_diffuse_material_picks_lambert_alone():
     assert all(abs(o["delta_e_mean"] - c["delta_e_mean"]) < 0.2 for o in sel.candidates)
 
 
-def test_near_mirror_does_not_pick_a_degree_2_lobe():
-    # at the default tolerance nothing on this ladder is good enough (measured ΔE 28.2 / 8.8 / 5.9):
-    # the lowest error wins, flagged, and it is not the quadratic
-    sel = select_model(_merl_campaign("near_mirror"), ladder=LADDER, size=SIZE)
-    by = {c["spec"]: c for c in sel.candidates}
-    assert sel.chosen != "lambert+poly2"
-    # too blunt for a mirror lobe (measured ΔE 8.8 against 5.9)
-    assert by["lambert+poly2"]["error"] > by["lambert+poly4"]["error"] + 0.3
-    assert sel.chosen == "lambert+poly4" and not sel.met_tolerance
-    assert by["lambert+poly2"]["error"] > sel.tolerance
+def test_near_mirror_degree_2_by_mean_not_by_highlight():
+    """The near-mirror preset (Blinn n = 5000, 300 MERL-cell samples).
+
+    By the default metric (mean ΔE2000 over the sphere) a degree-2 lobe with a fitted cutoff is
+    enough once it is fitted with the cube-root loss (measured ΔE 28.2 / 0.75 / 0.76 against the
+    reference; 0.53 against the true render at 64 px, docs/select.md): the peak is sub-pixel, so
+    the rule rightly picks it. By the highlight metric (max ΔE) the quadratic is the worse lobe and
+    is not picked (measured 51.3 / 18.7 / 16.0; nothing meets 10, the lowest error wins, flagged).
+    """
+    s = _merl_campaign("near_mirror")
+    by_mean = select_model(s, ladder=LADDER, size=SIZE)
+    _check_rule(by_mean)
+    assert by_mean.chosen == "lambert+poly2"
+    by = {c["spec"]: c for c in by_mean.candidates}
+    assert by["lambert"]["error"] > 10.0 and by["lambert+poly2"]["error"] < 1.5
+    by_max = select_model(s, ladder=LADDER, size=SIZE, metric="delta_e_max", tolerance=10.0)
+    by = {c["spec"]: c for c in by_max.candidates}
+    assert by_max.chosen == "lambert+poly4" and not by_max.met_tolerance
+    assert by["lambert+poly2"]["error"] > by["lambert+poly4"]["error"] + 1.0
 
 
 def test_synthetic_campaign_rule_and_order(plastic_selection):
@@ -99,12 +108,13 @@ def test_synthetic_campaign_rule_and_order(plastic_selection):
 
 def test_cornell_material(cornell_dir):
     s = _subset(fitkit.io.read_cornell(cornell_dir / "acryl_blue.brdf", rgb=True))
-    # the interpolation-only reference (trend=None); against the default trend reference nothing on
-    # this short ladder meets 3.0 (measured ΔE 6.5 / 5.5 / 5.5), see test_reference_trend_check
-    sel = select_model(s, ladder=LADDER, size=SIZE, tolerance=3.0, trend=None)
+    # the interpolation-only reference (trend=None), the cosine loss alone: with the cube-root loss
+    # in the set Lambert alone reaches ΔE 2.17 here (the highlight covers few pixels), which a
+    # tolerance of 3 would accept — see docs/select.md
+    sel = select_model(s, ladder=LADDER, size=SIZE, tolerance=3.0, trend=None, loss="cosine")
     c = _check_rule(sel)
     assert sel.n_covered > 100 and sel.trend is None
-    assert sel.chosen == "lambert+poly2"  # measured ΔE 6.1 / 1.5 / 1.5 on this subset
+    assert sel.chosen == "lambert+poly2"  # measured ΔE 6.6 / 1.15 / 1.18 on this subset
     assert c["max_albedo"] <= 1.0 + 1e-6
 
 
