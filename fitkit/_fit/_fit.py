@@ -227,7 +227,7 @@ class _ProjectedData(NamedTuple):
     ``geometry``: each term's parameter-free geometry (``AbstractLobe.prepare``): the solver
     evaluates the basis at the same samples at every step, and with the halfway cosine and
     its logarithm hoisted out of the loop a step of lambert+blinn is one exp() per sample.
-    ``y`` (C, N) and ``sqrt_w`` (Cw, N): data and √W with samples last (``_projection.gram``).
+    ``y`` (C, N), ``weights`` W and ``sqrt_w`` √W (Cw, N): samples last (``_projection.gram``).
     """
 
     geometry: tuple
@@ -267,8 +267,8 @@ def _projected_jacobians(spec, opts, raw, data: _ProjectedData):
     J is the Jacobian of the residual √W (f − y) in the flat parameters (shapes, raw
     scales) — the matrix ``jax.jacfwd`` gives — and only JᵀJ is formed, block by block from
     its structure: f = Ψ(θ) t(r) with t the softmax (or exp) of the raw scales per channel,
-    so ∂f/∂θ needs k JVPs of the basis at fixed t (J_θ, (C, N, k)), and ∂f_c/∂r_{·,c} =
-    Ψᵀ ∂t_c/∂r_c touches channel c only (D, (C, N, L)): the scale block of JᵀJ is block
+    so ∂f/∂θ needs k JVPs of the basis at fixed t (``Js``, (C, k, N)), and ∂f_c/∂r_{·,c} =
+    Ψᵀ ∂t_c/∂r_c touches channel c only (``D``, (C, L, N)): the scale block of JᵀJ is block
     diagonal by channel. That is N·(k² + kL + L²) products per channel instead of the
     (N·C) × P² of a dense J (measured: 0.11 → 0.05 ms per lambert+blinn fit). G =
     ∂(natural)/∂(raw), sample-free.

@@ -36,7 +36,8 @@ class RoundingTolerantTrustRegion(optx.ClassicalTrustRegion):
     def step(self, first_step, y, y_eval, f_info, f_eval_info, state):
         if self.relative_damping is not None:
             # First step: λ₀ = τ · max diag(J₀ᵀJ₀) (Madsen, Nielsen & Tingleff 2004, eq. 3.14) instead of
-            # optimistix's λ₀ = 1 in the residual's units; the step size is 1/λ.
+            # optimistix's λ₀ = 1 in the residual's units; the step size is 1/λ. Formed at every step
+            # (selected on the first): one small product with a `materialised_jacobian` residual.
             J = f_eval_info.jac.as_matrix()
             top = jnp.max(jnp.sum(J * J, axis=0))
             ok = jnp.isfinite(top) & (top > 0)
