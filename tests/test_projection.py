@@ -206,6 +206,16 @@ class TestScalesOption:
         with pytest.raises(ValueError, match="scales='guess'"):
             fitkit.fit("lambert+blinn", s, scales="guess")
 
+    def test_float32_batch_reaches_the_float64_optimum(self):
+        """Regression: a float32 Gram summed by a fused reduction stopped a vmapped fit 2 % off in n."""
+        rng = np.random.default_rng(9)
+        truth = fitkit.Model([fitkit.Lambert(), fitkit.BlinnPhong(100.0)], np.stack([RHO, [0.1, 0.08, 0.06]]))
+        s = synth(rng, truth, width=0.15)
+        r64 = fitkit.fit_batch("lambert+blinn", [s])
+        r32 = fitkit.fit_batch("lambert+blinn", [s], precision="float32")
+        assert r32.result[0] == 0
+        np.testing.assert_allclose(r32.natural[0], r64.natural[0], rtol=2e-4)
+
     def test_batch_iterations_stay_low(self):
         """The rounding-tolerant trust region and ftol test: no long tail of iterations at the minimum."""
         rng = np.random.default_rng(8)

@@ -74,11 +74,17 @@ def _faces(L: int, constrained: bool):
 def gram(psi, y, W):
     """(G (Cw, L, L), b (C, L)) with G_clm = Σ_n W_cn ψ_ln ψ_mn and b_cl = Σ_n W_cn ψ_ln y_cn.
 
-    Broadcast products summed over the contiguous sample axis: on XLA's CPU backend this is
+    float64: broadcast products summed over the contiguous sample axis — on XLA's CPU backend
     one fused loop, 2.2× faster than ``einsum`` over an (N, L) layout (2000 samples, L = 2,
-    C = 3, float64: 0.012 vs 0.026 ms) — and the fit forms it three times per solver step.
+    C = 3: 0.012 vs 0.026 ms), and the fit forms it three times per solver step. float32:
+    ``einsum`` (a dot): the fused reduction accumulates in float32 with an error that grows
+    with N, and under ``vmap`` it moved the scales enough that a float32 ``fit_batch`` stopped
+    after 2 steps 2 % off in the exponent (2000 samples; the dot reaches the float64 optimum to
+    7 digits, tests/test_projection.py).
     """
     L, C, Cw = psi.shape[0], y.shape[0], W.shape[0]
+    if psi.dtype == jnp.float32:
+        return jnp.einsum("ln,cn,mn->clm", psi, W, psi), jnp.einsum("ln,cn->cl", psi, W * y)
     if Cw == 1:
         M = jnp.sum((psi * W)[:, None, :] * jnp.concatenate([psi, y], axis=0)[None], axis=-1)  # (L, L + C)
         return M[None, :, :L], M[:, L:].T
