@@ -353,7 +353,7 @@ def reference_trend(samples: Samples, spec, *, loss=None, **fit_options):
     from ._fit import fit
     from ._render import rgb_matrix_for, tabulate_samples
 
-    losses = _losses(loss)
+    losses = _losses(loss, "reference_trend")
     test = _holdout(samples.n_samples)
     if test.sum() < 5 or (~test).sum() < 5:
         return None, None, {}
@@ -399,19 +399,19 @@ def trend_loss(errors: dict):
     return min(per_loss, key=errors.get)[len("trend:"):] if per_loss else None
 
 
-def _losses(loss):
-    """A loss name, a sequence of names, or None (fitkit.fit's default) as a tuple."""
+def _losses(loss, owner="select_model"):
+    """A loss name, a sequence of names, or None (fitkit.fit's default) as a tuple; errors name ``owner``."""
     from ._fit._losses import LOSS_METHODS
 
     if loss is None:
         return (None,)
     losses = (loss,) if isinstance(loss, str) else tuple(loss)
     if not losses or not all(isinstance(x, str) for x in losses) or len(set(losses)) != len(losses):
-        raise ValueError(f"select_model(loss={loss!r}) must be a loss name or a non-empty sequence of "
+        raise ValueError(f"{owner}(loss={loss!r}) must be a loss name or a non-empty sequence of "
                          "distinct loss names")
     for x in losses:
         if x not in LOSS_METHODS:
-            raise ValueError(f"select_model(loss={loss!r}): {x!r} is not one of {', '.join(LOSS_METHODS)}")
+            raise ValueError(f"{owner}(loss={loss!r}): {x!r} is not one of {', '.join(LOSS_METHODS)}")
     return losses
 
 

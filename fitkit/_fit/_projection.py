@@ -76,11 +76,11 @@ def gram(psi, y, W):
 
     float64: broadcast products summed over the contiguous sample axis — on XLA's CPU backend
     one fused loop, 2.2× faster than ``einsum`` over an (N, L) layout (2000 samples, L = 2,
-    C = 3: 0.012 vs 0.026 ms), and the fit forms it three times per solver step. float32:
+    C = 3: 0.012 vs 0.026 ms), and every solver step forms it and its tangent. float32:
     ``einsum`` (a dot): the fused reduction accumulates in float32 with an error that grows
     with N, and under ``vmap`` it moved the scales enough that a float32 ``fit_batch`` stopped
-    after 2 steps 2 % off in the exponent (2000 samples; the dot reaches the float64 optimum to
-    7 digits, tests/test_projection.py).
+    after 2 steps 2 % off in the exponent (2000 samples; with the dot it matches the float64
+    fit to 2e-4, tests/test_projection.py).
     """
     L, C, Cw = psi.shape[0], y.shape[0], W.shape[0]
     if psi.dtype == jnp.float32:
