@@ -49,7 +49,9 @@ __all__ = ["DEFAULT_LADDER", "DEFAULT_TOLERANCE", "METRICS", "Selection", "canon
 
 #: Candidate specs, cheapest to richest (docs/select.md): a diffuse lobe; one specular lobe
 #: of increasing flexibility (a one-parameter Schlick lobe, polynomial lobes of degree 2–4);
-#: a Fresnel factor; two specular lobes; a microfacet lobe with Fresnel.
+#: a Fresnel factor; two specular lobes; a microfacet lobe with Fresnel; a clear coat (the
+#: microfacet lobe with Fresnel) over a polynomial base lobe — the layered car-paint model
+#: (coat over metallic flakes: Cornell cayman, docs/select.md).
 DEFAULT_LADDER = (
     "lambert",
     "lambert+schlick",
@@ -59,6 +61,7 @@ DEFAULT_LADDER = (
     "lambert+poly4:fresnel",
     "lambert+poly4+poly2",
     "lambert+ggx:fresnel",
+    "lambert+ggx:fresnel+poly2",
 )
 
 #: Default tolerance on the default metric (mean CIEDE2000 over the covered pixels): 2.0,

@@ -104,6 +104,52 @@ def test_lambert_ggx_fitted_by_polynomial_lobe():
     assert_energy(r.model)
 
 
+def test_second_lobe_start_under_a_coat():
+    """_lobe_starts: a second lobe under a sharp coat starts at the flakes' width, or nested."""
+    from fitkit._fit._fit import _lobe_starts
+    from fitkit._geometry import halfway
+
+    rng = np.random.default_rng(3)
+    coat, flakes = fitkit.BlinnPhong(5000.0), fitkit.BlinnPhong(30.0)
+    truth = fitkit.Model([fitkit.Lambert(), flakes, coat],
+                         np.stack([RHO * 0.1, np.full(3, 0.3), np.full(3, 0.05)]) /
+                         np.array([[1.0], [float(flakes.normal_albedo())], [float(coat.normal_albedo())]]))
+    s = synth(rng, truth, width=0.05, noise=0.0)
+    y = jnp.asarray(s.values)
+    floor = jnp.quantile(y, 0.1, axis=0)
+    u = halfway(s.wi, s.wo)[:, 2]
+    valid = jnp.ones(s.n_samples, bool)
+    (n1, p1), (n2, p2) = _lobe_starts(y - floor[None], valid, u, 2, floor, separate=True)
+    assert 1000 < float(n1) <= 1e4  # the coat
+    assert 30 / 4 < float(n2) < 30 * 4, float(n2)  # the flakes, at their own height
+    z = jnp.array([0.0, 0.0, 1.0])
+    flakes_peak = float(np.asarray(truth.weights)[1, 0] * flakes(z, z))
+    assert 0.5 < float(jnp.mean(p2)) / flakes_peak < 2.0, (p2, flakes_peak)
+    (m1, q1), (m2, q2) = _lobe_starts(y - floor[None], valid, u, 2, floor, separate=False)
+    assert float(m1) == float(n1) and float(m2) == float(m1) / 4  # nested: 4× wider, half the height
+    np.testing.assert_allclose(np.asarray(q2), np.asarray(q1) / 2)
+    # every sample inside the coat: the separate rule falls back to the nested one
+    inside = valid & (u > jnp.cos(jnp.radians(0.5)))
+    (k1, _), (k2, _) = _lobe_starts(y - floor[None], inside, u, 2, floor, separate=True)
+    assert float(k2) == float(k1) / 4
+
+
+def test_two_specular_lobes_keep_the_better_start():
+    """Both second-lobe starts are solved and the lower loss kept: never worse than nested alone."""
+    rng = np.random.default_rng(4)
+    coat, flakes = fitkit.BlinnPhong(3000.0), fitkit.BlinnPhong(25.0)
+    truth = fitkit.Model([fitkit.Lambert(), flakes, coat],
+                         np.stack([RHO * 0.1, np.full(3, 0.3), np.full(3, 0.05)]) /
+                         np.array([[1.0], [float(flakes.normal_albedo())], [float(coat.normal_albedo())]]))
+    s = synth(rng, truth, width=0.05)
+    r = fitkit.fit("lambert+blinn+blinn", s, throw=False)
+    assert r.converged, r
+    n = sorted(float(lobe.n) for lobe in r.model.lobes[1:])
+    assert abs(math.log(n[0] / 25.0)) < math.log(1.25) and abs(math.log(n[1] / 3000.0)) < math.log(1.5), n
+    assert r.rel_rmse < 0.03, r.rel_rmse
+    assert_energy(r.model)
+
+
 def test_energy_is_a_constraint_of_the_fit():
     """Data with albedo 1.3 (unphysical): strict keeps every channel ≤ 1, 'none' follows the data."""
     rng = np.random.default_rng(3)

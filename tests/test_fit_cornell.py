@@ -34,3 +34,18 @@ def test_garnet_red_heldout_incidence(cornell_dir):
     # the diffuse colour is red
     rho = r.coefficients[0]
     assert rho[0] > rho[1] and rho[0] > rho[2], rho
+
+
+def test_cayman_coat_over_flakes(cornell_dir):
+    """A clear coat (θh < 1°) over metallic flakes (~15° wide): the second lobe must find the flakes.
+
+    With the second lobe started 4× wider than the coat alone (still a mirror), the cube-root fit of
+    lambert+ggx:fresnel+poly4 ended at ½‖r‖² 10.5 (measured, 13 Dec 2026); the start taken from the
+    samples outside the coat reaches 3.73 (both are solved, the lower kept: fitkit/_fit/_fit.py).
+    """
+    s = fitkit.io.read_cornell(cornell_dir / "cayman.brdf", rgb=True)
+    r = fitkit.fit("lambert+ggx:fresnel+poly4", s, loss="cbrt", throw=False)
+    assert float(r.loss) < 4.5, r
+    flakes = r.coefficients[2]
+    assert np.all(flakes > 0.01), flakes  # the flake lobe carries energy (it died at 0 before)
+    assert np.all(r.max_albedo <= 1 + 1e-6), r.max_albedo

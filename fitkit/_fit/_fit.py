@@ -162,13 +162,49 @@ def masked_quantile(y, valid, q, *, iterations: int = 20):
     return jnp.where(jnp.any(valid), hi, jnp.nan)
 
 
-def initial_guess(spec: ModelSpec, opts: FitOptions, wi, wo, y, w, start: int, *, shapes_only: bool = False):
+def _lobe_starts(excess, valid, u, count: int, floor, separate: bool):
+    """[(Blinn exponent n, peak (C,))] for ``count`` specular terms, sharpest first (traceable).
+
+    Term 1: the brightest sample above the floor, n = ln ½ / ln cos θ½ with θ½ the widest
+    halfway angle whose value is above half that peak. Each further term starts 4× wider at
+    half the height of the one before (``separate=False``: a second lobe as the first one's
+    tail), or (``separate=True``) the same as term 1 over the samples whose halfway angle is
+    beyond 4 θ½ of the term before (a Blinn lobe is down to 2⁻¹⁶ there), at least 4× wider:
+    a lobe under the first at its own width and height (a clear coat over metallic flakes). With no sample left there, the
+    nested rule.
+    """
+    lum = jnp.mean(excess, axis=-1)
+    tiny = 1e-6 * jnp.maximum(jnp.max(jnp.abs(floor)), 1e-12)
+    theta = jnp.arccos(jnp.clip(u, -1.0, 1.0))
+    region = valid
+    out, prev = [], None
+    for _ in range(count):
+        masked = jnp.where(region, lum, -jnp.inf)
+        k = jnp.argmax(masked)
+        have = jnp.any(region) & jnp.isfinite(masked[k]) & (masked[k] > 0)
+        above = region & (lum >= 0.5 * masked[k])
+        u_half = jnp.clip(jnp.min(jnp.where(above, u, 1.0)), 0.05, 1.0 - 1e-6)
+        n = jnp.clip(jnp.log(0.5) / jnp.log(u_half), 1.0, 1e4)
+        peak = jnp.maximum(excess[k], tiny)
+        if prev is not None:
+            have = have & separate
+            n = jnp.where(have, jnp.minimum(n, prev[0] / 4.0), prev[0] / 4.0)
+            peak = jnp.where(have, peak, prev[1] / 2.0)
+        out.append((n, peak))
+        prev = (n, peak)
+        half_width = jnp.arccos(0.5 ** (1.0 / n))  # of the exponent kept, cap included
+        region = region & (theta > 4.0 * half_width)
+    return out
+
+
+def initial_guess(spec: ModelSpec, opts: FitOptions, wi, wo, y, w, start: int, *, shapes_only: bool = False,
+                  separate: bool = False):
     """Data-driven starting point (traceable).
 
     Diffuse floor: the 10th percentile of each channel (ρ_d = π · floor). Peak: the
     brightest sample above the floor; width: the widest halfway angle whose value is
-    above half the peak, giving a Blinn exponent n = ln ½ / ln cos θh. Each further
-    specular term starts 4× wider at half the height. Start ``start`` multiplies
+    above half the peak, giving a Blinn exponent n = ln ½ / ln cos θh. Further specular
+    terms: :func:`_lobe_starts` (``separate`` picks its rule). Start ``start`` multiplies
     every exponent by ``_restart_factor(start)``. ``shapes_only``: the shape block alone
     (the projected fit solves the scales itself).
     """
@@ -176,22 +212,20 @@ def initial_guess(spec: ModelSpec, opts: FitOptions, wi, wo, y, w, start: int, *
     valid = w > 0
     floor = jnp.nan_to_num(masked_quantile(y, valid, 0.1), nan=0.0)
     excess = jnp.where(valid[:, None], y - floor[None], -jnp.inf)
-    lum = jnp.mean(excess, axis=-1)
-    k = jnp.argmax(lum)
-    peak = jnp.maximum(excess[k], 1e-6 * jnp.maximum(jnp.max(jnp.abs(floor)), 1e-12))
     u = halfway(wi, wo)[..., 2]
-    above = valid & (lum >= 0.5 * lum[k])
-    u_half = jnp.clip(jnp.min(jnp.where(above, u, 1.0)), 0.05, 1.0 - 1e-6)
-    n0 = jnp.clip(jnp.log(0.5) / jnp.log(u_half), 1.0, 1e4) * _restart_factor(start)
+    n_specular = sum(term.name != "lambert" for term in spec.terms)
+    starts = _lobe_starts(excess, valid, u, max(n_specular, 1), floor, separate)
+    factor = _restart_factor(start)
     shapes, t_rows = [], []
     j = 0
     for term in spec.terms:
         if term.name == "lambert":
-            raw = term.init_raw(n0, dtype)
+            raw = term.init_raw(starts[0][0] * factor, dtype)
             shapes.append(raw)
-            t_rows.append(jnp.maximum(math.pi * floor, 1e-4 * jnp.max(peak)))
+            t_rows.append(jnp.maximum(math.pi * floor, 1e-4 * jnp.max(starts[0][1])))
             continue
-        raw = term.init_raw(n0 / 4.0**j, dtype)
+        n_j, peak_j = starts[j]
+        raw = term.init_raw(n_j * factor, dtype)
         shapes.append(raw)
         j += 1
         if shapes_only:
@@ -199,8 +233,7 @@ def initial_guess(spec: ModelSpec, opts: FitOptions, wi, wo, y, w, start: int, *
         lobe = term.lobe_from_natural(term.natural(raw))
         z = jnp.array([0.0, 0.0, 1.0], dtype)
         top = jnp.maximum(lobe(z, z), 1e-12)
-        scale = peak / top / 2.0 ** (j - 1)
-        t_rows.append(scale * albedo_bound(term, lobe, dtype))
+        t_rows.append(peak_j / top * albedo_bound(term, lobe, dtype))
     if shapes_only:
         return jnp.concatenate(shapes).astype(dtype) if shapes else jnp.zeros((0,), dtype)
     t = jnp.maximum(jnp.stack(t_rows), 1e-6)
@@ -344,8 +377,8 @@ def fit_core(spec: ModelSpec, opts: FitOptions, wi, wo, y, w):
 
     args = (wi, wo, y, w, delta)
 
-    def one_start_projected(start):
-        theta0 = initial_guess(spec, opts, wi, wo, y, w, start, shapes_only=True)
+    def one_start_projected(start, separate):
+        theta0 = initial_guess(spec, opts, wi, wo, y, w, start, shapes_only=True, separate=separate)
         if spec.n_shape == 0:  # Lambert alone: nothing nonlinear left
             theta, code, steps = theta0, RESULTS.successful._value, jnp.asarray(0)
         else:
@@ -361,8 +394,8 @@ def fit_core(spec: ModelSpec, opts: FitOptions, wi, wo, y, w):
         loss = jnp.where(jnp.isfinite(loss), loss, jnp.inf)
         return raw, loss, code, steps, jnp.asarray(1.0, dtype)
 
-    def one_start(start):
-        raw0 = initial_guess(spec, opts, wi, wo, y, w, start)
+    def one_start(start, separate):
+        raw0 = initial_guess(spec, opts, wi, wo, y, w, start, separate=separate)
         if ratio is not None and opts.robust_scale is None:
             _, r0 = _residual_parts(spec, opts, raw0, args)
             mad = 1.4826 * jnp.nanmedian(jnp.where(good[:, None], jnp.abs(r0), jnp.nan))
@@ -381,7 +414,10 @@ def fit_core(spec: ModelSpec, opts: FitOptions, wi, wo, y, w):
         # the geometry depends on the lobe classes only: any shape parameters will do
         data = _projected_data(spec, opts, jnp.zeros((spec.n_shape,), dtype), wi, wo, y, w, delta)
     start_fn = one_start_projected if opts.projected(spec) else one_start
-    starts = [start_fn(s) for s in range(opts.restarts + 1)]
+    # Two or more specular lobes: is the second the first one's tail or a lobe under it (coat over
+    # flakes)? Neither start wins on the Cornell paints (docs/fitting.md), so both are solved.
+    rules = (False, True) if sum(t.name != "lambert" for t in spec.terms) > 1 else (False,)
+    starts = [start_fn(s, rule) for s in range(opts.restarts + 1) for rule in rules]
     losses = jnp.stack([s[1] for s in starts])
     best = jnp.argmin(losses)
     pick = lambda i: jnp.stack([s[i] for s in starts])[best]  # noqa: E731
