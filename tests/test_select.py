@@ -231,3 +231,18 @@ def test_cornell_garnet_meets_default_tolerance(cornell_dir):
     c = _check_rule(sel)
     assert sel.chosen == "lambert+ggx:fresnel" and sel.tolerance == 2.0
     assert c["max_albedo"] <= 1.0 + 1e-6
+
+
+def test_cornell_cayman_needs_the_coat_rung(cornell_dir):
+    """Cayman metallic: a clear coat over flakes. Every one-lobe and two-polynomial-lobe rung misses the
+    default tolerance; the coat rung (GGX with Fresnel over a polynomial lobe) meets it. The cube-root loss
+    alone (the kept one of every row at size 48, docs/select.md) halves the fits: measured 2.71 / 3.48 / 1.73
+    for poly4+poly2 / ggx:fresnel / ggx:fresnel+poly2 at 32 px (default losses, 48 px: 2.62 / 3.46 / 1.63)."""
+    s = fitkit.io.read_cornell(cornell_dir / "cayman.brdf", rgb=True)
+    sel = select_model(s, ladder=("lambert+poly4+poly2", "lambert+ggx:fresnel", "lambert+ggx:fresnel+poly2"),
+                       size=SIZE, loss="cbrt")
+    c = _check_rule(sel)
+    assert sel.chosen == "lambert+ggx:fresnel+poly2" and sel.tolerance == 2.0
+    assert c["max_albedo"] <= 1.0 + 1e-6
+    coat_over_flakes = np.asarray(sel.model.weights)[1:]
+    assert np.all(coat_over_flakes[:, 1:] > 0), coat_over_flakes  # both lobes carry green and blue energy
