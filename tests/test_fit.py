@@ -104,16 +104,22 @@ def test_lambert_ggx_fitted_by_polynomial_lobe():
     assert_energy(r.model)
 
 
+def coat_over_flakes(coat_n, flakes_n):
+    """Lambert (0.1 ρ) + broad Blinn flakes (albedo 0.3) + a sharp Blinn coat (albedo 0.05)."""
+    coat, flakes = fitkit.BlinnPhong(coat_n), fitkit.BlinnPhong(flakes_n)
+    albedo = np.array([[1.0], [float(flakes.normal_albedo())], [float(coat.normal_albedo())]])
+    weights = np.stack([RHO * 0.1, np.full(3, 0.3), np.full(3, 0.05)]) / albedo
+    return fitkit.Model([fitkit.Lambert(), flakes, coat], weights)
+
+
 def test_second_lobe_start_under_a_coat():
     """_lobe_starts: a second lobe under a sharp coat starts at the flakes' width, or nested."""
     from fitkit._fit._fit import _lobe_starts
     from fitkit._geometry import halfway
 
     rng = np.random.default_rng(3)
-    coat, flakes = fitkit.BlinnPhong(5000.0), fitkit.BlinnPhong(30.0)
-    truth = fitkit.Model([fitkit.Lambert(), flakes, coat],
-                         np.stack([RHO * 0.1, np.full(3, 0.3), np.full(3, 0.05)]) /
-                         np.array([[1.0], [float(flakes.normal_albedo())], [float(coat.normal_albedo())]]))
+    truth = coat_over_flakes(coat_n=5000.0, flakes_n=30.0)
+    flakes = truth.lobes[1]
     s = synth(rng, truth, width=0.05, noise=0.0)
     y = jnp.asarray(s.values)
     floor = jnp.quantile(y, 0.1, axis=0)
@@ -135,13 +141,9 @@ def test_second_lobe_start_under_a_coat():
 
 
 def test_two_specular_lobes_keep_the_better_start():
-    """Both second-lobe starts are solved and the lower loss kept: never worse than nested alone."""
+    """A coat over flakes (Blinn n = 3000 over n = 25) is recovered: both exponents, the noise level, energy."""
     rng = np.random.default_rng(4)
-    coat, flakes = fitkit.BlinnPhong(3000.0), fitkit.BlinnPhong(25.0)
-    truth = fitkit.Model([fitkit.Lambert(), flakes, coat],
-                         np.stack([RHO * 0.1, np.full(3, 0.3), np.full(3, 0.05)]) /
-                         np.array([[1.0], [float(flakes.normal_albedo())], [float(coat.normal_albedo())]]))
-    s = synth(rng, truth, width=0.05)
+    s = synth(rng, coat_over_flakes(coat_n=3000.0, flakes_n=25.0), width=0.05)
     r = fitkit.fit("lambert+blinn+blinn", s, throw=False)
     assert r.converged, r
     n = sorted(float(lobe.n) for lobe in r.model.lobes[1:])
