@@ -170,8 +170,8 @@ def _lobe_starts(excess, valid, u, count: int, floor, separate: bool):
     half the height of the one before (``separate=False``: a second lobe as the first one's
     tail), or (``separate=True``) the same as term 1 over the samples whose halfway angle is
     beyond 4 θ½ of the term before (a Blinn lobe is down to 2⁻¹⁶ there), at least 4× wider:
-    a lobe under the first at its own width and height (a clear coat over metallic flakes). With no sample left there, the
-    nested rule.
+    a lobe under the first at its own width and height (a clear coat over metallic flakes).
+    With no sample left there, the nested rule.
     """
     lum = jnp.mean(excess, axis=-1)
     tiny = 1e-6 * jnp.maximum(jnp.max(jnp.abs(floor)), 1e-12)
