@@ -8,6 +8,10 @@ import pytest
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")
+# The CLI turns on JAX's persistent compilation cache in ~/.cache/fitkit/jax for the rest of the
+# process; the suite must not write into (or read executables from) the user's cache: a CI run
+# segfaulted once inside XLA's deserialize_executable on an entry read back from it.
+os.environ.setdefault("FITKIT_NO_CACHE", "1")
 
 SHARED_DATA = pathlib.Path(
     os.environ.get("FITKIT_SHARED_DATA", pathlib.Path(__file__).resolve().parents[2] / "shared" / "data")
