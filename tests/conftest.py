@@ -1,16 +1,26 @@
 """Test configuration: float64 and strict promotion, as the library's users should be able to choose."""
 
+import atexit
 import os
 import pathlib
+import shutil
+import tempfile
 
 import jax
 import pytest
 
+from fitkit import enable_compilation_cache
+
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")
-# The CLI turns on JAX's persistent compilation cache in ~/.cache/fitkit/jax for the rest of the
-# process; the suite must not write into (or read executables from) the user's cache.
-os.environ.setdefault("FITKIT_NO_CACHE", "1")
+# JAX's persistent compilation cache in a folder of this run's own (the CLI would otherwise turn on
+# the user's ~/.cache/fitkit/jax for the rest of the process): a program compiled by one module is
+# read back from disk by the next, after _release_compiled_programs dropped it from memory.
+_CACHE_DIR = tempfile.mkdtemp(prefix="fitkit-tests-jax-cache-")
+os.environ["FITKIT_CACHE_DIR"] = _CACHE_DIR
+os.environ.pop("FITKIT_NO_CACHE", None)
+enable_compilation_cache(_CACHE_DIR)
+atexit.register(shutil.rmtree, _CACHE_DIR, ignore_errors=True)
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -20,10 +30,12 @@ def _release_compiled_programs():
     XLA's CPU executables keep their code in memory mappings (≈ 3 per small program, many more
     per fit); the whole suite in one process passed Linux's default vm.max_map_count (65 530)
     and XLA segfaulted in the next compile or cache read (measured: 29 239 mappings after
-    test_fit … test_report alone). Later modules rarely reuse an earlier module's programs.
+    test_fit … test_report alone). A later module that needs one reads it back from the run's
+    disk cache above.
     """
     yield
     jax.clear_caches()
+
 
 SHARED_DATA = pathlib.Path(
     os.environ.get("FITKIT_SHARED_DATA", pathlib.Path(__file__).resolve().parents[2] / "shared" / "data")
