@@ -23,18 +23,23 @@ enable_compilation_cache(_CACHE_DIR)
 atexit.register(shutil.rmtree, _CACHE_DIR, ignore_errors=True)
 
 
+_MAPS = pathlib.Path("/proc/self/maps")
+_MAX_MAPPINGS = 30_000  # Linux's default vm.max_map_count is 65 530
+
+
 @pytest.fixture(autouse=True, scope="module")
 def _release_compiled_programs():
-    """Drop every compiled program after each test module.
+    """Drop the compiled programs after a test module once the process holds many mappings.
 
     XLA's CPU executables keep their code in memory mappings (≈ 3 per small program, many more
     per fit); the whole suite in one process passed Linux's default vm.max_map_count (65 530)
     and XLA segfaulted in the next compile or cache read (measured: 29 239 mappings after
-    test_fit … test_report alone). A later module that needs one reads it back from the run's
-    disk cache above.
+    test_fit … test_report alone). Clearing after every module instead cost 2× the suite's time;
+    a program needed again is read back from the run's disk cache above.
     """
     yield
-    jax.clear_caches()
+    if _MAPS.exists() and sum(1 for _ in _MAPS.open()) > _MAX_MAPPINGS:
+        jax.clear_caches()
 
 
 SHARED_DATA = pathlib.Path(
