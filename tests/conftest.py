@@ -38,8 +38,10 @@ def _release_compiled_programs():
     a program needed again is read back from the run's disk cache above.
     """
     yield
-    if _MAPS.exists() and sum(1 for _ in _MAPS.open()) > _MAX_MAPPINGS:
-        jax.clear_caches()
+    if _MAPS.exists():
+        with _MAPS.open() as maps:
+            if sum(1 for _ in maps) > _MAX_MAPPINGS:
+                jax.clear_caches()
 
 
 SHARED_DATA = pathlib.Path(
