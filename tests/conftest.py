@@ -34,8 +34,9 @@ def _release_compiled_programs():
     XLA's CPU executables keep their code in memory mappings (≈ 3 per small program, many more
     per fit); the whole suite in one process passed Linux's default vm.max_map_count (65 530)
     and XLA segfaulted in the next compile or cache read (measured: 29 239 mappings after
-    test_fit … test_report alone). Clearing after every module instead cost 2× the suite's time;
-    a program needed again is read back from the run's disk cache above.
+    test_fit … test_report alone). A program needed again is read back from the run's disk
+    cache above. Cold (empty caches, 2 cores) the suite took 13 min 0 s this way and 13 min 33 s
+    clearing after every module without a disk cache.
     """
     yield
     if _MAPS.exists():
