@@ -140,7 +140,7 @@ def test_second_lobe_start_under_a_coat():
     assert float(k2) == float(k1) / 4
 
 
-def test_two_specular_lobes_keep_the_better_start():
+def test_coat_over_flakes_recovered():
     """A coat over flakes (Blinn n = 3000 over n = 25) is recovered: both exponents, the noise level, energy."""
     rng = np.random.default_rng(4)
     s = synth(rng, coat_over_flakes(coat_n=3000.0, flakes_n=25.0), width=0.05)
