@@ -1,11 +1,13 @@
 """fitkit.fit_batch: many materials at once, jit + vmap, chunked.
 
-Every element runs the same traced ``fit_core`` as :func:`fitkit.fit` (data checks,
-initial guess, solve, diagnostics) under ``jax.vmap``; solvers run with
-``throw=False`` so a failed element only sets its own result code. The batch is cut
-into chunks of ``chunk_size`` elements held on the host (NumPy) and sent to the
-device one chunk at a time, so memory stays bounded for 10⁶ fits; the last chunk is
-padded by repeating its first element, so a single compiled function serves them all.
+Every element runs the same traced phases as :func:`fitkit.fit` (``_core``: data checks,
+scan, local solve, diagnostics) under ``jax.vmap``; solvers run with ``throw=False`` so a
+failed element only sets its own result code. The batch is cut into chunks of ``chunk_size``
+elements held on the host (NumPy) and sent to the device one chunk at a time, so memory stays
+bounded for 10⁶ fits; the last chunk is padded by repeating its first element, so a single
+compiled function serves them all. Under ``energy="strict"`` the elements whose free optimum
+breaks the energy bound (closed form, unit bound or reduced quadrature) are solved again by the
+strict phase, in chunks of their own.
 """
 
 from __future__ import annotations
@@ -16,11 +18,14 @@ import jax
 import numpy as np
 
 from .._samples import Samples
-from ._fit import FitOptions, _spec_of, fit_core
+from ._core import fit_free_core, fit_strict_core
+from ._fit import run_program, spec_of
+from ._options import FitOptions
 from ._params import natural_names
 from ._result import BatchFitResult
 
-_vmapped = jax.jit(jax.vmap(fit_core, in_axes=(None, None, 0, 0, 0, 0)), static_argnums=(0, 1))
+_free_vmapped = jax.jit(jax.vmap(fit_free_core, in_axes=(None, None, 0, 0, 0, 0)), static_argnums=(0, 1))
+_strict_vmapped = jax.jit(jax.vmap(fit_strict_core, in_axes=(None, None, 0, 0, 0, 0, 0)), static_argnums=(0, 1))
 
 
 def _as_arrays(batch):
@@ -33,6 +38,18 @@ def _as_arrays(batch):
         return (np.asarray(batch.wi), np.asarray(batch.wo), np.asarray(batch.values),
                 np.asarray(batch.weights), batch.channels)
     raise TypeError(f"fit_batch(batch=...) must be a batched Samples or a list of Samples, got {type(batch).__name__}")
+
+
+def _chunked(program, spec, opts, arrays, index, chunk):
+    """Run ``program`` over the elements ``index`` of ``arrays``, ``chunk`` at a time; outputs stacked."""
+    outs = []
+    for start in range(0, len(index), chunk):
+        idx = index[start:start + chunk]
+        n = len(idx)
+        idx = np.concatenate([idx, np.full(chunk - n, idx[0])]) if n < chunk else idx
+        out = run_program(program, spec, opts, tuple(a[idx] for a in arrays))
+        outs.append({k: v[:n] for k, v in out.items()})
+    return {k: np.concatenate([o[k] for o in outs]) for k in outs[0]}
 
 
 def fit_batch(spec, batch, *, chunk_size: int = 32, loss: str = "l2", robust: str | None = None,
@@ -48,46 +65,43 @@ def fit_batch(spec, batch, *, chunk_size: int = 32, loss: str = "l2", robust: st
         (stacked here, shorter ones padded with zero-weight rows).
     chunk_size : int
         Elements per device call (memory ∝ chunk_size × N × parameters). The default 32 was the
-        fastest measured on a 2-core CPU (docs/fitting.md: at B = 100, Levenberg–Marquardt took 244 ms
-        per material with chunks of 100 and 71 ms with 20); a GPU wants thousands.
-    Other keywords as for :func:`fitkit.fit` (``throw`` is always False here).
+        fastest measured on a 2-core CPU (docs/fitting.md); a GPU wants thousands.
+    Other keywords as for :func:`fitkit.fit` (``throw`` is always False here). Whether the strict
+    phase runs is decided by the in-program energy bound (``BatchFitResult.max_albedo`` is the
+    closed form, the unit bound or the reduced quadrature), not by the dense check of ``fit``.
 
     Returns
     -------
     BatchFitResult
     """
     t0 = time.perf_counter()
-    spec = _spec_of(spec)
+    spec = spec_of(spec, "fit_batch")
     opts = FitOptions(loss=loss, robust=robust, robust_scale=robust_scale, solver=solver, energy=energy,
                       restarts=restarts, precision=precision, max_steps=max_steps, rtol=rtol, atol=atol,
                       scales=scales)
-    if not isinstance(chunk_size, int) or chunk_size < 1:
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
         raise ValueError(f"fit_batch(chunk_size={chunk_size!r}) must be an integer ≥ 1")
     wi, wo, y, w, channels = _as_arrays(batch)
     B = y.shape[0]
     if B == 0:
         raise ValueError("fit_batch(batch=...) is empty")
     chunk = min(chunk_size, B)
-    outs = []
-    for start in range(0, B, chunk):
-        idx = np.arange(start, start + chunk)
-        idx = np.where(idx < B, idx, start)
-        n = min(chunk, B - start)
-        if precision == "float32" and jax.config.jax_enable_x64:
-            # as in fit(): optimistix's trust-region step size is a float64 constant under
-            # x64, which breaks vmapped float32 LM and dogleg (docs/stability.md); scoped.
-            with jax.enable_x64(False):
-                out = _vmapped(spec, opts, *(np.asarray(a[idx], np.float32) for a in (wi, wo, y, w)))
-                outs.append({k: np.asarray(v)[:n] for k, v in out.items()})
-        else:
-            out = _vmapped(spec, opts, wi[idx], wo[idx], y[idx], w[idx])
-            outs.append({k: np.asarray(v)[:n] for k, v in out.items()})
-    cat = {k: np.concatenate([o[k] for o in outs]) for k in outs[0]}
+    arrays = (wi, wo, y, w)
+    out = _chunked(_free_vmapped, spec, opts, arrays, np.arange(B), chunk)
+    active = np.zeros(B, bool)
+    if energy == "strict":
+        finite = np.all(np.isfinite(out["params"]), axis=1)
+        redo = np.flatnonzero(finite & np.any(out["energy"] > 1.0, axis=1))
+        if redo.size:
+            strict = _chunked(_strict_vmapped, spec, opts, arrays + (out["params"],), redo, min(chunk, redo.size))
+            for k in out:
+                out[k][redo] = strict[k]
+            active[redo] = True
     C = y.shape[-1]
     return BatchFitResult(
-        spec=spec, channels=channels, params=cat["params"], result=cat["result"].astype(np.int64),
-        iterations=cat["iterations"], loss=cat["loss"], rmse=cat["rmse"], rel_rmse=cat["rel_rmse"],
-        max_albedo=cat["max_albedo"], stderr=cat["stderr"], natural=cat["natural"],
-        natural_names=natural_names(spec, C), condition_number=cat["condition_number"],
-        wall_time=time.perf_counter() - t0, energy=energy, loss_name=loss,
+        spec=spec, channels=channels, params=out["params"], result=out["result"].astype(np.int64),
+        iterations=out["iterations"], loss=out["loss"], rmse=out["rmse"], rel_rmse=out["rel_rmse"],
+        max_albedo=out["max_albedo"], stderr=out["stderr"], natural=out["natural"],
+        natural_names=natural_names(spec, C), condition_number=out["condition_number"],
+        wall_time=time.perf_counter() - t0, energy=energy, loss_name=loss, constraint_active=active,
     )

@@ -1,14 +1,21 @@
-"""Flat parameter vector <-> Model, with the energy constraint built in.
+"""Flat parameter vector <-> Model.
 
-Layout of the flat (unconstrained) vector θ for a spec of L lobes and C channels::
+Layout of the flat (unconstrained) vector for a spec of L lobes and C channels::
 
     [shape block of lobe 0 | … | shape block of lobe L−1 | r (L × C), row-major]
 
-``energy="strict"``: t_{·,c} = softmax(r_{0,c} … r_{L−1,c}, 0)[:L], so t ≥ 0 and
-Σ_l t_{l,c} < 1 (the last entry is the unused energy), and scale_{l,c} = t_{l,c}/A_l with
-A_l the albedo bound of ``_energy``: every channel's max albedo over incidence is < 1
-for every θ, so the fit never leaves the physical set and nothing is clipped after.
-``energy="none"``: scale_{l,c} = exp(r_{l,c}) / A_l (non-negative, unbounded).
+The shape blocks map to constrained shape parameters through each family's record
+(``fitkit._families``). The scales: weight_{l,c} = exp(r_{l,c}) / N_l with N_l the lobe's
+*normalizer* (:func:`normalizer`): its closed-form normal albedo when it has one (the lobe
+without Fresnel for ``:fresnel`` terms), else 1. N_l bounds the lobe's maximum albedo over
+incidence from above (the closed-form families peak at normal incidence and F ≤ 1; microfacet
+lobes have albedo ≤ 1), so exp(r_{l,c}) is an upper bound of the share of channel c's energy
+held by lobe l, and it costs no quadrature. This is the layout of ``FitResult.params`` for
+every energy mode; ``energy="strict"`` is how the fit was solved (``fitkit._fit._core``), not
+a different layout.
+
+The strict solve (``_core``) uses the budget parametrisation t_{·,c} = softmax(ρ_{·,c}, 0)[:L]
+(Σ_l t_{l,c} < 1) with weight = t / A_l and A_l the tight bound of ``_energy.albedo_bound``.
 """
 
 from __future__ import annotations
@@ -17,7 +24,6 @@ import jax
 import jax.numpy as jnp
 
 from .._model import Model
-from ._energy import albedo_bound
 
 ENERGY_MODES = ("strict", "none")
 
@@ -33,34 +39,56 @@ def split(spec, raw, n_channels):
     return shapes, r
 
 
-def fractions(r, energy):
-    """t (L, C): fraction of the energy budget per lobe and channel."""
-    if energy == "strict":
-        full = jnp.concatenate([r, jnp.zeros((1, r.shape[1]), r.dtype)], axis=0)
-        return jax.nn.softmax(full, axis=0)[:-1]
-    return jnp.exp(r)
+def naturals_of(spec, theta):
+    return [term.natural(theta[sl]) for term, sl in zip(spec.terms, spec.shape_slices())]
 
 
-def lobes_and_scales(spec, raw, n_channels, energy):
-    """(lobes, naturals, bounds (L,), weights (L, C)) for a raw vector (traceable)."""
+def lobes_of(spec, naturals):
+    return [term.lobe_from_natural(nat) for term, nat in zip(spec.terms, naturals)]
+
+
+def normalizer(term, nat, dtype):
+    """N_l: the closed-form normal albedo of the term's lobe without Fresnel, or 1 (see the module docstring)."""
+    if term.family.closed_form_max:
+        return jnp.asarray(term.base_lobe(nat).normal_albedo(), dtype)
+    return jnp.ones((), dtype)
+
+
+def normalizers(spec, naturals, dtype):
+    return jnp.stack([normalizer(t, nat, dtype) for t, nat in zip(spec.terms, naturals)])
+
+
+def lobes_and_scales(spec, raw, n_channels):
+    """(lobes, naturals, normalizers (L,), weights (L, C)) of a flat vector (traceable)."""
     shapes, r = split(spec, raw, n_channels)
     naturals = [term.natural(s) for term, s in zip(spec.terms, shapes)]
-    lobes = [term.lobe_from_natural(nat) for term, nat in zip(spec.terms, naturals)]
-    bounds = jnp.stack([albedo_bound(term, lobe, raw.dtype) for term, lobe in zip(spec.terms, lobes)])
-    weights = fractions(r, energy) / bounds[:, None]
-    return lobes, naturals, bounds, weights
+    lobes = lobes_of(spec, naturals)
+    norm = normalizers(spec, naturals, raw.dtype)
+    return lobes, naturals, norm, jnp.exp(r) / norm[:, None]
 
 
-def model_from_params(spec, raw, n_channels, *, energy="strict", channels=None) -> Model:
-    check_energy(energy)
-    lobes, _, _, weights = lobes_and_scales(spec, raw, n_channels, energy)
+def model_from_params(spec, raw, n_channels, *, channels=None) -> Model:
+    lobes, _, _, weights = lobes_and_scales(spec, raw, n_channels)
     return Model(lobes, weights, channels=channels)
 
 
-def natural_vector(spec, raw, n_channels, energy):
-    """All constrained parameters as one vector: shapes, then scales (L × C)."""
-    _, naturals, _, weights = lobes_and_scales(spec, raw, n_channels, energy)
-    return jnp.concatenate(naturals + [weights.reshape(-1)])
+def raw_scales(weights, norm):
+    """r (L, C) of weights, the inverse of :func:`lobes_and_scales`' map (weight 0 → exp(−354) in float64)."""
+    small = jnp.finfo(weights.dtype).tiny ** 0.5
+    return jnp.log(jnp.maximum(weights * norm[:, None], small))
+
+
+def budget_fractions(rho):
+    """t (L, C) = softmax(ρ, 0)[:L] per channel: Σ_l t_{l,c} < 1 (the last entry is the unused energy)."""
+    full = jnp.concatenate([rho, jnp.zeros((1, rho.shape[1]), rho.dtype)], axis=0)
+    return jax.nn.softmax(full, axis=0)[:-1]
+
+
+def budget_raw(t):
+    """ρ of budget fractions t (L, C) with Σt < 1 (the inverse of :func:`budget_fractions`)."""
+    small = jnp.finfo(t.dtype).tiny ** 0.5
+    slack = jnp.maximum(1.0 - jnp.sum(t, axis=0, keepdims=True), small)
+    return jnp.log(jnp.maximum(t, small)) - jnp.log(slack)
 
 
 def natural_names(spec, n_channels):
@@ -75,13 +103,3 @@ def natural_names(spec, n_channels):
 def at_bound(spec, raw):
     flags = [term.at_bound(raw[s]) for term, s in zip(spec.terms, spec.shape_slices())]
     return jnp.any(jnp.stack([jnp.asarray(f) for f in flags]))
-
-
-def raw_scales_from_fractions(t, energy):
-    """Inverse of :func:`fractions` for an initial guess t (L, C)."""
-    if energy == "strict":
-        total = jnp.sum(t, axis=0, keepdims=True)
-        t = t * jnp.minimum(1.0, 0.95 / jnp.maximum(total, 1e-30))
-        slack = 1.0 - jnp.sum(t, axis=0, keepdims=True)
-        return jnp.log(t) - jnp.log(slack)
-    return jnp.log(t)

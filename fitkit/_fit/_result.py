@@ -24,6 +24,10 @@ class RESULTS(optx.RESULTS):  # pyright: ignore
         "infinity or zero, or a cutoff at its maximum): the spec does not suit the data."
     )
     energy_violation = "The dense quadrature check found a channel with max albedo above 1 + 1e-6."
+    lobe_vanished = (
+        "A specular lobe carries no energy while the residual has a peak a lobe could explain: the "
+        "spec's lobe cannot follow the data's highlight (try another family, or more lobes)."
+    )
 
 
 def result_name(code: int) -> str:
@@ -71,6 +75,9 @@ class FitResult:
         Of JᵀJ (in the unconstrained parameters).
     wall_time : float
         Seconds, including compilation on a first call.
+    constraint_active : bool
+        True when the free optimum broke the energy constraint and the strict solve ran
+        (``energy="strict"``): the model sits on the energy bound.
     """
 
     model: Any
@@ -92,6 +99,7 @@ class FitResult:
     loss_name: str = "l2"
     source: str = "<memory>"
     source_hash: str = ""
+    constraint_active: bool = False
 
     @property
     def message(self) -> str:
@@ -142,6 +150,7 @@ class BatchFitResult:
     wall_time: float
     energy: str = "strict"
     loss_name: str = "l2"
+    constraint_active: np.ndarray | None = None
 
     @property
     def converged(self) -> np.ndarray:
@@ -154,7 +163,7 @@ class BatchFitResult:
         return [result_message(c) for c in self.result]
 
     def model(self, i: int):
-        return self.spec.model(self.params[i], len(self.channels), channels=self.channels, energy=self.energy)
+        return self.spec.model(self.params[i], len(self.channels), channels=self.channels)
 
     def fit_result(self, i: int) -> FitResult:
         return FitResult(
@@ -164,4 +173,5 @@ class BatchFitResult:
             stderr=self.stderr[i], natural=self.natural[i], natural_names=self.natural_names,
             condition_number=float(self.condition_number[i]), wall_time=self.wall_time / max(len(self), 1),
             energy=self.energy, loss_name=self.loss_name,
+            constraint_active=bool(self.constraint_active[i]) if self.constraint_active is not None else False,
         )

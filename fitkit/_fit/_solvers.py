@@ -8,6 +8,7 @@ Gauss–Newton run through ``optx.least_squares`` on the residual vector; BFGS
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import NamedTuple
 
 import equinox as eqx
 import jax
@@ -142,8 +143,17 @@ def check_solver(name):
 _TAU = 1e-3
 
 
-def solve(name, residual_fn, y0, args, *, rtol, atol, max_steps, scale_damping=False):
-    """Run solver ``name``; returns the optimistix Solution (``throw=False``).
+class Solved(NamedTuple):
+    """The outcome of :func:`solve`: the solution, optimistix's result and the number of steps."""
+
+    value: jax.Array
+    result: optx.RESULTS
+    num_steps: jax.Array
+
+
+def solve(name, residual_fn, y0, args, *, rtol, atol, max_steps, scale_damping=False,
+          scale_variables=False) -> Solved:
+    """Run solver ``name`` (``throw=False``).
 
     ``scale_damping``: start Levenberg–Marquardt at λ₀ = τ · max diag(J₀ᵀJ₀)
     (``RoundingTolerantTrustRegion.relative_damping``) instead of optimistix's λ₀ = 1 in the
@@ -153,6 +163,14 @@ def solve(name, residual_fn, y0, args, *, rtol, atol, max_steps, scale_damping=F
     on the joint problems of glossy Cornell fits the near-Gauss–Newton first steps jumped to
     worse basins (mystique, lambert+ndfpoly4:fresnel, log loss: ½‖r‖² 15.05 scaled vs 4.13
     unscaled).
+
+    ``scale_variables``: solve in the variables z = D⁻¹(y − y0) with D = diag(1/‖J₀ₖ‖), the column
+    norms of the first Jacobian (MINPACK's ``mode=1`` scaling, Moré 1978, §6), so that the damping
+    λI acts on every parameter alike. optimistix damps with λI in the raw variables; on a
+    polynomial lobe (Bernstein raws and a cutoff whose columns differ by 10⁴ in norm) the
+    unscaled solver's steps in the weak directions were below the ftol test and it stopped after
+    2 steps at its start (lambert+poly4 on a Blinn n = 140 truth: ½‖r‖² 8.8e-3, against 7e-4 at the
+    optimum).
     """
     check_solver(name)
     cls, kind = SOLVER_METHODS[name]
@@ -160,11 +178,24 @@ def solve(name, residual_fn, y0, args, *, rtol, atol, max_steps, scale_damping=F
         solver = cls(rtol=rtol, atol=atol, search=RoundingTolerantTrustRegion(relative_damping=_TAU))
     else:
         solver = cls(rtol=rtol, atol=atol)
+    fn, start = residual_fn, y0
+    if scale_variables and y0.shape[0]:
+        J0 = jax.jacfwd(residual_fn)(y0, args)
+        norms = jnp.sqrt(jnp.sum(J0 * J0, axis=0))
+        ok = jnp.isfinite(norms) & (norms > 1e-6 * jnp.max(jnp.where(jnp.isfinite(norms), norms, 0.0)))
+        D = jnp.where(ok, 1.0 / jnp.where(ok, norms, 1.0), 1.0)
+
+        def fn(z, a):
+            return residual_fn(y0 + D * z, a)
+
+        start = jnp.zeros_like(y0)
     if kind == "least_squares":
-        return optx.least_squares(residual_fn, solver, y0, args, max_steps=max_steps, throw=False)
+        sol = optx.least_squares(fn, solver, start, args, max_steps=max_steps, throw=False)
+    else:
+        def objective(y, a):
+            r = fn(y, a)
+            return 0.5 * jnp.sum(r * r)
 
-    def objective(y, a):
-        r = residual_fn(y, a)
-        return 0.5 * jnp.sum(r * r)
-
-    return optx.minimise(objective, solver, y0, args, max_steps=max_steps, throw=False)
+        sol = optx.minimise(objective, solver, start, args, max_steps=max_steps, throw=False)
+    value = y0 + D * sol.value if (scale_variables and y0.shape[0]) else sol.value
+    return Solved(value, sol.result, sol.stats["num_steps"])

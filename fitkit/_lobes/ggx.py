@@ -1,12 +1,16 @@
-"""GGX (Trowbridge–Reitz) microfacet lobe with height-correlated Smith masking."""
+"""GGX (Trowbridge–Reitz) microfacet lobe: height-correlated Smith, separable Smith or V-cavity masking."""
 
 import math
 
+import equinox as eqx
 import jax.numpy as jnp
 
 from .._geometry import cos_theta, halfway
 from ._base import AbstractLobe, QuadratureHint, as_float, check_scalar
-from ._microfacet import microfacet
+from ._microfacet import microfacet, vcavity_masking
+
+#: Shadowing–masking functions of :class:`GGX` (the first is the default).
+GGX_MASKINGS = ("correlated", "smith", "vcavity")
 
 
 def ggx_ndf(u, alpha):
@@ -24,27 +28,42 @@ def smith_lambda(cos_t, alpha):
 
 
 class GGX(AbstractLobe):
-    """f = D·G₂ / (4 cos θi cos θo), GGX NDF and height-correlated Smith G₂ (Heitz 2014, eq. 99).
+    """f = D·G₂ / (4 cos θi cos θo) with the GGX NDF D (Walter et al. 2007, eq. 33).
 
-    G₂ = 1 / (1 + Λ(wi) + Λ(wo)). No Fresnel factor: compose with
-    :class:`SchlickFresnel` (``ggx:fresnel`` in a model spec).
+    No Fresnel factor: compose with :class:`SchlickFresnel` (``ggx:fresnel`` in a model spec).
 
     Parameters
     ----------
     alpha : float > 0
         Roughness (the GGX α, not squared).
+    masking : {"correlated", "smith", "vcavity"}
+        The shadowing–masking term G₂. ``"correlated"`` (default): height-correlated Smith,
+        G₂ = 1/(1 + Λ(wi) + Λ(wo)) (Heitz 2014, eq. 99); ``"smith"``: separable Smith,
+        G₂ = G₁(wi) G₁(wo), G₁ = 1/(1 + Λ) (Heitz 2014, eq. 98; Walter et al. 2007, eq. 34, as
+        many engines use it); ``"vcavity"``: Cook & Torrance's V-cavity term (1982), independent of
+        the NDF. All three satisfy the projected-area normalization (Heitz 2014, §5), so the
+        directional albedo is ≤ 1 at every incidence.
     """
 
     alpha: object
+    masking: str = eqx.field(static=True)
 
-    def __init__(self, alpha):
+    def __init__(self, alpha, masking: str = "correlated"):
         check_scalar("GGX", "alpha", alpha, lower=0.0, lower_open=True)
+        if masking not in GGX_MASKINGS:
+            raise ValueError(f"GGX(masking={masking!r}) must be one of {GGX_MASKINGS}")
         self.alpha = as_float(alpha)
+        self.masking = masking
 
     def _eval(self, wi, wo):
         h = halfway(wi, wo)
         d = ggx_ndf(cos_theta(h), self.alpha)
-        g = 1.0 / (1.0 + smith_lambda(cos_theta(wi), self.alpha) + smith_lambda(cos_theta(wo), self.alpha))
+        if self.masking == "vcavity":
+            g = vcavity_masking(wi, wo, h)
+        else:
+            li = smith_lambda(cos_theta(wi), self.alpha)
+            lo = smith_lambda(cos_theta(wo), self.alpha)
+            g = 1.0 / (1.0 + li + lo) if self.masking == "correlated" else 1.0 / ((1.0 + li) * (1.0 + lo))
         return microfacet(d, g, wi, wo)
 
     def quadrature_hint(self):

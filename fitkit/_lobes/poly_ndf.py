@@ -1,6 +1,10 @@
 """PolyNDF: a cut-off polynomial used as a microfacet normal distribution."""
 
+import math
+
+import equinox as eqx
 import jax.numpy as jnp
+import numpy as np
 
 from .._geometry import cos_theta, halfway
 from ._abstract_polynomial import check_coeffs
@@ -8,7 +12,48 @@ from ._base import AbstractLobe, QuadratureHint, as_float, check_scalar
 from ._microfacet import microfacet, vcavity_masking
 from ._polynomial import horner, poly_ndf_normalization
 
-_MASKING = ("vcavity",)
+#: Shadowing–masking functions of :class:`PolyNDF` (the first is the default).
+POLY_NDF_MASKINGS = ("vcavity", "smith", "correlated")
+#: Gauss–Legendre nodes of the Smith Λ quadrature (in t, θm = θ_lo + (θ_c − θ_lo) t²).
+LAMBDA_NODES = 24
+_X, _W = np.polynomial.legendre.leggauss(LAMBDA_NODES)
+_T, _WT = 0.5 * (_X + 1.0), 0.5 * _W
+
+
+def back_facing_area(coeffs, u0, z, cos_o):
+    """∫ max(0, −ωo·ωm) p(s(ωm·n)) dωm over the NDF's support (unnormalised D = p), per direction.
+
+    With a = cos θo cos θm and b = sin θo sin θm the azimuthal integral of max(0, −a − b cos φ) is
+    2(√(b² − a²) − a·arccos(a/b)) for b > a and zero otherwise, so only microfacets with θm beyond
+    π/2 − θo face away; the remaining integral over θm ∈ [π/2 − θo, arccos u0] is taken with
+    ``LAMBDA_NODES`` Gauss–Legendre nodes in t, θm = θ_lo + (θ_c − θ_lo) t², which removes the
+    square-root behaviour at θ_lo. ``z`` is the normalization 2π∫p u du (unused here, for the caller).
+    """
+    del z
+    # data directions: kept off cos θ = 1, where arccos has an infinite slope (a zero tangent times it
+    # would be NaN in forward-mode derivatives with respect to the NDF's parameters)
+    cos_o = jnp.clip(cos_o, 1e-7, 1.0 - 1e-12)
+    theta_o = jnp.arccos(cos_o)
+    theta_c = jnp.arccos(jnp.clip(u0, 0.0, 1.0))
+    lo = 0.5 * math.pi - theta_o
+    span = jnp.maximum(theta_c - lo, 0.0)
+    t = jnp.asarray(_T, cos_o.dtype)
+    wt = jnp.asarray(_WT, cos_o.dtype)
+    theta_m = lo[..., None] + span[..., None] * t * t
+    jac = span[..., None] * 2.0 * t
+    cm, sm = jnp.cos(theta_m), jnp.sin(theta_m)
+    so = jnp.sqrt(1.0 - cos_o * cos_o)[..., None]
+    a = cos_o[..., None] * cm
+    b = so * sm
+    x = b * b - a * a
+    pos = x > 1e-12 * b * b  # b > a: back-facing microfacets exist at this θm
+    bs = jnp.where(pos, b, 1.0)
+    as_ = jnp.where(pos, a, 0.0)
+    xs = jnp.where(pos, x, 1.0)
+    az = jnp.where(pos, 2.0 * (jnp.sqrt(xs) - as_ * jnp.arccos(as_ / bs)), 0.0)
+    s = (cm - u0) / (1.0 - u0)
+    p = jnp.where(cm >= u0, horner(coeffs, s), 0.0)
+    return jnp.sum(wt * jac * p * sm * az, axis=-1)
 
 
 class PolyNDF(AbstractLobe):
@@ -17,10 +62,19 @@ class PolyNDF(AbstractLobe):
     D(u) = p(s) / Z on u = N·H ≥ u0, s = (u − u0)/(1 − u0), zero below, with the
     closed-form normalization Z = 2π ∫_{u0}^1 p(s(u)) u du = 2π δ Σₖ cₖ (u0/(k+1) + δ/(k+2)),
     δ = 1 − u0, so that ∫ D(h) (N·H) dωh = 1 (Torrance & Sparrow 1967; Walter et al.
-    2007, eq. 4). G is the NDF-independent V-cavity term of Cook & Torrance (1982).
-    With G ≤ 1 the directional albedo stays ≤ 1; ``tests/test_albedo.py`` checks it
-    numerically. ``normal_albedo`` has no closed form here (the V-cavity term is
-    min(1, 2 cos θo) at normal incidence); ``ndf_normalization`` is the closed form.
+    2007, eq. 4). G, the shadowing–masking term (``masking``):
+
+    - ``"vcavity"`` (default): the NDF-independent V-cavity term of Cook & Torrance (1982);
+    - ``"smith"``: separable Smith, G = G₁(wi) G₁(wo), G₁ = 1/(1 + Λ) (Heitz 2014, eq. 98);
+    - ``"correlated"``: height-correlated Smith, G = 1/(1 + Λ(wi) + Λ(wo)) (Heitz 2014, eq. 99),
+      the convention of GGX in most engines and in fitkit's ``ggx``.
+
+    Smith's Λ(ω) = (1/cos θ) ∫ max(0, −ω·ωm) D(ωm) dωm, the back-facing projected area of the
+    microsurface (Heitz 2014, §5.1; it makes G₁ satisfy the projected-area normalization), has no
+    closed form for a polynomial NDF and is integrated per direction (:func:`back_facing_area`);
+    it is zero for every direction with θ < π/2 − arccos u0, so a narrow lobe is unmasked except at
+    grazing angles. With any of the three G the directional albedo stays ≤ 1
+    (``tests/test_albedo.py`` checks it numerically). ``ndf_normalization`` is the closed form Z.
 
     Parameters
     ----------
@@ -29,19 +83,19 @@ class PolyNDF(AbstractLobe):
         positive integral.
     cutoff : float in [0, 1)
         u0.
-    masking : {"vcavity"}
+    masking : {"vcavity", "smith", "correlated"}
         Shadowing–masking term.
     """
 
     coeffs: object
     cutoff: object
-    masking: str
+    masking: str = eqx.field(static=True)
 
     def __init__(self, coeffs, cutoff=0.0, masking: str = "vcavity"):
         check_coeffs("PolyNDF", "coeffs", coeffs)
         check_scalar("PolyNDF", "cutoff", cutoff, lower=0.0, upper=1.0, upper_open=True)
-        if masking not in _MASKING:
-            raise ValueError(f"PolyNDF(masking={masking!r}) must be one of {_MASKING}")
+        if masking not in POLY_NDF_MASKINGS:
+            raise ValueError(f"PolyNDF(masking={masking!r}) must be one of {POLY_NDF_MASKINGS}")
         self.coeffs = as_float(coeffs)
         self.cutoff = as_float(cutoff).astype(self.coeffs.dtype)
         self.masking = masking
@@ -56,9 +110,23 @@ class PolyNDF(AbstractLobe):
         p = jnp.where(u >= self.cutoff, horner(self.coeffs, s), 0.0)
         return p / self.ndf_normalization()
 
+    def smith_lambda(self, cos_t):
+        """Λ(ω) of the normalised NDF for a direction with cos θ = ``cos_t`` (see the class docstring)."""
+        z = self.ndf_normalization()
+        return back_facing_area(self.coeffs, self.cutoff, z, cos_t) / (z * jnp.clip(cos_t, 1e-7, 1.0 - 1e-12))
+
+    def masking_term(self, wi, wo, h):
+        """G(wi, wo, h) of the chosen masking function."""
+        if self.masking == "vcavity":
+            return vcavity_masking(wi, wo, h)
+        li, lo = self.smith_lambda(cos_theta(wi)), self.smith_lambda(cos_theta(wo))
+        if self.masking == "smith":
+            return 1.0 / ((1.0 + li) * (1.0 + lo))
+        return 1.0 / (1.0 + li + lo)
+
     def _eval(self, wi, wo):
         h = halfway(wi, wo)
-        return microfacet(self.ndf(cos_theta(h)), vcavity_masking(wi, wo, h), wi, wo)
+        return microfacet(self.ndf(cos_theta(h)), self.masking_term(wi, wo, h), wi, wo)
 
     def quadrature_hint(self):
         theta0 = jnp.arccos(self.cutoff)

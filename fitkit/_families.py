@@ -1,0 +1,442 @@
+"""One record per lobe family: how a spec term is parametrised, started, bounded and solved.
+
+A spec term (``fitkit._spec.LobeSpec``) is a family name, a degree for the polynomial
+families and a Fresnel flag. Everything the fitter needs to know about a family lives in
+its record here, in :data:`FAMILIES`; the spec grammar, the parameter layout, the energy
+bounds and the starts are derived from it:
+
+- ``n_base(degree)`` and ``base_names(degree)``: the size and names of the shape block
+  (the Fresnel f0, when present, is appended by the term);
+- ``natural(raw, degree)``: the unconstrained block to the constrained parameters
+  (exponents, roughness, Bernstein coefficients, cutoffs) — maps in the module docstring of
+  ``fitkit._spec``;
+- ``lobe(natural, degree)``: the fitkit lobe;
+- ``init_raw(n, degree, dtype)``: a raw block for a Blinn-equivalent exponent n (the common
+  currency of starts: every family can be started at "a lobe about as wide as (N·H)ⁿ");
+- ``closed_form_max``: the lobe's maximum directional albedo is its closed-form normal albedo;
+  ``unit_bound``: a microfacet lobe, whose albedo is ≤ 1 by the masking normalization;
+- ``linear``: for the polynomial families, the lobe is linear in its Bernstein coefficients
+  once the cutoff is fixed (``linear_basis``), which the fitter solves exactly
+  (``fitkit._fit._linear``).
+
+Adding a family is one lobe file in ``fitkit/_lobes`` and one record here (docs/fitting.md).
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._lobes.ggx import GGX_MASKINGS
+from ._lobes import GGX, BlinnPhong, CosCubic, CosQuadratic, Lambert, Lyon, Phong, PolyLobe, PolyNDF, Schlick
+from ._geometry import cos_theta, halfway
+from ._lobes._microfacet import microfacet
+from ._lobes.poly_ndf import POLY_NDF_MASKINGS
+from ._lobes._polynomial import horner, poly_ndf_normalization, poly_normal_albedo
+
+_AT_BOUND = 1e-6
+CUTOFF_MAX = 0.9999
+# The cutoff is mapped on log(1 − u0): 1 − u0 = (1 − CUTOFF_MAX)^σ(θ), so that sharp lobes (1 − u0 ~ 1/n) get
+# the same resolution as wide ones, like the log-range exponents (a linear σ map squeezes every exponent above
+# ~10³ into the last per mille of the logistic and stalls there).
+LOG_GAP = math.log(1.0 - CUTOFF_MAX)
+_LOG_EPS = math.log(1e3)  # poly lobes: the cutoff keeps the lobe down to 1e-3 of its peak
+MAX_DEGREE = 12
+
+
+def logit(p):
+    return jnp.log(p) - jnp.log1p(-p)
+
+
+def log_range(raw, lo, hi):
+    """exp(log lo + (log hi − log lo)·σ(raw)) ∈ (lo, hi)."""
+    return jnp.exp(math.log(lo) + (math.log(hi) - math.log(lo)) * jax.nn.sigmoid(raw))
+
+
+def inv_log_range(value, lo, hi, dtype):
+    s = (jnp.log(jnp.clip(value, lo, hi)) - math.log(lo)) / (math.log(hi) - math.log(lo))
+    return logit(jnp.clip(s, 1e-4, 1 - 1e-4)).astype(dtype)
+
+
+def cutoff_from_raw(raw):
+    """u0 = 1 − (1 − CUTOFF_MAX)^σ(raw) ∈ (0, CUTOFF_MAX): uniform in log(1 − u0)."""
+    return -jnp.expm1(LOG_GAP * jax.nn.sigmoid(raw))
+
+
+def raw_from_cutoff(u0, dtype):
+    return logit(jnp.clip(jnp.log1p(-u0) / LOG_GAP, 1e-4, 1 - 1e-4)).astype(dtype)
+
+
+def cutoff_for_exponent(n):
+    """The cutoff where (N·H)ⁿ falls to 1e-3 of its peak, kept inside the cutoff's range."""
+    return jnp.clip(1.0 - _LOG_EPS / n, 0.0, CUTOFF_MAX * (1 - 1e-3))
+
+
+def bernstein_to_power(degree: int) -> np.ndarray:
+    """Matrix M with power coefficients c = M @ b of Σₖ bₖ C(K,k) sᵏ (1−s)^{K−k}."""
+    K = degree
+    M = np.zeros((K + 1, K + 1))
+    for k in range(K + 1):
+        for j in range(k, K + 1):
+            M[j, k] = math.comb(K, k) * math.comb(K - k, j - k) * (-1.0) ** (j - k)
+    return M
+
+
+def softmax_last_fixed(raw):
+    """softmax(raw₀ … raw_{K−1}, 0): K + 1 non-negative weights summing to one."""
+    full = jnp.concatenate([raw, jnp.zeros((1,), raw.dtype)])
+    return jax.nn.softmax(full)
+
+
+def monotone_bernstein(raw):
+    """Non-decreasing Bernstein coefficients bₖ = Σ_{j≤k} wⱼ, w = softmax(raw, 0), so b_K = 1.
+
+    Non-decreasing Bernstein coefficients make p(s) non-decreasing on [0, 1] (its derivative
+    has the Bernstein coefficients K(b_{k+1} − bₖ) ≥ 0; Farouki 2012), and a lobe that does not
+    decrease with N·H is a positive mixture of the steps 1[u ≥ c], each of which has its maximum
+    directional albedo at normal incidence (tests/test_albedo.py::test_step_lobes_peak_at_normal).
+    So the closed-form normal albedo bounds the albedo at every incidence, which the energy
+    constraint relies on. A free non-negative polynomial does not have that property (a
+    counterexample 3.6 % above its normal albedo was found by tests/test_properties.py).
+    """
+    return jnp.cumsum(softmax_last_fixed(raw))
+
+
+def raw_from_weights(weights, floor: float = 1e-6):
+    """Raw softmax parameters (K,) of K + 1 non-negative weights (any scale), the smallest lifted to
+    ``floor`` × their sum so that none starts where the softmax has no gradient."""
+    w = jnp.asarray(weights)
+    total = jnp.maximum(jnp.sum(w), jnp.finfo(w.dtype).tiny)
+    w = jnp.maximum(w / total, floor)
+    return jnp.log(w[:-1]) - jnp.log(w[-1])
+
+
+def _exp_bernstein(L, degree, dtype):
+    """Bernstein coefficients of exp(L (s − 1)): exp(L s) = (1 − s + s e^{L/K})^K, so bₖ ∝ e^{L k/K}."""
+    k = jnp.arange(degree + 1, dtype=dtype)
+    return jnp.exp(L * (k / degree - 1.0))
+
+
+class AbstractFamily(abc.ABC):
+    """A lobe family: the record the spec grammar, the fitter and the model file are derived from."""
+
+    name: str
+    has_degree: bool = False
+    closed_form_max: bool = True
+    unit_bound: bool = False
+    linear: bool = False
+    #: masking functions a microfacet family accepts in a spec (the first is the default)
+    maskings: tuple = ()
+
+    @abc.abstractmethod
+    def n_base(self, degree: int) -> int:
+        """Length of the raw shape block (without Fresnel)."""
+
+    @abc.abstractmethod
+    def base_names(self, degree: int) -> tuple:
+        """Names of the natural shape parameters, in ``natural`` order."""
+
+    @abc.abstractmethod
+    def natural(self, raw, degree: int):
+        """Constrained shape parameters from the raw block."""
+
+    @abc.abstractmethod
+    def lobe(self, nat, degree: int, masking: str | None = None):
+        """The fitkit lobe for natural parameters (traced values allowed)."""
+
+    @abc.abstractmethod
+    def init_raw(self, n, degree: int, dtype):
+        """A raw block for a lobe about as wide as the Blinn–Phong lobe (N·H)ⁿ."""
+
+    def at_bound(self, raw, degree: int):
+        """True when the width parameter sits at the end of its range."""
+        return jnp.asarray(False)
+
+    def width_exponent(self, nat, degree: int):
+        """The Blinn-equivalent exponent of a lobe (None for Lambert): inverse of ``init_raw``'s map."""
+        return None
+
+
+class Lambert_(AbstractFamily):
+    name = "lambert"
+
+    def n_base(self, degree):
+        return 0
+
+    def base_names(self, degree):
+        return ()
+
+    def natural(self, raw, degree):
+        return jnp.zeros((0,), raw.dtype)
+
+    def lobe(self, nat, degree, masking=None):
+        return Lambert()
+
+    def init_raw(self, n, degree, dtype):
+        return jnp.zeros((0,), dtype)
+
+
+@dataclasses.dataclass(frozen=True)
+class Exponent(AbstractFamily):
+    """One exponent n on a log-logistic map over ``bounds`` (Phong, Blinn–Phong, Schlick, Lyon)."""
+
+    name: str
+    cls: type
+    bounds: tuple
+    #: the family's n for a Blinn exponent: Phong's R·V angle is twice the halfway angle, so n/4
+    per_blinn: float = 1.0
+
+    def n_base(self, degree):
+        return 1
+
+    def base_names(self, degree):
+        return ("n",)
+
+    def natural(self, raw, degree):
+        return log_range(raw[:1], *self.bounds)
+
+    def lobe(self, nat, degree, masking=None):
+        return self.cls(nat[0])
+
+    def init_raw(self, n, degree, dtype):
+        return inv_log_range(jnp.asarray(n, dtype) * self.per_blinn, *self.bounds, dtype)[None]
+
+    def at_bound(self, raw, degree):
+        s = jax.nn.sigmoid(raw[0])
+        return (s > 1 - _AT_BOUND) | (s < _AT_BOUND)
+
+    def width_exponent(self, nat, degree):
+        return nat[0] / self.per_blinn
+
+
+ALPHA_RANGE = (1e-3, 2.0)
+
+
+class GGX_(AbstractFamily):
+    """GGX α on a log-logistic map over (1e-3, 2); started by the Beckmann–Blinn match α² = 2/(n + 2)
+    (Walter et al. 2007, §5.2)."""
+
+    name = "ggx"
+    closed_form_max = False
+    unit_bound = True
+    maskings = GGX_MASKINGS
+
+    def n_base(self, degree):
+        return 1
+
+    def base_names(self, degree):
+        return ("alpha",)
+
+    def natural(self, raw, degree):
+        return log_range(raw[:1], *ALPHA_RANGE)
+
+    def lobe(self, nat, degree, masking=None):
+        return GGX(nat[0], masking=masking or GGX_MASKINGS[0])
+
+    def init_raw(self, n, degree, dtype):
+        n = jnp.asarray(n, dtype)
+        return inv_log_range(jnp.sqrt(2.0 / (n + 2.0)), *ALPHA_RANGE, dtype)[None]
+
+    def at_bound(self, raw, degree):
+        s = jax.nn.sigmoid(raw[0])
+        return (s > 1 - _AT_BOUND) | (s < _AT_BOUND)
+
+    def width_exponent(self, nat, degree):
+        return 2.0 / (nat[0] * nat[0]) - 2.0
+
+
+class SeedPolynomial(AbstractFamily):
+    """The seed's full-hemisphere cosine polynomials (cutoff 0), non-decreasing Bernstein coefficients."""
+
+    linear = True
+
+    def __init__(self, name, degree, cls):
+        self.name, self._degree, self.cls = name, degree, cls
+
+    def n_base(self, degree):
+        return self._degree
+
+    def base_names(self, degree):
+        return tuple(f"b{k}" for k in range(self._degree + 1))
+
+    def natural(self, raw, degree):
+        return monotone_bernstein(raw[: self._degree])
+
+    def power(self, nat):
+        K = self._degree
+        return jnp.asarray(bernstein_to_power(K), nat.dtype) @ nat[: K + 1]
+
+    def lobe(self, nat, degree, masking=None):
+        c = self.power(nat)
+        return CosQuadratic(c[2], c[1], c[0]) if self._degree == 2 else CosCubic(c[3], c[2], c[1], c[0])
+
+    def init_raw(self, n, degree, dtype):
+        K = self._degree
+        b = _exp_bernstein(jnp.minimum(jnp.asarray(n, dtype), 30.0), K, dtype)
+        return raw_from_weights(jnp.concatenate([b[:1], jnp.diff(b)]) + 0.05)
+
+    # -- linear structure: p(s) = Σ bₖ Bₖ(s), here s = u ---------------------------------------
+    def linear_degree(self, degree):
+        return self._degree
+
+    def linear_basis(self, nat, degree, wi, wo, masking=None):
+        u = cos_theta(halfway(wi, wo))
+        return _bernstein_rows(self._degree, u), _albedo_moments(self._degree, jnp.zeros((), u.dtype))
+
+    def free_coefficients(self, degree):
+        return slice(0, self._degree + 1)
+
+    def coefficients_to_raw(self, b, raw, degree):
+        inc = jnp.concatenate([b[:1], jnp.diff(b)])
+        return raw_from_weights(jnp.maximum(inc, 0.0))
+
+    monotone = True
+
+
+def _bernstein_rows(K, s):
+    """(K + 1, N): Bₖ^K(s) for every sample (s clipped to [0, 1] by the caller's mask)."""
+    binom = np.array([math.comb(K, j) for j in range(K + 1)], dtype=np.float64)
+    s = jnp.clip(s, 0.0, 1.0)
+    # sᵏ (1 − s)^{K−k} as integer powers (exact at s = 0 and 1)
+    pw = jnp.stack([s**j for j in range(K + 1)])
+    qw = jnp.stack([(1.0 - s) ** (K - j) for j in range(K + 1)])
+    return jnp.asarray(binom, s.dtype)[:, None] * pw * qw
+
+
+def _albedo_moments(K, u0):
+    """(K + 1,): the closed-form normal albedo of each Bernstein basis polynomial at cutoff u0."""
+    M = jnp.asarray(bernstein_to_power(K), jnp.result_type(u0))
+    return jax.vmap(lambda col: poly_normal_albedo(col, u0))(M.T)
+
+
+def _ndf_moments(K, u0):
+    """(K + 1,): 2π ∫ Bₖ(s(u)) u du, the projected area of each Bernstein basis polynomial as an NDF."""
+    M = jnp.asarray(bernstein_to_power(K), jnp.result_type(u0))
+    return jax.vmap(lambda col: poly_ndf_normalization(col, u0))(M.T)
+
+
+@dataclasses.dataclass(frozen=True)
+class CutoffPolynomial(AbstractFamily):
+    """A polynomial of degree N in s = (u − u0)/(1 − u0) on u ≥ u0, Bernstein coefficients, fitted cutoff.
+
+    b₀ = 0: the lobe is continuous at its cutoff (a jump there would draw a ring around every
+    highlight, and a loss that moves only when the cutoff crosses a sample has no derivative in it:
+    a fit with a free b₀ stopped where it started, docs/fitting.md). ``poly``: non-decreasing
+    coefficients 0 = b₀ ≤ b₁ ≤ … ≤ b_N = 1 (increments softmax(θ, 0); the closed-form normal albedo
+    is the maximum). ``ndfpoly``: any non-negative b₁ … b_N = softmax(θ, 0), used as a microfacet NDF
+    with V-cavity masking (its albedo is ≤ 1 by the masking normalization).
+    """
+
+    name: str
+    cls: type
+    monotone: bool
+    has_degree: bool = True
+    linear: bool = True
+
+    @property
+    def closed_form_max(self):
+        return self.monotone
+
+    @property
+    def unit_bound(self):
+        return not self.monotone
+
+    @property
+    def maskings(self):
+        return () if self.monotone else POLY_NDF_MASKINGS
+
+    def n_base(self, degree):
+        return degree  # N − 1 softmax raws and the cutoff
+
+    def base_names(self, degree):
+        return tuple(f"b{k}" for k in range(degree + 1)) + ("cutoff",)
+
+    def _coefficients(self, raw, degree):
+        w = softmax_last_fixed(raw[: degree - 1])  # b₁ … b_N (monotone: their increments)
+        b = jnp.cumsum(w) if self.monotone else w
+        return jnp.concatenate([jnp.zeros((1,), raw.dtype), b])
+
+    def natural(self, raw, degree):
+        return jnp.concatenate([self._coefficients(raw, degree), cutoff_from_raw(raw[degree - 1:degree])])
+
+    def lobe(self, nat, degree, masking=None):
+        c = jnp.asarray(bernstein_to_power(degree), nat.dtype) @ nat[: degree + 1]
+        if self.monotone:
+            return PolyLobe(c, nat[degree + 1])
+        return PolyNDF(c, nat[degree + 1], masking=masking or "vcavity")
+
+    def init_raw(self, n, degree, dtype):
+        n = jnp.asarray(n, dtype)
+        u0 = cutoff_for_exponent(n)
+        L = jnp.minimum(n * (1.0 - u0), 30.0)
+        b = _exp_bernstein(L, degree, dtype).at[0].set(0.0)
+        w = (jnp.diff(b) if self.monotone else b[1:]) + 0.05
+        return jnp.concatenate([raw_from_weights(w), raw_from_cutoff(u0, dtype)[None]])
+
+    def at_bound(self, raw, degree):
+        return jax.nn.sigmoid(raw[degree - 1]) > 1 - _AT_BOUND
+
+    def width_exponent(self, nat, degree):
+        return _LOG_EPS / jnp.maximum(1.0 - nat[degree + 1], 1e-12)
+
+    # -- linear structure ------------------------------------------------------------------------
+    def linear_degree(self, degree):
+        return degree
+
+    def free_coefficients(self, degree):
+        """The Bernstein coefficients the linear solve moves (b₀ = 0 is fixed)."""
+        return slice(1, degree + 1)
+
+    def linear_basis(self, nat, degree, wi, wo, masking=None):
+        """(β (K+1, N), n (K+1,)) with the lobe = Σ bₖ βₖ / Σ bₖ nₖ up to its per-channel scale.
+
+        ``poly``: βₖ = Bₖ(s) on the support and nₖ the closed-form normal albedo of Bₖ (the albedo
+        is linear in b), so the scale is the share of the energy budget. ``ndfpoly``: βₖ = Bₖ(s) ·
+        G/(4 cos θi cos θo) and nₖ the NDF normalization of Bₖ (PolyNDF divides by Σ bₖ nₖ); the
+        V-cavity G does not depend on b, Smith's G does (through Λ) and is taken at the coefficients
+        of ``nat``, so the basis is exact for V-cavity and a linearisation for Smith. Directions are
+        above the horizon (the caller masks the rest).
+        """
+        h = halfway(wi, wo)
+        u = cos_theta(h)
+        u0 = nat[degree + 1]
+        s = (u - u0) / (1.0 - u0)
+        rows = jnp.where(u[None] >= u0, _bernstein_rows(degree, s), 0.0)
+        if self.monotone:
+            return rows, _albedo_moments(degree, u0)
+        g = self.lobe(nat, degree, masking).masking_term(wi, wo, h)
+        return rows * microfacet(1.0, g, wi, wo)[None], _ndf_moments(degree, u0)
+
+    def coefficients_to_raw(self, b, raw, degree):
+        """Raw block of free coefficients b₁ … b_N (any positive scale), keeping the cutoff of ``raw``."""
+        w = jnp.diff(jnp.concatenate([jnp.zeros((1,), b.dtype), b])) if self.monotone else b
+        return jnp.concatenate([raw_from_weights(jnp.maximum(w, 0.0)), raw[degree - 1:]])
+
+
+EXPONENT_RANGE = {"phong": (0.1, 1e5), "blinn": (0.1, 1e5), "schlick": (0.1, 1e5), "lyon": (2.0, 1e5)}
+
+FAMILIES: dict[str, AbstractFamily] = {
+    "lambert": Lambert_(),
+    "phong": Exponent("phong", Phong, EXPONENT_RANGE["phong"], per_blinn=0.25),
+    "blinn": Exponent("blinn", BlinnPhong, EXPONENT_RANGE["blinn"]),
+    "schlick": Exponent("schlick", Schlick, EXPONENT_RANGE["schlick"]),
+    "lyon": Exponent("lyon", Lyon, EXPONENT_RANGE["lyon"]),
+    "cosquad": SeedPolynomial("cosquad", 2, CosQuadratic),
+    "coscubic": SeedPolynomial("coscubic", 3, CosCubic),
+    "ggx": GGX_(),
+    "poly": CutoffPolynomial("poly", PolyLobe, monotone=True),
+    "ndfpoly": CutoffPolynomial("ndfpoly", PolyNDF, monotone=False),
+}
+"""Every lobe family a spec can name, by name (``polyN`` and ``ndfpolyN`` take a degree)."""
+
+
+def family(name: str) -> AbstractFamily:
+    return FAMILIES[name]
+
+
+__all__ = ["FAMILIES", "AbstractFamily", "family", "horner"]

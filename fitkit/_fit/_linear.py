@@ -1,0 +1,154 @@
+"""Everything linear solved exactly: non-negative least squares and the polynomial coefficients.
+
+A fitkit model is linear in its per-channel scales, and a polynomial lobe (``polyN``,
+``ndfpolyN``, ``cosquad``, ``coscubic``, with or without Fresnel) is linear in its Bernstein
+coefficients once its cutoff (and f0) are fixed: with the lobe written as
+
+    ψ(b) = Σₖ bₖ βₖ / Σₖ bₖ nₖ          (``AbstractFamily.linear_basis``: βₖ the basis values,
+                                         nₖ the normalizer of each basis polynomial)
+
+the channel-c contribution t_c ψ(b) equals Σₖ X_{k,c} βₖ with X_{k,c} = t_c bₖ / (n·b): linear in
+X, with X = b ⊗ (t / n·b) of rank one because the shape is shared by the channels (Ngan et al.
+2005). The constraints are linear too: X ≥ 0, and for the non-decreasing ``polyN`` coefficients
+b = T v with v ≥ 0 (T the lower-triangular matrix of ones).
+
+:func:`solve_linear` finds, for fixed nonlinear parameters, the scales of every lobe and the
+coefficients of every polynomial lobe by block-coordinate descent, each block solved exactly:
+
+1. the scales of all lobes for the current coefficients — the convex QP of ``_projection``;
+2. the coefficients of all polynomial lobes for the current scales — one non-negative least
+   squares problem in the increments v (:func:`nnls`, Lawson & Hanson 1974, ch. 23).
+
+Each step cannot increase the objective, and with one channel (or one polynomial lobe and the
+scales of the others) the two blocks together are the convex problem in X, so the fixed point is
+its global minimum; with several channels the rank-one coupling makes the problem biconvex and the
+iteration stops at a block-wise minimum. tests/test_linear.py compares it with an independent QP
+(scipy's ``lsq_linear``) and with the per-channel relaxation, a lower bound.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from ._projection import project_scales
+
+
+def nnls(G, g, *, max_iter: int | None = None):
+    """argmin_{x ≥ 0} ½ xᵀ G x − gᵀ x for a symmetric positive semi-definite G (P, P) (traceable).
+
+    Lawson & Hanson's active-set method (1974, ch. 23, algorithm NNLS) on the normal equations:
+    the passive set grows by the coordinate of steepest descent; a passive solution with a
+    non-positive entry is moved back to the boundary along the segment, and the coordinates that
+    reach zero leave the set. Every system is solved on the full P × P matrix with the fixed
+    coordinates' rows replaced by the identity (static shapes). Terminates in finitely many steps;
+    ``max_iter`` (default 3P) bounds both loops for jit. A relative ridge of 1e-12 keeps a column
+    that misses every sample (βₖ = 0) regular.
+    """
+    P = G.shape[-1]
+    dtype = G.dtype
+    max_iter = 3 * P if max_iter is None else max_iter
+    scale = jnp.maximum(jnp.max(jnp.abs(jnp.diagonal(G))), jnp.finfo(dtype).tiny)
+    G = G + (1e-12 * scale + jnp.finfo(dtype).tiny) * jnp.eye(P, dtype=dtype)
+    tol = 1e-12 * jnp.maximum(jnp.max(jnp.abs(g)), jnp.finfo(dtype).tiny) * P
+    eye = jnp.eye(P, dtype=bool)
+
+    def passive_solution(mask):
+        A = jnp.where(mask[:, None] & mask[None, :], G, jnp.where(eye, 1.0, 0.0).astype(dtype))
+        z = jnp.linalg.solve(A, jnp.where(mask, g, 0.0))
+        return jnp.where(mask, z, 0.0)
+
+    def inner(state):
+        x, mask, _, k = state
+        z = passive_solution(mask)
+        bad = mask & (z <= 0)
+        any_bad = jnp.any(bad)
+        ratio = jnp.where(bad, x / jnp.where(bad, x - z, 1.0), jnp.inf)
+        alpha = jnp.clip(jnp.min(ratio), 0.0, 1.0)
+        x_new = jnp.where(any_bad, x + alpha * (z - x), z)
+        mask_new = jnp.where(any_bad, mask & (x_new > tol), mask)
+        x_new = jnp.where(mask_new, x_new, 0.0)
+        return x_new, mask_new, any_bad, k + 1
+
+    def outer(state):
+        x, mask, _, it = state
+        grad = g - G @ x
+        cand = ~mask & (grad > tol)
+        done = ~jnp.any(cand)
+        j = jnp.argmax(jnp.where(cand, grad, -jnp.inf))
+        mask = mask | (jnp.arange(P) == j) & ~done
+        x, mask, _, _ = jax.lax.while_loop(lambda s: s[2] & (s[3] < max_iter), inner,
+                                           (x, mask, ~done, jnp.asarray(0)))
+        return x, mask, done, it + 1
+
+    x0 = jnp.zeros((P,), dtype)
+    state = (x0, jnp.zeros((P,), bool), jnp.asarray(False), jnp.asarray(0))
+    x, _, _, _ = jax.lax.while_loop(lambda s: ~s[2] & (s[3] < max_iter), outer, state)
+    return x
+
+
+def _objective(t, psi, y, W):
+    f = jnp.sum(t[:, :, None] * psi[:, None, :], axis=0)  # (C, N)
+    return 0.5 * jnp.sum(W * (f - y) ** 2)
+
+
+def solve_linear(layout, y, W, beta, *, iterations: int = 6):
+    """Scales t (L, C) and polynomial coefficients for fixed nonlinear parameters (module docstring).
+
+    Parameters
+    ----------
+    layout : LinearLayout
+        The spec's terms at fixed nonlinear parameters: ``psi(coeffs)`` gives the basis (L, N) of every
+        lobe for a list of coefficient vectors (one per polynomial term), ``rows`` each polynomial
+        term's (β (K+1, N), n (K+1,), monotone flag) and ``coeffs0`` the starting coefficients.
+    y : (C, N) data; W : (Cw, N) residual weights; beta : the energy budget or None.
+    iterations : int
+        Block-coordinate rounds (each: all scales, then all coefficients).
+
+    Returns
+    -------
+    (coeffs, t, objective): the coefficient vectors (each normalised to max 1), the scales and
+    ½ Σ W (f − y)².
+    """
+    coeffs = list(layout.coeffs0)
+    poly = layout.poly_index
+    C = y.shape[0]
+    if not poly:
+        psi = layout.psi(coeffs)
+        t = project_scales(psi, y, W, beta)
+        return coeffs, t, _objective(t, psi, y, W)
+
+    def round_(_, carry):
+        coeffs = list(carry)
+        psi = layout.psi(coeffs)
+        t = project_scales(psi, y, W, beta)
+        # the other lobes' contribution, with the current scales
+        other = jnp.sum(jnp.where(layout.is_poly[:, None, None], 0.0, t[:, :, None] * psi[:, None, :]), axis=0)
+        target = y - other  # (C, N)
+        # design of the increments: Φ_c rows t_{l,c} (Tᵀ β_l)
+        blocks = []
+        for j, l in enumerate(poly):
+            beta_rows, _, monotone = layout.rows[j]
+            Tb = jnp.cumsum(beta_rows[::-1], axis=0)[::-1] if monotone else beta_rows  # Tᵀβ: Σ_{k≥j} β_k
+            blocks.append(t[l][:, None, None] * Tb[None])  # (C, K+1, N)
+        Phi = jnp.concatenate(blocks, axis=1)  # (C, P, N)
+        Wb = jnp.broadcast_to(W, (C, W.shape[-1]))
+        G = jnp.einsum("cpn,cn,cqn->pq", Phi, Wb, Phi)
+        g = jnp.einsum("cpn,cn,cn->p", Phi, Wb, target)
+        v = nnls(G, g)
+        out, start = [], 0
+        for j, l in enumerate(poly):
+            beta_rows, moments, monotone = layout.rows[j]
+            K1 = beta_rows.shape[0]
+            vj = v[start:start + K1]
+            start += K1
+            q = jnp.cumsum(vj) if monotone else vj
+            top = jnp.max(q)
+            ok = jnp.isfinite(top) & (top > 0)
+            out.append(jnp.where(ok, q / jnp.where(ok, top, 1.0), coeffs[j]))
+        return tuple(out)
+
+    coeffs = list(jax.lax.fori_loop(0, iterations, round_, tuple(coeffs)))
+    psi = layout.psi(coeffs)
+    t = project_scales(psi, y, W, beta)
+    return coeffs, t, _objective(t, psi, y, W)
