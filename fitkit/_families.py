@@ -161,6 +161,10 @@ class AbstractFamily(abc.ABC):
         """The Blinn-equivalent exponent of a lobe (None for Lambert): inverse of ``init_raw``'s map."""
         return None
 
+    def n_coefficient_raws(self, degree: int) -> int:
+        """How many leading raws of the block are polynomial coefficients (solved exactly by the fitter)."""
+        return 0
+
 
 class Lambert_(AbstractFamily):
     name = "lambert"
@@ -291,6 +295,9 @@ class SeedPolynomial(AbstractFamily):
     def free_coefficients(self, degree):
         return slice(0, self._degree + 1)
 
+    def n_coefficient_raws(self, degree):
+        return self._degree
+
     def coefficients_to_raw(self, b, raw, degree):
         inc = jnp.concatenate([b[:1], jnp.diff(b)])
         return raw_from_weights(jnp.maximum(inc, 0.0))
@@ -368,7 +375,7 @@ class CutoffPolynomial(AbstractFamily):
         c = jnp.asarray(bernstein_to_power(degree), nat.dtype) @ nat[: degree + 1]
         if self.monotone:
             return PolyLobe(c, nat[degree + 1])
-        return PolyNDF(c, nat[degree + 1], masking=masking or "vcavity")
+        return PolyNDF(c, nat[degree + 1], masking=masking or POLY_NDF_MASKINGS[0])
 
     def init_raw(self, n, degree, dtype):
         n = jnp.asarray(n, dtype)
@@ -391,6 +398,9 @@ class CutoffPolynomial(AbstractFamily):
     def free_coefficients(self, degree):
         """The Bernstein coefficients the linear solve moves (b₀ = 0 is fixed)."""
         return slice(1, degree + 1)
+
+    def n_coefficient_raws(self, degree):
+        return degree - 1
 
     def linear_basis(self, nat, degree, wi, wo, masking=None):
         """(β (K+1, N), n (K+1,)) with the lobe = Σ bₖ βₖ / Σ bₖ nₖ up to its per-channel scale.

@@ -49,10 +49,12 @@ _LOBES = {
     "CosCubic": (CosCubic, ("a", "b", "c", "d"), (), ()),
     "PolyLobe": (PolyLobe, ("cutoff",), ("coeffs",), ()),
     "PolyNDF": (PolyNDF, ("cutoff",), ("coeffs",), ("masking",)),
-    "GGX": (GGX, ("alpha",), (), ()),
+    "GGX": (GGX, ("alpha",), (), ("masking",)),
     "SchlickFresnel": (SchlickFresnel, ("f0",), (), ()),
     "Scaled": (Scaled, ("scale",), (), ()),
 }
+# static fields a file may leave out (files written before the field existed), with their value then
+_OPTIONAL_STATIC = {("GGX", "masking"): "correlated"}
 _SPEC_NAMES = {"Lambert": "lambert", "Phong": "phong", "BlinnPhong": "blinn", "Schlick": "schlick",
                "Lyon": "lyon", "CosQuadratic": "cosquad", "CosCubic": "coscubic", "GGX": "ggx"}
 
@@ -92,6 +94,10 @@ def _lobe_from_dict(d, where, field):
     if not isinstance(params, dict):
         raise _fail(where, f"{field}.params", "an object", type(params).__name__)
     expected = set(scalars) | set(arrays) | set(static)
+    params = dict(params)
+    for (lobe_type, key), default in _OPTIONAL_STATIC.items():
+        if lobe_type == name and key not in params:
+            params[key] = default
     if set(params) != expected:
         raise _fail(where, f"{field}.params", f"keys {sorted(expected)}", f"{sorted(params)}")
     kw = {k: _finite(where, f"{field}.params.{k}", params[k]) for k in scalars}
@@ -128,7 +134,8 @@ def spec_of_model(model: Model):
             t = f"ndfpoly{base.coeffs.shape[-1] - 1}"
         else:
             raise ValueError(f"Model.lobes[{k}] ({name}) has no model-spec name")
-        terms.append(t + (":fresnel" if fresnel else ""))
+        masking = getattr(base, "masking", None)
+        terms.append(t + (f":{masking}" if masking else "") + (":fresnel" if fresnel else ""))
     return parse_spec("+".join(terms))
 
 

@@ -94,3 +94,22 @@ def ref_ggx(alpha):
         g = 1 / (1 + lam(wi[2]) + lam(wo[2]))
         return d * g / (4 * wi[2] * wo[2])
     return f
+
+
+def gonio_directions(rng, n, width=0.3, thetas=(10, 20, 30, 40, 50, 60, 70)):
+    """Gonioreflectometer-like directions: fixed θi (degrees), half of wo uniform, half with the
+    halfway vector within 3·``width`` rad of the normal (around the mirror direction)."""
+    ti = np.radians(rng.choice(thetas, n))
+    wi = np.stack([np.sin(ti), np.zeros(n), np.cos(ti)], axis=-1)
+    m = n // 2
+    ct = rng.uniform(0.05, 1.0, m)
+    po = rng.uniform(0, 2 * np.pi, m)
+    wo1 = np.stack([np.sqrt(1 - ct**2) * np.cos(po), np.sqrt(1 - ct**2) * np.sin(po), ct], axis=-1)
+    th = rng.uniform(0, 3 * width, 4 * (n - m))
+    ph = rng.uniform(0, 2 * np.pi, th.size)
+    h = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], axis=-1)
+    wi_r = np.repeat(wi[m:], 4, axis=0)
+    wo2 = 2 * np.sum(wi_r * h, axis=-1, keepdims=True) * h - wi_r
+    ok = np.flatnonzero(wo2[:, 2] > 0.05)[: n - m]
+    assert ok.size == n - m
+    return wi, np.concatenate([wo1, wo2[ok]])

@@ -9,26 +9,15 @@ import pytest
 import fitkit
 from fitkit import RESULTS
 
+from .helpers import gonio_directions
+
 N = 900
 RHO = np.array([0.5, 0.3, 0.2])
 
 
 def gonio(rng, n=N, width=0.3, thetas=(10, 20, 30, 40, 50, 60, 70)):
     """Gonioreflectometer-like directions: fixed θi, half of wo uniform, half near the mirror."""
-    ti = np.radians(rng.choice(thetas, n))
-    wi = np.stack([np.sin(ti), np.zeros(n), np.cos(ti)], axis=-1)
-    m = n // 2
-    ct = rng.uniform(0.05, 1.0, m)
-    po = rng.uniform(0, 2 * np.pi, m)
-    wo1 = np.stack([np.sqrt(1 - ct**2) * np.cos(po), np.sqrt(1 - ct**2) * np.sin(po), ct], axis=-1)
-    th = rng.uniform(0, 3 * width, 4 * (n - m))
-    ph = rng.uniform(0, 2 * np.pi, th.size)
-    h = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], axis=-1)
-    wi_r = np.repeat(wi[m:], 4, axis=0)
-    wo2 = 2 * np.sum(wi_r * h, axis=-1, keepdims=True) * h - wi_r
-    ok = np.flatnonzero(wo2[:, 2] > 0.05)[: n - m]
-    assert ok.size == n - m
-    return wi, np.concatenate([wo1, wo2[ok]])
+    return gonio_directions(rng, n, width, thetas)
 
 
 def synth(rng, model, width, noise=0.01, **kw):
@@ -114,7 +103,7 @@ def coat_over_flakes(coat_n, flakes_n):
 
 def test_second_lobe_start_under_a_coat():
     """_lobe_starts: a second lobe under a sharp coat starts at the flakes' width, or nested."""
-    from fitkit._fit._fit import _lobe_starts
+    from fitkit._fit._starts import lobe_starts as _lobe_starts
     from fitkit._geometry import halfway
 
     rng = np.random.default_rng(3)

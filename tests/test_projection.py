@@ -9,13 +9,9 @@ import pytest
 import scipy.optimize
 
 import fitkit
-from fitkit._fit._fit import FitOptions, _projected_data, _projected_jacobians, masked_quantile
-from fitkit._fit._losses import get_loss
-from fitkit._fit._params import lobes_and_scales
+from fitkit._fit._data import masked_quantile
 from fitkit._fit._projection import loss_weights, project_scales
 from fitkit._fit._solvers import materialised_jacobian
-from fitkit._model import Model
-from fitkit._spec import parse_spec
 
 from .test_fit import RHO, synth
 
@@ -80,36 +76,6 @@ class TestProjectScales:
             return jnp.sum(t**2)
 
         assert np.isfinite(float(jax.grad(g)(1.3)))
-
-
-@pytest.mark.parametrize("spec,loss,energy", [
-    # every spec, loss and energy mode at least once (each case compiles its own programs)
-    ("lambert+poly3+blinn", "l2", "strict"), ("lambert+poly3+blinn", "relative", "none"),
-    ("lambert+ggx:fresnel", "cosine", "strict"), ("lambert+ggx:fresnel", "l2", "none"),
-    ("lambert", "relative", "strict"), ("lambert", "cosine", "none"),
-])
-def test_structured_normal_matrix_equals_autodiff(spec, loss, energy):
-    rng = np.random.default_rng(0)
-    s = synth(rng, fitkit.Model([fitkit.Lambert(), fitkit.BlinnPhong(40.0)], np.stack([RHO, [0.1, 0.1, 0.1]])),
-              width=0.15, thetas=(10, 40))
-    wi, wo, y = (jnp.asarray(a) for a in (s.wi, s.wo, s.values))
-    w = jnp.ones(y.shape[0])
-    delta = 1e-3 * jnp.mean(y, 0)
-    sp = parse_spec(spec)
-    opts = FitOptions(scales="projected", loss=loss, energy=energy)
-    raw = jnp.asarray(rng.normal(size=sp.n_params(3)))
-    # the prepared geometry (AbstractLobe.prepare) against the plain Model evaluation below
-    data = _projected_data(sp, opts, raw[: sp.n_shape], wi, wo, y, w, delta)
-    JtJ = jax.jit(lambda q: _projected_jacobians(sp, opts, q, data)[0])(raw)
-
-    def residual(q):
-        lobes, _, _, weights = lobes_and_scales(sp, q, 3, energy)
-        f = Model(lobes, weights)(wi, wo)
-        return (get_loss(loss)(f, y, wi[:, 2], delta) * jnp.sqrt(w)[:, None]).reshape(-1)
-
-    J_ad = jax.jit(jax.jacfwd(residual))(raw)
-    ref = J_ad.T @ J_ad
-    assert float(jnp.max(jnp.abs(JtJ - ref))) <= 1e-12 * float(jnp.max(jnp.abs(ref)))
 
 
 class TestMaterialisedJacobian:

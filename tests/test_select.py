@@ -73,25 +73,26 @@ def test_diffuse_material_picks_lambert_alone():
     assert all(abs(o["delta_e_mean"] - c["delta_e_mean"]) < 0.2 for o in sel.candidates)
 
 
-def test_near_mirror_degree_2_by_mean_not_by_highlight():
+def test_near_mirror_degree_2_by_mean_and_by_highlight():
     """The near-mirror preset (Blinn n = 5000, 300 MERL-cell samples).
 
     By the default metric (mean ΔE2000 over the sphere) a degree-2 lobe with a fitted cutoff is
-    enough once it is fitted with the cube-root loss (measured ΔE 28.2 / 0.75 / 0.76 against the
-    reference; 0.53 against the true render at 64 px, docs/select.md): the peak is sub-pixel, so
-    the rule rightly picks it. By the highlight metric (max ΔE) the quadratic is the worse lobe and
-    is not picked (measured 51.3 / 18.7 / 16.0; nothing meets 10, the lowest error wins, flagged).
+    enough (measured ΔE 28.2 / 0.54 / 0.83 for lambert / poly2 / poly4 against the reference): the
+    peak is sub-pixel, so the rule rightly picks it. By the highlight metric (max ΔE) nothing meets
+    10 and the two polynomial lobes tie (17.06 / 17.10): with their coefficients solved exactly at
+    each cutoff (fitkit/_fit/_linear.py) the quadratic's highlight is as good as the quartic's; the
+    lowest error wins, flagged as not met.
     """
     s = _merl_campaign("near_mirror")
     by_mean = select_model(s, ladder=LADDER, size=SIZE)
     _check_rule(by_mean)
     assert by_mean.chosen == "lambert+poly2"
     by = {c["spec"]: c for c in by_mean.candidates}
-    assert by["lambert"]["error"] > 10.0 and by["lambert+poly2"]["error"] < 1.5
+    assert by["lambert"]["error"] > 10.0 and by["lambert+poly2"]["error"] < 1.0
     by_max = select_model(s, ladder=LADDER, size=SIZE, metric="delta_e_max", tolerance=10.0)
-    by = {c["spec"]: c for c in by_max.candidates}
-    assert by_max.chosen == "lambert+poly4" and not by_max.met_tolerance
-    assert by["lambert+poly2"]["error"] > by["lambert+poly4"]["error"] + 1.0
+    by = {c["spec"]: c["error"] for c in by_max.candidates}
+    assert not by_max.met_tolerance and by_max.chosen == min(by, key=by.get)
+    assert by["lambert"] > 40.0 and abs(by["lambert+poly2"] - by["lambert+poly4"]) < 1.0
 
 
 def test_synthetic_campaign_rule_and_order(plastic_selection):

@@ -11,7 +11,8 @@ from fitkit._fit._params import model_from_params
 
 
 @pytest.mark.parametrize("text", ["lambert", "lambert+blinn", "lambert+poly4+poly2", "lambert+ndfpoly4:fresnel",
-                                  "phong+schlick+lyon+cosquad+coscubic+ggx:fresnel"])
+                                  "phong+schlick+lyon+cosquad+coscubic+ggx:fresnel", "lambert+ggx:smith:fresnel",
+                                  "lambert+ndfpoly3:vcavity+ggx:vcavity"])
 def test_round_trip(text):
     spec = fitkit.parse_spec(text)
     assert str(spec) == text and fitkit.parse_spec(str(spec)) == spec
@@ -19,10 +20,14 @@ def test_round_trip(text):
 
 def test_normalises_case_and_spaces():
     assert str(fitkit.parse_spec(" Lambert + Poly3:Fresnel ")) == "lambert+poly3:fresnel"
+    # the default masking has one canonical form
+    assert fitkit.parse_spec("ggx:correlated") == fitkit.parse_spec("ggx")
+    assert str(fitkit.parse_spec("ndfpoly2:correlated:fresnel")) == "ndfpoly2:fresnel"
 
 
 @pytest.mark.parametrize("bad", ["", "lambert+", "lamb", "poly", "poly0", "poly99", "blinn7", "blinn:fres",
-                                 "lambert:fresnel"])
+                                 "lambert:fresnel", "blinn:smith", "ggx:fresnel:smith", "ggx:smith:vcavity",
+                                 "poly\u0663", "+".join(["blinn"] * 9)])
 def test_bad_specs_list_valid_names(bad):
     with pytest.raises(ValueError, match="parse_spec"):
         fitkit.parse_spec(bad)
@@ -40,15 +45,21 @@ def test_bernstein_to_power_is_exact():
 
 
 def test_random_parameters_give_physical_models():
-    """Any raw vector gives non-negative polynomial lobes and normal albedo < 1 per channel."""
+    """Any raw vector gives non-negative, continuous, non-decreasing polynomial lobes, and each scale
+    raw r is the log of the lobe's share of the energy: normal albedo = Σ_l exp(r_l) per channel."""
     rng = np.random.default_rng(0)
     spec = fitkit.parse_spec("lambert+poly4+blinn")
     for _ in range(5):
         raw = jnp.asarray(3 * rng.standard_normal(spec.n_params(3)))
         model = model_from_params(spec, raw, 3)
-        assert model.lobes[1].min_on_support() >= -1e-12
-        assert np.all(np.asarray(model.normal_albedo()) < 1.0)
-        assert 0 <= float(model.lobes[1].cutoff) <= fitkit._spec.CUTOFF_MAX
+        poly = model.lobes[1]
+        assert poly.min_on_support() >= -1e-12
+        s = np.linspace(0.0, 1.0, 201)
+        p = np.polynomial.polynomial.polyval(s, np.asarray(poly.coeffs))
+        assert abs(p[0]) < 1e-12 and np.all(np.diff(p) >= -1e-12)  # zero at the cutoff, non-decreasing
+        shares = np.exp(np.asarray(raw[spec.n_shape:]).reshape(3, 3))
+        np.testing.assert_allclose(np.asarray(model.normal_albedo()), shares.sum(axis=0), rtol=1e-12)
+        assert 0 <= float(poly.cutoff) <= fitkit._spec.CUTOFF_MAX
 
 
 @pytest.mark.parametrize("lobe", [fitkit.BlinnPhong(3.0), fitkit.Phong(20.0), fitkit.PolyLobe([0.0, 0.3, 1.0], 0.8),

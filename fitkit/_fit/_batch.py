@@ -19,7 +19,7 @@ import numpy as np
 
 from .._samples import Samples
 from ._core import fit_free_core, fit_strict_core
-from ._fit import run_program, spec_of
+from ._fit import free_options, run_program, spec_of
 from ._options import FitOptions
 from ._params import natural_names
 from ._result import BatchFitResult
@@ -87,7 +87,7 @@ def fit_batch(spec, batch, *, chunk_size: int = 32, loss: str = "l2", robust: st
         raise ValueError("fit_batch(batch=...) is empty")
     chunk = min(chunk_size, B)
     arrays = (wi, wo, y, w)
-    out = _chunked(_free_vmapped, spec, opts, arrays, np.arange(B), chunk)
+    out = _chunked(_free_vmapped, spec, free_options(opts), arrays, np.arange(B), chunk)
     active = np.zeros(B, bool)
     if energy == "strict":
         finite = np.all(np.isfinite(out["params"]), axis=1)

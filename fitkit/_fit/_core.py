@@ -267,6 +267,97 @@ def solve_joint(spec, opts, data, raw0, scale, *, strict: bool):
         sol.num_steps
 
 
+def _coefficient_positions(spec):
+    """(positions of the nonlinear raws, positions of the polynomial-coefficient raws) in the shape vector."""
+    nonlinear, coefficient, start = [], [], 0
+    for term in spec.terms:
+        n_coef = term.family.n_coefficient_raws(term.degree)
+        coefficient += list(range(start, start + n_coef))
+        nonlinear += list(range(start + n_coef, start + term.n_shape))
+        start += term.n_shape
+    return tuple(nonlinear), tuple(coefficient)
+
+
+def solve_reduced(spec, opts, data, pdata: _Projected, theta0):
+    """Levenberg–Marquardt on the nonlinear shape parameters alone; (shapes, t, loss, code, steps).
+
+    Everything linear is solved exactly inside the residual: the scales by the QP of
+    ``_projection``, the polynomial coefficients by ``_linear.solve_linear``, both differentiated
+    through (forward mode, the "full" Jacobian of Golub & Pereyra 1973; holding the coefficients
+    fixed in the derivative took lambert+poly4 on a Blinn truth 131 steps instead of 13, to the same
+    optimum). A polynomial lobe is then searched along its cutoff (and f0) only, instead of
+    crawling along the curved valley its Bernstein coefficients make under the softmax
+    parametrisation (232 steps on a plastic campaign before). Uses ``pdata``'s weights: the loss
+    itself for l2, cosine and relative, its Gauss–Newton form otherwise.
+    """
+    nonlinear, coefficient = _coefficient_positions(spec)
+    if not coefficient:
+        return solve_projected(spec, opts, data, pdata, theta0, strict=False)
+    rtol, atol = opts.tolerances
+    idx = jnp.asarray(nonlinear, jnp.int32)
+    y = data.y.T
+
+    def full(q):
+        theta = theta0.at[idx].set(q) if nonlinear else theta0
+        layout = LinearLayout(spec, theta, data, pdata.geometry)
+        coeffs, _, _ = solve_linear(layout, y, pdata.weights, None)
+        solved = layout.theta_with(coeffs)
+        # the coefficient raws from the solve, the nonlinear raws (and their derivatives) from q
+        return solved.at[idx].set(q) if nonlinear else solved
+
+    if nonlinear:
+        residual = materialised_jacobian(lambda q, a: projected_parts(spec, opts, full(q), a)[1])
+        sol = solve(opts.solver, residual, theta0[idx], pdata, rtol=rtol, atol=atol, max_steps=opts.max_steps,
+                    scale_damping=True, scale_variables=True)
+        q, code, steps = sol.value, RESULTS.promote(sol.result)._value, sol.num_steps
+    else:
+        q, code, steps = theta0[idx], jnp.asarray(RESULTS.successful._value), jnp.asarray(0)
+    theta = full(q)
+    t, r = projected_parts(spec, opts, theta, pdata)
+    loss = 0.5 * jnp.sum(r * r)
+    return theta, t, jnp.where(jnp.isfinite(loss), loss, jnp.inf), code, steps
+
+
+def _true_loss(spec, opts, data, raw, scale):
+    f = _model_values(spec, raw, data, data.y.shape[-1], False)
+    r = _loss_residual(opts, f, data, get_robust(opts.robust), scale)
+    loss = 0.5 * jnp.sum(r * r)
+    return jnp.where(jnp.isfinite(loss), loss, jnp.inf)
+
+
+def needs_polish(spec, opts) -> bool:
+    """A joint solve after the reduced one: where the reduced problem is not the loss itself (cbrt, log,
+    robust weights) or not exactly linear in the coefficients (Smith masking of a polynomial NDF)."""
+    smith_poly = any(t.family.linear and t.masking_name in ("smith", "correlated") for t in spec.terms)
+    return not opts.projectable or smith_poly
+
+
+def local_solve(spec, opts, data, theta0, t0):
+    """From a scan start: (raw in the common layout, loss, code, steps, robust scale)."""
+    dtype = data.y.dtype
+    L = len(spec.terms)
+    ones = jnp.ones((L,), dtype)
+    if opts.scales == "joint":
+        raw0 = jnp.concatenate([theta0, raw_scales(t0, ones).reshape(-1)])
+        scale = _robust_scale(spec, opts, data, raw0, False)
+        raw, loss, code, steps = solve_joint(spec, opts, data, raw0, scale, strict=False)
+        return raw, loss, code, steps, scale
+    W = proxy_weights(opts.loss, data)
+    pdata = _Projected(_geometry(spec, data), data.y.T, W, jnp.sqrt(W))
+    theta, t, loss, code, steps = solve_reduced(spec, opts, data, pdata, theta0)
+    raw = jnp.concatenate([theta, raw_scales(t, ones).reshape(-1)])
+    scale = _robust_scale(spec, opts, data, raw, False)
+    if not needs_polish(spec, opts):
+        return raw, loss, code, steps, scale
+    loss = _true_loss(spec, opts, data, raw, scale)
+    raw2, loss2, code2, steps2 = solve_joint(spec, opts, data, raw, scale, strict=False)
+    better = loss2 < loss
+    # the polish only improves a converged reduced solve; its own failure to settle within max_steps
+    # (a crawl along the coefficients) is not the fit's failure, a non-finite end is
+    code = jnp.where(better & (code2 == RESULTS.nonfinite._value), code2, code)
+    return (jnp.where(better, raw2, raw), jnp.where(better, loss2, loss), code, steps + steps2, scale)
+
+
 def n_local_solves(spec, opts) -> int:
     """1 + restarts, and at least 2 where a single start is not reliable: more than one specular lobe,
     a Fresnel or microfacet term, or a polynomial lobe with a cutoff."""
@@ -275,39 +366,18 @@ def n_local_solves(spec, opts) -> int:
     return 1 + opts.restarts if simple else max(2, 1 + opts.restarts)
 
 
-def _pick(values, index):
-    return jax.tree_util.tree_map(lambda v: v[index], values)
-
-
 def fit_free(spec, opts: FitOptions, data: FitData):
     """The free phase (module docstring): (raw in the common layout, loss, code, steps, robust scale)."""
     dtype = data.y.dtype
-    k = spec.n_shape
-    L = len(spec.terms)
     candidates = grid_starts(spec, data, dtype)
     thetas, ts, objs = scan(spec, opts, data, candidates)
     S = min(n_local_solves(spec, opts), candidates.shape[0])
     order = jnp.argsort(objs)[:S]
-    if opts.projected(spec):
-        pdata = _projected_data(spec, opts, data)
-        outs = [solve_projected(spec, opts, data, pdata, thetas[i], strict=False) for i in order]
-        raws = [jnp.concatenate([th, raw_scales(t, jnp.ones((L,), dtype)).reshape(-1)]) for th, t, *_ in outs]
-        losses = jnp.stack([o[2] for o in outs])
-        codes = jnp.stack([o[3] for o in outs])
-        steps = jnp.stack([o[4] for o in outs])
-        scale = jnp.asarray(1.0, dtype)
-    else:
-        raws0 = [jnp.concatenate([thetas[i], raw_scales(ts[i], jnp.ones((L,), dtype)).reshape(-1)]) for i in order]
-        scale = _robust_scale(spec, opts, data, raws0[0], False)
-        outs = [solve_joint(spec, opts, data, raw0, scale, strict=False) for raw0 in raws0]
-        raws = [o[0] for o in outs]
-        losses = jnp.stack([o[1] for o in outs])
-        codes = jnp.stack([o[2] for o in outs])
-        steps = jnp.stack([o[3] for o in outs])
+    outs = [local_solve(spec, opts, data, thetas[i], ts[i]) for i in order]
+    losses = jnp.stack([o[1] for o in outs])
     best = jnp.argmin(losses)
-    raw = jnp.stack(raws)[best]
-    del k
-    return raw, losses[best], codes[best], steps[best], scale
+    pick = lambda j: jnp.stack([o[j] for o in outs])[best]  # noqa: E731
+    return pick(0), losses[best], pick(2), pick(3), pick(4)
 
 
 def fit_strict(spec, opts: FitOptions, data: FitData, raw_free):

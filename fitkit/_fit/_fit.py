@@ -7,6 +7,7 @@ the spec and options static; :func:`fit` runs them for one material, ``fit_batch
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import time
 
@@ -60,6 +61,11 @@ def run_program(program, spec, opts, arrays, *extra):
             return {k: np.asarray(v) for k, v in out.items()}
     out = program(spec, opts, *arrays, *extra)
     return {k: np.asarray(v) for k, v in out.items()}
+
+
+def free_options(opts: FitOptions) -> FitOptions:
+    """The options of the free phase: the same program serves ``energy="strict"`` and ``"none"``."""
+    return dataclasses.replace(opts, energy="none")
 
 
 def closed_form(spec) -> bool:
@@ -137,7 +143,7 @@ def fit(spec_or_model, samples: Samples, *, loss: str = "l2", robust: str | None
             raise ValueError(f"fit(samples={src!r}): {result_message(code)}")
     arrays = (samples.wi, samples.wo, samples.values, samples.weights)
     C = samples.n_channels
-    out = run_program(_free_jit, spec, opts, arrays)
+    out = run_program(_free_jit, spec, free_options(opts), arrays)
     closed = closed_form(spec)
     dense = check_energy and not closed
 

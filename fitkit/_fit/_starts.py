@@ -113,7 +113,7 @@ def grid_table(spec):
     if n_spec == 1:
         width_rows = [(w,) for w in WIDTHS] + [(-0.25,), (-1.0,), (-4.0,)]
     elif n_spec == 2:
-        width_rows = [(a, b) for a, b in itertools.combinations(sorted(WIDTHS, reverse=True), 2) if a >= 6 * b]
+        width_rows = [(a, b) for a, b in itertools.combinations(sorted(WIDTHS, reverse=True), 2) if a >= 2.4 * b]
     else:  # three or more: each lobe 6× wider than the one before, from every sharpest width
         width_rows = [tuple(w / 6.0**i for i in range(n_spec)) for w in WIDTHS if w / 6.0 ** (n_spec - 1) >= 1.0]
     rows = [(w, f) for w in width_rows for f in f0_rows]

@@ -13,7 +13,7 @@ from ._microfacet import microfacet, vcavity_masking
 from ._polynomial import horner, poly_ndf_normalization
 
 #: Shadowing–masking functions of :class:`PolyNDF` (the first is the default).
-POLY_NDF_MASKINGS = ("vcavity", "smith", "correlated")
+POLY_NDF_MASKINGS = ("correlated", "smith", "vcavity")
 #: Gauss–Legendre nodes of the Smith Λ quadrature (in t, θm = θ_lo + (θ_c − θ_lo) t²).
 LAMBDA_NODES = 24
 _X, _W = np.polynomial.legendre.leggauss(LAMBDA_NODES)
@@ -37,8 +37,9 @@ def back_facing_area(coeffs, u0, z, cos_o):
     theta_c = jnp.arccos(jnp.clip(u0, 0.0, 1.0))
     lo = 0.5 * math.pi - theta_o
     span = jnp.maximum(theta_c - lo, 0.0)
-    t = jnp.asarray(_T, cos_o.dtype)
-    wt = jnp.asarray(_WT, cos_o.dtype)
+    lead = (1,) * cos_o.ndim
+    t = jnp.asarray(_T, cos_o.dtype).reshape(lead + (-1,))
+    wt = jnp.asarray(_WT, cos_o.dtype).reshape(lead + (-1,))
     theta_m = lo[..., None] + span[..., None] * t * t
     jac = span[..., None] * 2.0 * t
     cm, sm = jnp.cos(theta_m), jnp.sin(theta_m)
@@ -64,10 +65,10 @@ class PolyNDF(AbstractLobe):
     δ = 1 − u0, so that ∫ D(h) (N·H) dωh = 1 (Torrance & Sparrow 1967; Walter et al.
     2007, eq. 4). G, the shadowing–masking term (``masking``):
 
-    - ``"vcavity"`` (default): the NDF-independent V-cavity term of Cook & Torrance (1982);
+    - ``"correlated"`` (default): height-correlated Smith, G = 1/(1 + Λ(wi) + Λ(wo)) (Heitz 2014,
+      eq. 99), the convention of GGX in most engines and of fitkit's ``ggx``;
     - ``"smith"``: separable Smith, G = G₁(wi) G₁(wo), G₁ = 1/(1 + Λ) (Heitz 2014, eq. 98);
-    - ``"correlated"``: height-correlated Smith, G = 1/(1 + Λ(wi) + Λ(wo)) (Heitz 2014, eq. 99),
-      the convention of GGX in most engines and in fitkit's ``ggx``.
+    - ``"vcavity"``: the NDF-independent V-cavity term of Cook & Torrance (1982).
 
     Smith's Λ(ω) = (1/cos θ) ∫ max(0, −ω·ωm) D(ωm) dωm, the back-facing projected area of the
     microsurface (Heitz 2014, §5.1; it makes G₁ satisfy the projected-area normalization), has no
@@ -83,15 +84,17 @@ class PolyNDF(AbstractLobe):
         positive integral.
     cutoff : float in [0, 1)
         u0.
-    masking : {"vcavity", "smith", "correlated"}
-        Shadowing–masking term.
+    masking : {"correlated", "smith", "vcavity"}
+        Shadowing–masking term. Against a GGX truth with height-correlated Smith masking the
+        V-cavity term alone costs a fit 0.31 held-out relative RMSE (α = 0.3; the Smith terms 0.06,
+        docs/fitting.md): match the convention of the data and of the engine.
     """
 
     coeffs: object
     cutoff: object
     masking: str = eqx.field(static=True)
 
-    def __init__(self, coeffs, cutoff=0.0, masking: str = "vcavity"):
+    def __init__(self, coeffs, cutoff=0.0, masking: str = "correlated"):
         check_coeffs("PolyNDF", "coeffs", coeffs)
         check_scalar("PolyNDF", "cutoff", cutoff, lower=0.0, upper=1.0, upper_open=True)
         if masking not in POLY_NDF_MASKINGS:

@@ -46,6 +46,7 @@ from .._lobes import (
     SchlickFresnel,
 )
 from .._lobes._polynomial import poly_ndf_normalization
+from .._lobes.poly_ndf import LAMBDA_NODES as _LAMBDA_NODES, _T as _LAMBDA_T, _WT as _LAMBDA_W
 from .._model import Model
 
 _IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -250,6 +251,49 @@ def emit_lyon(lobe, e: Emitter):
     return e.local(_int_pow(base, g)), 1.0
 
 
+def _vcavity(e: Emitter) -> str:
+    """Cook–Torrance's V-cavity G = min(1, 2 (N·H)(N·V)/(V·H), 2 (N·H)(N·L)/(L·H))."""
+    e.need("u", "vho")
+    mn = e.d.fn("min")
+    two = e.d.lit(2.0)
+    return e.local(f"{mn}({e.d.lit(1.0)}, {mn}({two} * u * oz / vho, {two} * u * iz / vho))")
+
+
+def _poly_ndf_lambda(e: Emitter, cos_var: str, coeffs: str, n: int, u0: float, z: float, nodes: str) -> str:
+    """Smith's Λ of a polynomial NDF for the direction with cos θ = ``cos_var``: the quadrature of
+    ``fitkit._lobes.poly_ndf.back_facing_area`` (the same nodes), as a loop."""
+    d = e.d
+    k = e.uid()
+    lam, c, so, lo, span = (f"lam{k}", f"c{k}", f"so{k}", f"lo{k}", f"span{k}")
+    one, zero = d.lit(1.0), d.lit(0.0)
+    theta_c = math.acos(u0)
+    inv_delta = 1.0 / (1.0 - u0)
+    p = _horner(coeffs, n, f"s{k}")
+    e.lines += [
+        f"float {lam} = {zero};",
+        f"float {c} = {d.fn('min')}({d.fn('max')}({cos_var}, {d.lit(1e-7)}), {d.lit(1.0 - 1e-7)});",
+        f"float {so} = {d.fn('sqrt')}({one} - {c} * {c});",
+        f"float {lo} = {d.lit(0.5 * math.pi)} - {d.fn('acos')}({c});",
+        f"float {span} = {d.fn('max')}({d.lit(theta_c)} - {lo}, {zero});",
+        f"for (int k{k} = 0; k{k} < {_LAMBDA_NODES}; ++k{k}) {{",
+        f"    float t{k} = {nodes}[k{k}];",
+        f"    float tm{k} = {lo} + {span} * t{k} * t{k};",
+        f"    float cm{k} = {d.fn('cos')}(tm{k});",
+        f"    float sm{k} = {d.fn('sin')}(tm{k});",
+        f"    float a{k} = {c} * cm{k};",
+        f"    float b{k} = {so} * sm{k};",
+        f"    float x{k} = b{k} * b{k} - a{k} * a{k};",
+        f"    float s{k} = (cm{k} - {d.lit(u0)}) * {d.lit(inv_delta)};",
+        f"    if (x{k} > {d.lit(1e-12)} * b{k} * b{k} && s{k} >= {zero}) {{",
+        f"        float az{k} = {d.lit(2.0)} * ({d.fn('sqrt')}(x{k}) - a{k} * {d.fn('acos')}(a{k} / b{k}));",
+        f"        {lam} += {nodes}[{_LAMBDA_NODES} + k{k}] * {span} * {d.lit(2.0)} * t{k} * ({p}) * sm{k} * az{k};",
+        "    }",
+        "}",
+        f"{lam} = {lam} / ({d.lit(z)} * {c});",
+    ]
+    return lam
+
+
 def emit_poly_ndf(lobe, e: Emitter):
     c = f64(lobe.coeffs)
     u0 = float(f64(lobe.cutoff))
@@ -259,14 +303,25 @@ def emit_poly_ndf(lobe, e: Emitter):
     k = e.uid()
     arr = e.const_array(
         f"p{k}", c / (4.0 * z),
-        f"PolyNDF: c_k / (4 Z), Z = {z!r} (float64 closed form); D G / (4 cos_i cos_o), V-cavity G, u0 = {u0!r}")
+        f"PolyNDF: c_k / (4 Z), Z = {z!r} (float64 closed form); D G / (4 cos_i cos_o), {lobe.masking} masking, "
+        f"u0 = {u0!r}")
     s, cond = _poly_s(e, u0)
-    e.need("u", "vho", "cico")
+    e.need("cico")
     p = _horner(arr, c.size, s)
     d4 = e.local(p if cond is None else f"({cond}) ? ({p}) : {e.d.lit(0.0)}")
-    mn = e.d.fn("min")
-    two = e.d.lit(2.0)
-    g = e.local(f"{mn}({e.d.lit(1.0)}, {mn}({two} * u * oz / vho, {two} * u * iz / vho))")
+    if lobe.masking == "vcavity":
+        g = _vcavity(e)
+    else:
+        raw = e.const_array(f"p{k}c", c, f"PolyNDF: ascending coefficients of p(s) (Smith Lambda), u0 = {u0!r}")
+        nodes = e.const_array(f"p{k}q", np.concatenate([_LAMBDA_T, _LAMBDA_W]),
+                              f"Smith Lambda quadrature: {_LAMBDA_NODES} nodes t_k, then weights")
+        lam_i = _poly_ndf_lambda(e, "iz", raw, c.size, u0, z, nodes)
+        lam_o = _poly_ndf_lambda(e, "oz", raw, c.size, u0, z, nodes)
+        one = e.d.lit(1.0)
+        if lobe.masking == "smith":
+            g = e.local(f"{one} / (({one} + {lam_i}) * ({one} + {lam_o}))")
+        else:
+            g = e.local(f"{one} / ({one} + {lam_i} + {lam_o})")
     return e.local(f"{d4} * {g} / cico"), 1.0
 
 
@@ -276,12 +331,17 @@ def emit_ggx(lobe, e: Emitter):
     e.need("sz", "sxy2", "len2", "ci2", "co2", "cico")
     k = e.uid()
     arr = e.const_array(f"p{k}", [a2, a2 / (4.0 * math.pi)],
-                        f"GGX(alpha={a!r}): {{alpha^2, alpha^2/(4 pi)}}; D G2 / (4 cos_i cos_o), Smith height-correlated")
+                        f"GGX(alpha={a!r}): {{alpha^2, alpha^2/(4 pi)}}; D G2 / (4 cos_i cos_o), {lobe.masking} masking")
     d = e.d
     one, zero, half = d.lit(1.0), d.lit(0.0), d.lit(0.5)
     t = e.local(f"({arr}[0] * sz * sz + sxy2) / len2")
+    if lobe.masking == "vcavity":
+        g = _vcavity(e)
+        return e.local(f"{arr}[1] / ({t} * {t}) * {g} / cico"), 1.0
     lam_i = e.local(f"{half} * ({d.fn('sqrt')}({one} + {arr}[0] * {d.fn('max')}({one} - ci2, {zero}) / ci2) - {one})")
     lam_o = e.local(f"{half} * ({d.fn('sqrt')}({one} + {arr}[0] * {d.fn('max')}({one} - co2, {zero}) / co2) - {one})")
+    if lobe.masking == "smith":
+        return e.local(f"{arr}[1] / ({t} * {t}) / (({one} + {lam_i}) * ({one} + {lam_o}) * cico)"), 1.0
     return e.local(f"{arr}[1] / ({t} * {t}) / (({one} + {lam_i} + {lam_o}) * cico)"), 1.0
 
 

@@ -1,0 +1,96 @@
+"""Everything linear solved exactly (fitkit/_fit/_linear.py): NNLS and the polynomial coefficients."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.optimize
+
+import fitkit
+from fitkit._fit._core import LinearLayout, proxy_weights
+from fitkit._fit._data import prepare
+from fitkit._fit._linear import nnls, solve_linear
+
+from .helpers import gonio_directions
+
+_nnls = jax.jit(nnls)
+
+
+def test_nnls_matches_scipy():
+    rng = np.random.default_rng(0)
+    for trial in range(20):
+        m, p = 60, int(rng.integers(1, 9))
+        A = rng.normal(size=(m, p)) * rng.uniform(0.1, 10, p)
+        b = rng.normal(size=m) + (A @ np.abs(rng.normal(size=p)) if trial % 2 else 0.0)
+        ref, _ = scipy.optimize.nnls(A, b)
+        x = np.asarray(_nnls(jnp.asarray(A.T @ A), jnp.asarray(A.T @ b)))
+        assert np.all(x >= 0)
+        f = lambda v: 0.5 * np.sum((A @ v - b) ** 2)  # noqa: E731
+        assert f(x) <= f(ref) * (1 + 1e-10) + 1e-12, (trial, f(x), f(ref))
+        np.testing.assert_allclose(x, ref, rtol=1e-7, atol=1e-9 * np.abs(ref).max(initial=1.0))
+
+
+def test_nnls_zero_column_and_all_negative():
+    G = jnp.diag(jnp.array([1.0, 0.0, 2.0]))
+    x = np.asarray(nnls(G, jnp.array([1.0, 0.0, -1.0])))  # g = Aᵀb is 0 where the column is
+    np.testing.assert_allclose(x, [1.0, 0.0, 0.0], atol=1e-9)  # a column that misses every sample: 0
+    assert np.all(np.asarray(nnls(jnp.eye(2), jnp.array([-1.0, -2.0]))) == 0)
+
+
+def _layout(spec, samples, theta):
+    data = prepare(samples.wi, samples.wo, samples.values, samples.weights, jnp.float64)
+    from fitkit._fit._core import _geometry
+
+    return data, LinearLayout(spec, jnp.asarray(theta), data, _geometry(spec, data))
+
+
+@pytest.mark.parametrize("spec_text", ["poly4", "lambert+poly4", "lambert+ndfpoly3:vcavity"])
+def test_fixed_cutoff_coefficients_are_the_global_optimum(spec_text):
+    """One channel: scales × coefficients is one convex non-negative least-squares problem in the
+    products X = t·b (non-decreasing for polyN); solve_linear must reach scipy's lsq_linear optimum."""
+    rng = np.random.default_rng(1)
+    wi, wo = gonio_directions(rng, 600, width=0.2)
+    truth = fitkit.Model([fitkit.Lambert(), fitkit.GGX(0.2)], np.array([[0.3], [0.2]]))
+    s = fitkit.Samples(wi, wo, np.asarray(truth(jnp.asarray(wi), jnp.asarray(wo))))
+    spec = fitkit.parse_spec(spec_text)
+    poly = [t for t in spec.terms if t.family.linear][0]
+    theta = jnp.concatenate([t.init_raw(60.0, jnp.float64) for t in spec.terms])
+    data, layout = _layout(spec, s, theta)
+    W = proxy_weights("cosine", data)
+    coeffs, t, obj = jax.jit(lambda: solve_linear(layout, data.y.T, W, None, iterations=12))()
+    # the independent problem: columns β_k (in the increments for polyN) and 1/π for Lambert
+    beta_rows, _, monotone = layout.rows[0]
+    B = np.asarray(beta_rows).T  # (N, K)
+    if monotone:
+        B = np.cumsum(B[:, ::-1], axis=1)[:, ::-1]  # X = T v, v ≥ 0
+    cols = [B] + ([np.full((B.shape[0], 1), 1 / np.pi)] if len(spec.terms) > 1 else [])
+    A = np.concatenate(cols[::-1] if len(cols) > 1 else cols, axis=1)
+    sw = np.sqrt(np.asarray(W)[0])
+    ref = scipy.optimize.lsq_linear(A * sw[:, None], np.asarray(data.y)[:, 0] * sw, bounds=(0, np.inf),
+                                    tol=1e-14, lsmr_tol="auto", max_iter=10_000)
+    ref_obj = 0.5 * np.sum((A @ ref.x - np.asarray(data.y)[:, 0]) ** 2 * sw**2)
+    assert float(obj) <= ref_obj * (1 + 1e-6) + 1e-14, (float(obj), ref_obj)
+    b = np.asarray(coeffs[0])
+    assert np.all(b >= -1e-12) and abs(b.max() - 1) < 1e-12
+    if monotone:
+        assert np.all(np.diff(b) >= -1e-12)
+    del poly
+
+
+def test_several_channels_against_the_per_channel_relaxation():
+    """Shared shape, per-channel scales: rank one across channels. The per-channel optimum (each
+    channel its own coefficients) is a lower bound; on data whose channels share one lobe the
+    block-coordinate solve reaches it."""
+    rng = np.random.default_rng(2)
+    wi, wo = gonio_directions(rng, 600, width=0.15)
+    lobe = fitkit.PolyLobe(fitkit._spec.bernstein_to_power(3) @ np.array([0.0, 0.2, 0.5, 1.0]), 0.93)
+    truth = fitkit.Model([fitkit.Lambert(), lobe], np.array([[0.4, 0.2, 0.1], [0.5, 0.3, 0.8]]))
+    s = fitkit.Samples(wi, wo, np.asarray(truth(jnp.asarray(wi), jnp.asarray(wo))))
+    spec = fitkit.parse_spec("lambert+poly3")
+    theta = spec.terms[1].init_raw(300.0, jnp.float64)
+    theta = theta.at[-1].set(fitkit._families.raw_from_cutoff(jnp.asarray(0.93), jnp.float64))
+    data, layout = _layout(spec, s, theta)
+    W = proxy_weights("l2", data)
+    coeffs, t, obj = solve_linear(layout, data.y.T, W, None, iterations=12)
+    assert float(obj) < 1e-20 * float(jnp.sum(data.y**2)) + 1e-24
+    np.testing.assert_allclose(np.asarray(coeffs[0]), [0.2, 0.5, 1.0], rtol=1e-6)
