@@ -11,7 +11,6 @@ import scipy.optimize
 import fitkit
 from fitkit._fit._data import masked_quantile
 from fitkit._fit._projection import loss_weights, project_scales
-from fitkit._fit._solvers import materialised_jacobian
 
 from .test_fit import RHO, synth
 
@@ -76,45 +75,6 @@ class TestProjectScales:
             return jnp.sum(t**2)
 
         assert np.isfinite(float(jax.grad(g)(1.3)))
-
-
-class TestMaterialisedJacobian:
-    @staticmethod
-    def residual(q, a):
-        x, y = a
-        return jnp.exp(-q[0] * x) * q[1] - y * q[0] ** 2
-
-    def test_linearisation_equals_autodiff(self):
-        x = jnp.linspace(0.0, 2.0, 50)
-        args = (x, jnp.cos(x))
-        q = jnp.array([0.7, 1.3])
-        fn = materialised_jacobian(self.residual)
-        np.testing.assert_allclose(fn(q, args), self.residual(q, args), rtol=0)
-        np.testing.assert_allclose(jax.jacfwd(fn)(q, args), jax.jacfwd(self.residual)(q, args), rtol=1e-14)
-        # optimistix's use: linearise, then apply and transpose the linear map
-        _, lin = jax.linearize(lambda p: fn(p, args), q)
-        _, lin_ref = jax.linearize(lambda p: self.residual(p, args), q)
-        d = jnp.array([0.3, -2.0])
-        np.testing.assert_allclose(lin(d), lin_ref(d), rtol=1e-14)
-        v = jnp.sin(x)
-        np.testing.assert_allclose(jax.linear_transpose(lin, q)(v)[0], jax.linear_transpose(lin_ref, q)(v)[0],
-                                   rtol=1e-13)
-
-    def test_derivative_in_args_passes_through(self):
-        x = jnp.linspace(0.0, 2.0, 50)
-        q = jnp.array([0.7, 1.3])
-        fn = materialised_jacobian(self.residual)
-        g = jax.jacfwd(lambda y: fn(q, (x, y)))(jnp.cos(x))
-        g_ref = jax.jacfwd(lambda y: self.residual(q, (x, y)))(jnp.cos(x))
-        np.testing.assert_allclose(g, g_ref, rtol=1e-14)
-
-    def test_vmap(self):
-        x = jnp.linspace(0.0, 2.0, 50)
-        qs = jnp.array([[0.7, 1.3], [0.2, 0.5], [1.5, -1.0]])
-        fn = materialised_jacobian(self.residual)
-        J = jax.vmap(jax.jacfwd(fn), in_axes=(0, None))(qs, (x, jnp.cos(x)))
-        J_ref = jax.vmap(jax.jacfwd(self.residual), in_axes=(0, None))(qs, (x, jnp.cos(x)))
-        np.testing.assert_allclose(J, J_ref, rtol=1e-14)
 
 
 def test_loss_weights_shared_and_per_channel():

@@ -57,7 +57,7 @@ from ._params import (
 )
 from ._projection import budget, loss_weights, project_scales
 from ._result import RESULTS
-from ._solvers import materialised_jacobian, solve
+from ._solvers import solve
 from ._starts import WIDTHS, grid_starts
 
 #: energy share below which a specular lobe counts as vanished (see :func:`diagnostics`)
@@ -240,9 +240,8 @@ def solve_projected(spec, opts, data, pdata, theta0, *, strict: bool):
     if spec.n_shape == 0:
         theta, code, steps = theta0, jnp.asarray(RESULTS.successful._value), jnp.asarray(0)
     else:
-        residual = materialised_jacobian(lambda q, a: projected_parts(spec, opts, q, a, strict=strict)[1])
-        sol = solve(opts.solver, residual, theta0, pdata, rtol=rtol, atol=atol, max_steps=opts.max_steps,
-                    scale_damping=True, scale_variables=True)
+        sol = solve(opts.solver, lambda q, a: projected_parts(spec, opts, q, a, strict=strict)[1], theta0, pdata,
+                    rtol=rtol, atol=atol, max_steps=opts.max_steps)
         theta, code, steps = sol.value, RESULTS.promote(sol.result)._value, sol.num_steps
     # recomputed, not the solver's aux: optimistix's Gauss–Newton family returns the aux of the
     # previous accepted step (measured: losses off by up to 1e-9 relative)
@@ -306,9 +305,8 @@ def solve_reduced(spec, opts, data, pdata: _Projected, theta0):
         return solved.at[idx].set(q) if nonlinear else solved
 
     if nonlinear:
-        residual = materialised_jacobian(lambda q, a: projected_parts(spec, opts, full(q), a)[1])
-        sol = solve(opts.solver, residual, theta0[idx], pdata, rtol=rtol, atol=atol, max_steps=opts.max_steps,
-                    scale_damping=True, scale_variables=True)
+        sol = solve(opts.solver, lambda q, a: projected_parts(spec, opts, full(q), a)[1], theta0[idx], pdata,
+                    rtol=rtol, atol=atol, max_steps=opts.max_steps)
         q, code, steps = sol.value, RESULTS.promote(sol.result)._value, sol.num_steps
     else:
         q, code, steps = theta0[idx], jnp.asarray(RESULTS.successful._value), jnp.asarray(0)
@@ -373,11 +371,11 @@ def fit_free(spec, opts: FitOptions, data: FitData):
     thetas, ts, objs = scan(spec, opts, data, candidates)
     S = min(n_local_solves(spec, opts), candidates.shape[0])
     order = jnp.argsort(objs)[:S]
-    outs = [local_solve(spec, opts, data, thetas[i], ts[i]) for i in order]
-    losses = jnp.stack([o[1] for o in outs])
+    # the S local solves as one vmapped solve: one compiled Levenberg–Marquardt loop, not S
+    raws, losses, codes, steps, scales = jax.vmap(lambda th, t: local_solve(spec, opts, data, th, t))(
+        thetas[order], ts[order])
     best = jnp.argmin(losses)
-    pick = lambda j: jnp.stack([o[j] for o in outs])[best]  # noqa: E731
-    return pick(0), losses[best], pick(2), pick(3), pick(4)
+    return raws[best], losses[best], codes[best], steps[best], scales[best]
 
 
 def fit_strict(spec, opts: FitOptions, data: FitData, raw_free):
