@@ -8,6 +8,10 @@ from __future__ import annotations
 import math
 
 
+#: commands that never import JAX
+NO_JAX = frozenset({"bench"})
+
+
 def configure_jax() -> None:
     """The CLI chooses float64 for its users (the library itself never flips it)."""
     import jax

@@ -29,23 +29,35 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _version() -> str:
-    import fitkit
+    """The installed version, read from the package metadata (no import of fitkit or JAX)."""
+    import importlib.metadata
 
-    return fitkit.__version__
+    try:
+        return importlib.metadata.version("fitkit")
+    except importlib.metadata.PackageNotFoundError:  # pragma: no cover - running from a source tree
+        return "0.0.0+unknown"
+
+
+def _global_options(parser, default):
+    """--json, -q, -v: accepted before or after the command (the command's copy does not reset them)."""
+    parser.add_argument("--json", action="store_true", default=default, help="machine-readable result on stdout")
+    parser.add_argument("-q", "--quiet", action="store_true", default=default, help="no human-readable output")
+    parser.add_argument("-v", "--verbose", action="store_true", default=default,
+                        help="more output; tracebacks on errors")
 
 
 def build_parser() -> argparse.ArgumentParser:
+    top = argparse.ArgumentParser(add_help=False)
+    _global_options(top, False)
     common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--json", action="store_true", help="machine-readable result on stdout")
-    common.add_argument("-q", "--quiet", action="store_true", help="no human-readable output")
-    common.add_argument("-v", "--verbose", action="store_true", help="more output; tracebacks on errors")
+    _global_options(common, argparse.SUPPRESS)
     parser = _Parser(
         prog="fitkit",
         description="Fit normalized, energy-conserving reflectance lobes to gonioreflectometer data "
                     "and export them to engines.",
         epilog="Exit codes: 0 ok, 1 usage or input error, 2 fit did not converge or violated a constraint. "
                "Run 'fitkit COMMAND --help' for examples.",
-        parents=[common],
+        parents=[top],
     )
     parser.add_argument("--version", action="version", version=f"fitkit {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
@@ -63,8 +75,9 @@ def main(argv=None) -> int:
         parser.print_help(sys.stderr)
         return EXIT_INPUT
     out = Output(json_mode=args.json, quiet=args.quiet, verbose=args.verbose)
-    _commands.configure_jax()
     run = _commands.COMMANDS[args.command][3]
+    if args.command not in _commands.NO_JAX:
+        _commands.configure_jax()
     try:
         return run(args, out) or EXIT_OK
     except FitFailed as err:

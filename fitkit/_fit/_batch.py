@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import time
 
-import jax
 import numpy as np
 
 from .._samples import Samples
@@ -22,10 +21,11 @@ from ._core import fit_free_core, fit_strict_core
 from ._fit import free_options, run_program, spec_of
 from ._options import FitOptions
 from ._params import natural_names
+from ._programs import Program
 from ._result import BatchFitResult
 
-_free_vmapped = jax.jit(jax.vmap(fit_free_core, in_axes=(None, None, 0, 0, 0, 0)), static_argnums=(0, 1))
-_strict_vmapped = jax.jit(jax.vmap(fit_strict_core, in_axes=(None, None, 0, 0, 0, 0, 0)), static_argnums=(0, 1))
+_free_vmapped = Program("fit-batch-free", fit_free_core, vmapped=True, n_arrays=4)
+_strict_vmapped = Program("fit-batch-strict", fit_strict_core, vmapped=True, n_arrays=5)
 
 
 def _as_arrays(batch):

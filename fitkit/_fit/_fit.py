@@ -22,12 +22,20 @@ from ._core import fit_free_core, fit_strict_core
 from ._data import data_code
 from ._options import FitOptions
 from ._params import natural_names
+from ._programs import Program, pad_samples
 from ._result import RESULTS, FitResult, result_message
 
 _ENERGY_TOL = 1e-6
 
-_free_jit = jax.jit(fit_free_core, static_argnums=(0, 1))
-_strict_jit = jax.jit(fit_strict_core, static_argnums=(0, 1))
+def _dense_energy(spec, opts, params, channels: int):
+    """The dense ``fitkit.max_albedo`` of the model of ``params`` (per channel), as a program of arrays."""
+    return dense_max_albedo(spec.model(params, channels)).value
+
+
+FREE = Program("fit-free", fit_free_core, n_arrays=4)
+STRICT = Program("fit-strict", fit_strict_core, n_arrays=5)
+DENSE_ENERGY = Program("dense-energy", lambda spec, opts, params: _dense_energy(spec, opts, params, opts[1]),
+                       n_arrays=1)
 _data_code_jit = jax.jit(lambda wi, wo, y, w: data_code(wi, wo, y, w)[1]._value)
 
 
@@ -50,17 +58,24 @@ def spec_of(spec_or_model, owner: str = "fit") -> ModelSpec:
 
 
 def run_program(program, spec, opts, arrays, *extra):
-    """Call a jitted phase; float32 fits run in float32 mode (scoped) when x64 is on.
+    """Call a fit phase on samples padded to their bucket; float32 fits run in float32 mode (scoped)
+    when x64 is on.
 
     optimistix mixes float64 constants into float32 solves when x64 is on (its trust-region step
-    size), which breaks float32 Levenberg–Marquardt and dogleg (docs/stability.md).
+    size), which breaks float32 dogleg (docs/stability.md); fitkit's own solver is run the same way.
     """
+    arrays = pad_samples(*(np.asarray(a) for a in arrays))
     if opts.precision == "float32" and jax.config.jax_enable_x64:
         with jax.enable_x64(False):
             out = program(spec, opts, *(np.asarray(a, np.float32) for a in arrays + extra))
             return {k: np.asarray(v) for k, v in out.items()}
-    out = program(spec, opts, *arrays, *extra)
+    out = program(spec, opts, *arrays, *(np.asarray(a) for a in extra))
     return {k: np.asarray(v) for k, v in out.items()}
+
+
+def dense_energy(spec, params, channels: int) -> np.ndarray:
+    """Per-channel dense max albedo of the model of ``params`` (one compiled program per spec and C)."""
+    return np.asarray(DENSE_ENERGY(spec, ("dense", channels), np.asarray(params, np.float64)))
 
 
 def free_options(opts: FitOptions) -> FitOptions:
@@ -143,14 +158,14 @@ def fit(spec_or_model, samples: Samples, *, loss: str = "l2", robust: str | None
             raise ValueError(f"fit(samples={src!r}): {result_message(code)}")
     arrays = (samples.wi, samples.wo, samples.values, samples.weights)
     C = samples.n_channels
-    out = run_program(_free_jit, spec, free_options(opts), arrays)
+    out = run_program(FREE, spec, free_options(opts), arrays)
     closed = closed_form(spec)
     dense = check_energy and not closed
 
     def measured(out):
         model = spec.model(out["params"], C, channels=samples.channels)
         if dense and np.all(np.isfinite(out["params"])):
-            return model, np.asarray(dense_max_albedo(model).value)
+            return model, dense_energy(spec, out["params"], C)
         return model, out["max_albedo"]
 
     model, max_alb = measured(out)
@@ -158,7 +173,7 @@ def fit(spec_or_model, samples: Samples, *, loss: str = "l2", robust: str | None
     if energy == "strict" and np.all(np.isfinite(out["params"])):
         infeasible = np.any(max_alb > 1.0) if (closed or dense) else np.any(out["energy"] > 1.0)
         if infeasible:
-            out = run_program(_strict_jit, spec, opts, arrays, out["params"])
+            out = run_program(STRICT, spec, opts, arrays, out["params"])
             model, max_alb = measured(out)
             active = True
     code = int(out["result"])

@@ -19,8 +19,12 @@ The result is linear (no transfer function): RGB BRDF values in 1/sr.
 
 from __future__ import annotations
 
-import colour
+import hashlib
+import json
+
 import numpy as np
+
+from .._cachedir import cache_folder
 
 __all__ = ["spectral_to_rgb", "spectral_to_rgb_matrix"]
 
@@ -68,6 +72,48 @@ def spectral_to_rgb_matrix(
         raise ValueError(f"spectral_to_rgb(wavelengths=...) must be finite numbers in nm, got {wl!r}")
     if wl.size > 1 and not np.all(np.diff(wl) > 0):
         raise ValueError("spectral_to_rgb(wavelengths=...) must be strictly increasing")
+    names = (illuminant, observer, colourspace, chromatic_adaptation_transform)
+    if all(isinstance(n, str) for n in names):
+        return _cached_matrix(wl, names)
+    return _matrix(wl, *names)
+
+
+def _cached_matrix(wl, names):
+    """:func:`_matrix` for named data, kept in the cache folder (JSON numbers) so that a later process
+    converts without importing colour-science (≈ 0.9 s); recomputed when absent or unreadable."""
+    folder = cache_folder()
+    if folder is None:
+        return _matrix(wl, *names)
+    import importlib.metadata
+
+    try:
+        version = importlib.metadata.version("colour-science")
+    except importlib.metadata.PackageNotFoundError:  # pragma: no cover - a dependency
+        version = "?"
+    key = json.dumps([wl.tolist(), list(names), version])
+    path = folder / "colour" / (hashlib.sha256(key.encode()).hexdigest()[:32] + ".json")
+    try:
+        stored = json.loads(path.read_text(encoding="utf-8"))
+        if stored.get("key") == key:
+            matrix = np.asarray(stored["matrix"], dtype=np.float64)
+            if matrix.shape == (wl.size, 3) and np.all(np.isfinite(matrix)):
+                return matrix
+    except (OSError, ValueError, TypeError, KeyError, AttributeError):
+        pass
+    matrix = _matrix(wl, *names)
+    try:
+        from .._atomic import write_text
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_text(path, json.dumps({"key": key, "matrix": matrix.tolist()}))
+    except OSError:  # a read-only cache folder: work without writing
+        pass
+    return matrix
+
+
+def _matrix(wl, illuminant, observer, colourspace, chromatic_adaptation_transform):
+    import colour  # colour-science: imported only when a matrix is computed (it takes ≈ 0.9 s)
+
     cmfs = _lookup("observer", colour.MSDS_CMFS, observer)
     sd = _lookup("illuminant", colour.SDS_ILLUMINANTS, illuminant)
     space = _lookup("colourspace", colour.RGB_COLOURSPACES, colourspace)
