@@ -68,7 +68,45 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _timings(path):
+    """With FITKIT_TIMINGS=PATH: sum JAX's own compile events and write them with the command's wall time
+    as JSON at exit (``benchmarks/bench_latency.py`` reads it; docs/fitting.md)."""
+    import atexit
+    import json
+    import time
+
+    start = time.perf_counter()
+    totals = {"jax_import": 0.0, "trace": 0.0, "lower": 0.0, "compile": 0.0, "cache_read": 0.0}
+    names = {"/jax/core/compile/jaxpr_trace_duration": "trace",
+             "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower",
+             "/jax/core/compile/backend_compile_duration": "compile",
+             "/jax/compilation_cache/cache_retrieval_time_sec": "cache_read"}
+
+    def listen():
+        t0 = time.perf_counter()
+        import jax
+
+        totals["jax_import"] += time.perf_counter() - t0
+
+        def on_event(event, duration, **_):
+            if event in names:
+                totals[names[event]] += duration
+
+        jax.monitoring.register_event_duration_secs_listener(on_event)
+
+    def write():
+        totals["main"] = time.perf_counter() - start
+        with open(path, "w", encoding="utf-8") as f:
+            json.dump(totals, f)
+
+    atexit.register(write)
+    return listen
+
+
 def main(argv=None) -> int:
+    import os
+
+    listen = _timings(os.environ["FITKIT_TIMINGS"]) if os.environ.get("FITKIT_TIMINGS") else None
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
@@ -77,6 +115,8 @@ def main(argv=None) -> int:
     out = Output(json_mode=args.json, quiet=args.quiet, verbose=args.verbose)
     run = _commands.COMMANDS[args.command][3]
     if args.command not in _commands.NO_JAX:
+        if listen is not None:
+            listen()
         _commands.configure_jax()
     try:
         return run(args, out) or EXIT_OK

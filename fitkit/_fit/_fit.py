@@ -20,6 +20,7 @@ from .._samples import Samples
 from .._spec import ModelSpec, parse_spec
 from ._core import fit_free_core, fit_strict_core
 from ._data import data_code
+from ._energy import MARGIN
 from ._options import FitOptions
 from ._params import natural_names
 from ._programs import Program, pad_samples
@@ -91,7 +92,7 @@ def fit(spec_or_model, samples: Samples, *, loss: str = "l2", robust: str | None
         robust_scale: float | None = None, solver: str = "levenberg_marquardt", energy: str = "strict",
         restarts: int = 0, precision: str = "float64", max_steps: int = 256, rtol: float | None = None,
         atol: float | None = None, scales: str = "auto", throw: bool = True,
-        check_energy: bool = True) -> FitResult:
+        check_energy="auto") -> FitResult:
     """Fit a sum of lobes to BRDF samples under the energy constraint.
 
     Parameters
@@ -122,10 +123,14 @@ def fit(spec_or_model, samples: Samples, *, loss: str = "l2", robust: str | None
     throw : bool
         Raise ``ValueError`` for bad data and ``RuntimeError`` for a failed fit; with
         ``throw=False`` the result carries the code and ``converged=False``.
-    check_energy : bool
-        For specs with microfacet or Fresnel terms, measure the fitted model's max
-        albedo with the dense ``fitkit.max_albedo`` (decides whether the strict phase runs, and
-        flags ``energy_violation`` above 1 + 1e-6). Other specs use the exact closed form.
+    check_energy : {"auto", True, False}
+        Specs whose lobes all have a closed-form maximum albedo use it (exact). For the others the
+        fit estimates the maximum with a reduced quadrature (within 0.1 % of the dense one for
+        GGX α ≥ 0.01, docs/fitting.md); ``"auto"`` (default) measures it with the dense
+        ``fitkit.max_albedo`` (≈ 0.3 s, and a compiled program) only where the estimate is within
+        ``MARGIN`` = 2 % of the bound, where the decision to run the strict phase and the
+        ``energy_violation`` flag (above 1 + 1e-6) depend on it; ``True`` always, ``False`` never.
+        ``FitResult.max_albedo_method`` says which figure ``max_albedo`` is.
 
     Returns
     -------
@@ -158,26 +163,32 @@ def fit(spec_or_model, samples: Samples, *, loss: str = "l2", robust: str | None
             raise ValueError(f"fit(samples={src!r}): {result_message(code)}")
     arrays = (samples.wi, samples.wo, samples.values, samples.weights)
     C = samples.n_channels
+    if check_energy not in ("auto", True, False):
+        raise ValueError(f"fit(check_energy={check_energy!r}) must be 'auto', True or False")
     out = run_program(FREE, spec, free_options(opts), arrays)
     closed = closed_form(spec)
-    dense = check_energy and not closed
 
     def measured(out):
+        """(model, max albedo, how it was measured, whether that figure is exact enough to decide on)."""
         model = spec.model(out["params"], C, channels=samples.channels)
+        if closed:
+            return model, out["max_albedo"], "closed form", True
+        near = np.any(np.asarray(out["max_albedo"]) * MARGIN > 1.0)
+        dense = check_energy is True or (check_energy == "auto" and near)
         if dense and np.all(np.isfinite(out["params"])):
-            return model, dense_energy(spec, out["params"], C)
-        return model, out["max_albedo"]
+            return model, dense_energy(spec, out["params"], C), "dense quadrature", True
+        return model, out["max_albedo"], "reduced quadrature", not near
 
-    model, max_alb = measured(out)
+    model, max_alb, method, decisive = measured(out)
     active = False
     if energy == "strict" and np.all(np.isfinite(out["params"])):
-        infeasible = np.any(max_alb > 1.0) if (closed or dense) else np.any(out["energy"] > 1.0)
+        infeasible = np.any(max_alb > 1.0) if decisive else np.any(out["energy"] > 1.0)
         if infeasible:
             out = run_program(STRICT, spec, opts, arrays, out["params"])
-            model, max_alb = measured(out)
+            model, max_alb, method, _ = measured(out)
             active = True
     code = int(out["result"])
-    if code == 0 and energy == "strict" and np.any(max_alb > 1.0 + _ENERGY_TOL):
+    if code == 0 and energy == "strict" and method != "reduced quadrature" and np.any(max_alb > 1.0 + _ENERGY_TOL):
         code = int(RESULTS.energy_violation._value)
     result = FitResult(
         model=model, spec=spec, params=out["params"], converged=code == 0, result=code,
@@ -185,7 +196,7 @@ def fit(spec_or_model, samples: Samples, *, loss: str = "l2", robust: str | None
         rel_rmse=float(out["rel_rmse"]), max_albedo=max_alb, stderr=out["stderr"], natural=out["natural"],
         natural_names=natural_names(spec, C), condition_number=float(out["condition_number"]),
         wall_time=time.perf_counter() - t0, energy=energy, loss_name=loss, source=src,
-        source_hash=_hash_samples(samples), constraint_active=active,
+        source_hash=_hash_samples(samples), constraint_active=active, max_albedo_method=method,
     )
     if throw and code != 0:
         raise RuntimeError(f"fit('{spec}', samples={src!r}) did not converge: {result.message} "

@@ -78,6 +78,9 @@ class FitResult:
     constraint_active : bool
         True when the free optimum broke the energy constraint and the strict solve ran
         (``energy="strict"``): the model sits on the energy bound.
+    max_albedo_method : str
+        How ``max_albedo`` was measured: ``"closed form"`` (exact), ``"reduced quadrature"`` (the
+        fit's in-program estimate) or ``"dense quadrature"`` (``fitkit.max_albedo``).
     """
 
     model: Any
@@ -100,6 +103,7 @@ class FitResult:
     source: str = "<memory>"
     source_hash: str = ""
     constraint_active: bool = False
+    max_albedo_method: str = "closed form"
 
     @property
     def message(self) -> str:
