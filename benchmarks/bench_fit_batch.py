@@ -3,9 +3,11 @@
     python benchmarks/bench_fit_batch.py            # B = 1000 materials × N = 2000 samples
     python benchmarks/bench_fit_batch.py --B 64 --N 500
 
-Lambert + normalized Blinn–Phong, RGB, 1% noise. The scipy peer fits the natural
-parameters (ρ_d per channel, k_s per channel, log n) with ``method="trf"`` and box
-bounds, Jacobian by finite differences (the hand-written-script baseline). The
+Lambert + normalized Blinn–Phong, RGB (``--channels 3``) or one channel (``--channels 1``), 1% noise.
+Two scipy peers fit the natural parameters (ρ_d per channel, k_s per channel, log n) with the
+Jacobian by finite differences (the hand-written-script baselines): ``method="trf"`` with box
+bounds, and MINPACK's Levenberg–Marquardt ``method="lm"`` (unbounded: the same parameters, which
+stay positive on these data). Every ratio is against the faster of the two in the same round. The
 materials are processed in interleaved rounds (``--round``, default 250): each round fits
 the same materials with scipy and then with each fitkit configuration, so the machine's load
 (shared, noisy) is nearly the same on both sides of each round's ratio; the summary is
@@ -58,18 +60,23 @@ def problems(rng, B, N):
     return wi, wo, v
 
 
-def scipy_fit(wi, wo, v):
+def scipy_fit(wi, wo, v, method="trf"):
     h = wi + wo
     h /= np.linalg.norm(h, axis=-1, keepdims=True)
     u = h[:, 2]
+    C = v.shape[-1]
 
     def model(p):
-        rho, ks, n = p[:3], p[3:6], math.exp(p[6])
+        rho, ks, n = p[:C], p[C:2 * C], math.exp(p[2 * C])
         a = 8 * math.pi * (n + 2 ** (-n / 2)) / ((n + 2) * (n + 4))
         return rho[None] / math.pi + (ks / a)[None] * (u[:, None] ** n)
 
-    res = scipy.optimize.least_squares(lambda p: (model(p) - v).ravel(), np.r_[[0.3] * 3, [0.1] * 3, math.log(50)],
-                                       bounds=(np.r_[[0] * 6, math.log(0.1)], np.r_[[1] * 6, math.log(1e5)]))
+    p0 = np.r_[[0.3] * C, [0.1] * C, math.log(50)]
+    if method == "lm":
+        res = scipy.optimize.least_squares(lambda p: (model(p) - v).ravel(), p0, method="lm")
+    else:
+        res = scipy.optimize.least_squares(lambda p: (model(p) - v).ravel(), p0, method="trf",
+                                           bounds=(np.r_[[0] * 2 * C, math.log(0.1)], np.r_[[1] * 2 * C, math.log(1e5)]))
     return res.cost
 
 
@@ -91,10 +98,12 @@ def main():
     ap.add_argument("--single-N", type=int, default=100_000)
     ap.add_argument("--solvers", nargs="+", default=["levenberg_marquardt"])
     ap.add_argument("--scales", nargs="+", default=["projected", "joint"])
+    ap.add_argument("--channels", type=int, choices=(1, 3), default=3)
     args = ap.parse_args()
     print("compilation cache:", fitkit.enable_compilation_cache())
     rng = np.random.default_rng(0)
     wi, wo, v = problems(rng, args.B, args.N)
+    v = v[..., : args.channels]
     configs = [(solver, scales) for solver in args.solvers for scales in args.scales]
     # compile every configuration once, outside the timed rounds
     warm = _batch(wi[: args.chunk], wo[: args.chunk], v[: args.chunk])
@@ -110,13 +119,22 @@ def main():
     losses = {c: [] for c in configs}
     iters = {c: [] for c in configs}
     codes = {c: [] for c in configs}
-    costs, t_sc = [], []
+    costs, t_sc, t_method = [], [], {"trf": [], "lm": []}
+    cost_method = {"trf": [], "lm": []}
     for start in range(0, args.B, args.round):
         sl = slice(start, min(start + args.round, args.B))
         n = sl.stop - sl.start
-        t, c = time.perf_counter(), time.process_time()
-        costs += [scipy_fit(wi[i], wo[i], v[i]) for i in range(sl.start, sl.stop)]
-        ts, cs = (time.perf_counter() - t) / n, (time.process_time() - c) / n
+        best = None
+        for method in ("trf", "lm"):
+            t, c = time.perf_counter(), time.process_time()
+            cm = [scipy_fit(wi[i], wo[i], v[i], method) for i in range(sl.start, sl.stop)]
+            tm, cpu = (time.perf_counter() - t) / n, (time.process_time() - c) / n
+            t_method[method].append(tm)
+            cost_method[method] += cm
+            if best is None or tm < best[0]:
+                best = (tm, cpu, cm)
+        ts, cs = best[0], best[1]
+        costs += list(np.minimum(*(np.asarray(cost_method[m][-n:]) for m in ("trf", "lm"))))
         t_sc.append(ts)
         batch = _batch(wi[sl], wo[sl], v[sl])
         for cfg in configs:
@@ -129,10 +147,16 @@ def main():
             losses[cfg].append(res.loss)
             iters[cfg].append(res.iterations)
             codes[cfg].append(res.result)
-        print(f"round {start // args.round}: scipy {ts * 1e3:.2f} ms/material; " + "; ".join(
+        print(f"round {start // args.round}: scipy trf {t_method['trf'][-1] * 1e3:.2f}, lm {t_method['lm'][-1] * 1e3:.2f} "
+              f"ms/material (fastest {ts * 1e3:.2f}); " + "; ".join(
             f"{cfg[0]}/{cfg[1]} {per[cfg][-1] * 1e3:.2f} ms ({ratios[cfg][-1]:.1f}x)" for cfg in configs), flush=True)
     costs = np.asarray(costs)
-    print(f"scipy least_squares (trf, finite differences): median {np.median(t_sc) * 1e3:.2f} ms/material wall")
+    for method in ("trf", "lm"):
+        cm = np.asarray(cost_method[method])
+        print(f"scipy least_squares ({method}, finite differences, C={args.channels}): median "
+              f"{np.median(t_method[method]) * 1e3:.2f} ms/material wall; median loss {np.median(cm):.4g}")
+    print(f"baseline per round = the faster scipy method: median {np.median(t_sc) * 1e3:.2f} ms/material; "
+          "its loss = the lower of the two per material")
     for cfg in configs:
         lk = np.concatenate(losses[cfg])
         it = np.concatenate(iters[cfg])
@@ -147,7 +171,7 @@ def main():
               f"{np.median(lk / costs):.6f}, max {np.max(lk / costs):.6f}; fitkit ≤ scipy·(1+1e-6) on "
               f"{np.mean(lk <= costs * (1 + 1e-6)) * 100:.1f}%", flush=True)
     wi1, wo1, v1 = problems(np.random.default_rng(1), 1, args.single_N)
-    s = fitkit.Samples(wi1[0], wo1[0], v1[0])
+    s = fitkit.Samples(wi1[0], wo1[0], v1[0][..., : args.channels])
     t = time.perf_counter()
     r = fitkit.fit("lambert+blinn", s)
     t1 = time.perf_counter() - t

@@ -46,7 +46,6 @@ from ._linear import solve_linear
 from ._losses import get_loss, get_robust, robustify
 from ._options import FitOptions
 from ._params import (
-    at_bound,
     budget_fractions,
     budget_raw,
     lobes_and_scales,
@@ -58,12 +57,14 @@ from ._params import (
 from ._projection import budget, loss_weights, project_scales
 from ._result import RESULTS
 from ._solvers import solve
-from ._starts import WIDTHS, grid_starts
+from ._starts import grid_starts
 
 #: energy share below which a specular lobe counts as vanished (see :func:`diagnostics`)
 VANISHED_SHARE = 1e-4
-#: a vanished lobe is flagged when a lobe at one of the grid widths would explain this share of the loss
+#: a vanished lobe is flagged when a lobe at one of the probe widths would explain this share of the loss
 VANISHED_GAIN = 0.05
+#: Blinn–Phong exponents of the vanished-lobe probe (80° to 0.7° wide at half maximum)
+PROBE_WIDTHS = (3.0, 30.0, 300.0, 3000.0)
 
 
 # -- weights ---------------------------------------------------------------------------------------
@@ -162,15 +163,53 @@ class LinearLayout:
         return jnp.concatenate(parts) if parts else self.theta
 
 
+def linearised(loss, f, data: FitData):
+    """(target ỹ (C, N), weights W (C, N)) of the Gauss–Newton step of a nonlinear loss at model values f (C, N):
+    r(f') ≈ r(f) + r'(f)(f' − f), so ½Σ w r² ≈ ½Σ W (f' − ỹ)² with W = w r'(f)², ỹ = f − r(f)/r'(f)."""
+    y = jnp.maximum(data.y.T, 0.0)
+    fp = jnp.maximum(f, 0.0)
+    if loss == "cbrt":
+        delta = data.delta[:, None]
+        r = jnp.cbrt(fp + delta) - jnp.cbrt(y + delta)
+        d = (1.0 / 3.0) * (fp + delta) ** (-2.0 / 3.0)
+    else:  # log
+        r = jnp.log1p(fp) - jnp.log1p(y)
+        d = 1.0 / (1.0 + fp)
+    return fp - r / d, data.w[None] * d * d
+
+
+#: Gauss–Newton rounds of the scan's linear solve for the cbrt and log losses (each: linearise at the
+#: current model, solve every linear parameter exactly)
+SCAN_GN_ROUNDS = 2
+
+
 def scan(spec, opts: FitOptions, data: FitData, candidates):
-    """For each candidate shape vector: (shapes with solved coefficients, scales t (L, C), objective)."""
+    """For each candidate shape vector: (shapes with solved coefficients, scales t (L, C), objective).
+
+    The linear parameters are solved exactly under the loss's least-squares form: the loss itself for
+    l2, cosine and relative; for cbrt and log first at their Gauss–Newton weights at the data, then
+    ``SCAN_GN_ROUNDS`` times re-linearised at the current model (weights at f = y alone overweight
+    dark samples by (y + δ)^(−4/3): a sharp lobe spilling into them looked far worse than it is, and
+    the scan ranked the wrong widths first on the Cornell paints). The objective is the loss itself.
+    """
     W = proxy_weights(opts.loss, data)
     geometry = _geometry(spec, data)
     y = data.y.T
+    gauss_newton = not opts.projectable and opts.loss in ("cbrt", "log")
 
     def one(theta):
         layout = LinearLayout(spec, theta, data, geometry)
         coeffs, t, obj = solve_linear(layout, y, W, None)
+        if gauss_newton:
+            for _ in range(SCAN_GN_ROUNDS):
+                theta = layout.theta_with(coeffs)
+                layout = LinearLayout(spec, theta, data, geometry)
+                f = _combine(t, layout.psi(layout.coeffs0))
+                target, Wk = linearised(opts.loss, f, data)
+                coeffs, t, _ = solve_linear(layout, target, Wk, None)
+            f = _combine(t, layout.psi(coeffs))
+            r = get_loss(opts.loss)(f.T, data.y, data.wi[:, 2], data.delta) * jnp.sqrt(data.w)[:, None]
+            obj = 0.5 * jnp.sum(r * r)
         theta = layout.theta_with(coeffs)
         ok = jnp.isfinite(obj) & jnp.all(jnp.isfinite(theta)) & jnp.all(jnp.isfinite(t))
         return theta, t, jnp.where(ok, obj, jnp.inf)
@@ -324,36 +363,63 @@ def _true_loss(spec, opts, data, raw, scale):
 
 
 def needs_polish(spec, opts) -> bool:
-    """A joint solve after the reduced one: where the reduced problem is not the loss itself (cbrt, log,
-    robust weights) or not exactly linear in the coefficients (Smith masking of a polynomial NDF)."""
-    smith_poly = any(t.family.linear and t.masking_name in ("smith", "correlated") for t in spec.terms)
-    return not opts.projectable or smith_poly
+    """A joint solve after the reduced one: where the reduced problem is not exactly linear in the
+    coefficients (Smith masking of a polynomial NDF: the basis is linearised at the start's shape)."""
+    return any(t.family.linear and t.masking_name in ("smith", "correlated") for t in spec.terms)
 
 
 def local_solve(spec, opts, data, theta0, t0):
-    """From a scan start: (raw in the common layout, loss, code, steps, robust scale)."""
+    """From a scan start: (raw in the common layout, loss, code, steps, robust scale).
+
+    The reduced solve over the nonlinear parameters (:func:`solve_reduced`) on the loss's
+    least-squares form: the loss itself for l2, cosine and relative; for cbrt and log (and robust
+    weights) its Gauss–Newton form at the start's model (``linearised``; at the data, f = y, it moved
+    a Cornell cayman fit from ½‖r‖² 13.8 to 24.4). Smith-masked polynomial NDFs, whose basis is a
+    linearisation, then get a joint polish. For cbrt, log and robust weights the loss itself is solved
+    jointly from both the scan start and the reduced solution: on the cayman cube-root fits neither
+    won everywhere (lambert+poly4+poly2: 55.2 from the reduced solution against 75.3 from the start;
+    lambert+poly4: 63.8 against 62.1). A solve never returns worse than its start.
+    """
     dtype = data.y.dtype
     L = len(spec.terms)
     ones = jnp.ones((L,), dtype)
+    raw0 = jnp.concatenate([theta0, raw_scales(t0, ones).reshape(-1)])
+    scale = _robust_scale(spec, opts, data, raw0, False)
     if opts.scales == "joint":
-        raw0 = jnp.concatenate([theta0, raw_scales(t0, ones).reshape(-1)])
-        scale = _robust_scale(spec, opts, data, raw0, False)
         raw, loss, code, steps = solve_joint(spec, opts, data, raw0, scale, strict=False)
-        return raw, loss, code, steps, scale
-    W = proxy_weights(opts.loss, data)
-    pdata = _Projected(_geometry(spec, data), data.y.T, W, jnp.sqrt(W))
+        loss0 = _true_loss(spec, opts, data, raw0, scale)
+        keep = loss0 < loss
+        return jnp.where(keep, raw0, raw), jnp.where(keep, loss0, loss), code, steps, scale
+    if opts.projectable:
+        W = proxy_weights(opts.loss, data)
+        target = data.y.T
+    else:
+        f0 = _model_values(spec, raw0, data, data.y.shape[-1], False).T
+        target, W = linearised(opts.loss, f0, data)
+    pdata = _Projected(_geometry(spec, data), target, W, jnp.sqrt(W))
     theta, t, loss, code, steps = solve_reduced(spec, opts, data, pdata, theta0)
     raw = jnp.concatenate([theta, raw_scales(t, ones).reshape(-1)])
-    scale = _robust_scale(spec, opts, data, raw, False)
-    if not needs_polish(spec, opts):
+    if opts.projectable and not needs_polish(spec, opts):
         return raw, loss, code, steps, scale
-    loss = _true_loss(spec, opts, data, raw, scale)
-    raw2, loss2, code2, steps2 = solve_joint(spec, opts, data, raw, scale, strict=False)
-    better = loss2 < loss
-    # the polish only improves a converged reduced solve; its own failure to settle within max_steps
-    # (a crawl along the coefficients) is not the fit's failure, a non-finite end is
-    code = jnp.where(better & (code2 == RESULTS.nonfinite._value), code2, code)
-    return (jnp.where(better, raw2, raw), jnp.where(better, loss2, loss), code, steps + steps2, scale)
+    if opts.projectable:  # Smith-masked polynomial NDF: polish the reduced solution
+        loss = _true_loss(spec, opts, data, raw, scale)
+        raw2, loss2, code2, steps2 = solve_joint(spec, opts, data, raw, scale, strict=False)
+        better = loss2 < loss
+        # the polish only improves a converged reduced solve; its own failure to settle within max_steps
+        # (a crawl along the coefficients) is not the fit's failure, a non-finite end is
+        code = jnp.where(better & (code2 == RESULTS.nonfinite._value), code2, code)
+        return (jnp.where(better, raw2, raw), jnp.where(better, loss2, loss), code, steps + steps2, scale)
+    # cbrt, log, robust: the loss itself from both the scan start and the reduced solution, as one vmapped
+    # solve; the lowest of the four points wins
+    starts = jnp.stack([raw0, raw])
+    raws, losses, codes, steps2 = jax.vmap(lambda r: solve_joint(spec, opts, data, r, scale, strict=False))(starts)
+    start_losses = jax.vmap(lambda r: _true_loss(spec, opts, data, r, scale))(starts)
+    cand = jnp.concatenate([starts, raws])
+    cand_loss = jnp.concatenate([start_losses, losses])
+    best = jnp.argmin(cand_loss)
+    solved = jnp.where(best >= 2, codes[jnp.maximum(best - 2, 0)], jnp.asarray(RESULTS.successful._value))
+    code = jnp.where(solved == RESULTS.nonfinite._value, solved, code)
+    return cand[best], cand_loss[best], code, steps + jnp.max(steps2), scale
 
 
 def n_local_solves(spec, opts) -> int:
@@ -412,15 +478,14 @@ def fit_strict(spec, opts: FitOptions, data: FitData, raw_free):
 # -- diagnostics ------------------------------------------------------------------------------------
 
 def _vanished(spec, opts, data, f, weights, estimates):
-    """True when a specular lobe carries no energy while a lobe at some grid width would explain
-    ≥ ``VANISHED_GAIN`` of the remaining loss (probed with Blinn–Phong lobes, any family's shape)."""
+    """True when a specular lobe carries no energy while a lobe at one of ``PROBE_WIDTHS`` would explain
+    ≥ ``VANISHED_GAIN`` of the remaining loss (probed with Blinn–Phong lobes, whatever the family)."""
     share = jnp.max(weights * estimates[:, None], axis=1)  # (L,)
     specular = jnp.asarray([t.specular for t in spec.terms])
     dead = jnp.any(specular & (share < VANISHED_SHARE))
     W = proxy_weights(opts.loss, data)  # (Cw, N)
     resid = (data.y - f).T  # (C, N)
     loss = 0.5 * jnp.sum(W * resid**2)
-    u = halfway(data.wi, data.wo)
 
     def gain(n):
         psi = BlinnPhong(n)._eval(data.wi, data.wo) * ((data.wi[:, 2] > 0) & (data.wo[:, 2] > 0))
@@ -428,8 +493,7 @@ def _vanished(spec, opts, data, f, weights, estimates):
         den = jnp.maximum(jnp.sum(W * psi[None] ** 2, axis=-1), jnp.finfo(f.dtype).tiny)
         return jnp.sum(0.5 * num**2 / den)
 
-    del u
-    best = jnp.max(jax.vmap(gain)(jnp.asarray(WIDTHS, f.dtype)))
+    best = jnp.max(jax.vmap(gain)(jnp.asarray(PROBE_WIDTHS, f.dtype)))
     return dead & (best > VANISHED_GAIN * loss)
 
 
@@ -476,7 +540,11 @@ def diagnostics(spec, opts: FitOptions, data: FitData, raw, loss, solver_code, s
     vanished = _vanished(spec, opts, data, f, weights, estimates) if spec.n_specular else jnp.asarray(False)
 
     too_few = data.n_valid * C < P
-    bound = at_bound(spec, raw)
+    # a width at the end of its range counts only for a lobe that carries energy: at zero weight a
+    # lobe's shape has no effect and no gradient (whether that zero is right is the vanished check's)
+    share = jnp.max(weights * estimates[:, None], axis=1)
+    bound = jnp.any(jnp.stack([jnp.asarray(t.at_bound(raw[sl])) & (share[k] >= VANISHED_SHARE)
+                               for k, (t, sl) in enumerate(zip(spec.terms, spec.shape_slices()))]))
     nonfinite = ~jnp.all(jnp.isfinite(raw)) | ~jnp.isfinite(loss)
     code_v = jnp.asarray(RESULTS.successful._value)
     code_v = jnp.where(vanished, RESULTS.lobe_vanished._value, code_v)
