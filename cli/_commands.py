@@ -6,10 +6,11 @@ No maths here: every run() parses its arguments, calls one library function and 
 from __future__ import annotations
 
 import math
+import os
 
 
-#: commands that never import JAX
-NO_JAX = frozenset({"bench"})
+#: commands that never import JAX (``cache warm`` imports it itself)
+NO_JAX = frozenset({"bench", "cache"})
 
 
 def configure_jax() -> None:
@@ -383,6 +384,8 @@ def _select_args(p):
     p.add_argument("--size", type=int, default=64, help="render size in pixels")
     p.add_argument("--trend", default=None,
                    help="spec of the reference's trend (default lambert+ggx:fresnel+ggx), or 'none' to interpolate alone")
+    p.add_argument("--all", action="store_true",
+                   help="fit every candidate (the full table); by default it stops at the first within the tolerance")
     p.add_argument("-o", "--output", default=None, help="write the chosen model here (.json)")
 
 
@@ -393,9 +396,19 @@ def _select_run(args, out):
     if args.trend is not None:
         options["trend"] = None if args.trend.lower() == "none" else args.trend
     ladder = [s.strip() for s in args.ladder.split(",")] if args.ladder else None
-    sel = fitkit.select_model(fitkit.read_samples(args.data, rgb=args.rgb), scene=args.scene,
-                              tolerance=args.tolerance, metric=args.metric, ladder=ladder, size=args.size,
-                              output=args.output, **options)
+    def progress(event):
+        if event["stage"] == "reference":
+            out.info(f"select: reference rendered ({event['elapsed']:.1f} s)")
+        else:
+            mark = "within" if event["under_tolerance"] else "above"
+            out.info(f"select: [{event['index']}/{event['total']}] {event['spec']}: {args.metric} "
+                     f"{event['error']:.3g}, {mark} {args.tolerance:g} ({event['elapsed']:.1f} s)")
+
+    samples = fitkit.read_samples(args.data, rgb=args.rgb)
+    out.info(f"select: read {samples.n_samples} samples from {args.data}")
+    sel = fitkit.select_model(samples, scene=args.scene, tolerance=args.tolerance, metric=args.metric,
+                              ladder=ladder, size=args.size, output=args.output, stop_early=not args.all,
+                              progress=progress, **options)
     doc = sel.to_dict()
     from ._output import table
 
@@ -415,3 +428,77 @@ COMMANDS["select"] = (
     "Pick the cheapest model whose rendered error under a scene stays within a tolerance (and report AIC/BIC).",
     "fitkit select ../shared/data/cornell/garnet_red.brdf --rgb --scene studio --tolerance 2 -o chosen.json",
     _select_args, _select_run)
+
+
+# --- cache --------------------------------------------------------------------------------------------------
+
+# what fitkit writes to its cache folder: JAX's compiled executables (``*-cache``, ``*-atime``) at the top,
+# exported programs, colorimetric matrices and callgrind counts in sub-folders
+_CACHE_KINDS = {"programs": ("programs", "*.jaxexport"), "colour": ("colour", "*.json"), "cost": ("cost", "*.json")}
+
+
+def _cache_args(p):
+    p.add_argument("action", choices=("warm", "info", "clear"),
+                   help="warm: compile the default ladder's fit programs now; info: what is stored; clear: remove it")
+    p.add_argument("--ladder", default=None,
+                   help="warm: comma-separated specs (default: the select ladder and its reference trend)")
+    p.add_argument("--loss", default="l2,cosine,cbrt", help="warm: comma-separated losses (default l2,cosine,cbrt)")
+    p.add_argument("--samples", type=int, default=718, help="warm: sample count of the data to come (default 718)")
+    p.add_argument("--channels", type=int, default=3, help="warm: channels of the data to come (default 3: RGB)")
+
+
+def _cache_files(folder):
+    groups = {"compiled": sorted(p for pattern in ("*-cache", "*-atime") for p in folder.glob(pattern) if p.is_file())}
+    for name, (sub, pattern) in _CACHE_KINDS.items():
+        groups[name] = sorted(p for p in (folder / sub).glob(pattern) if p.is_file())
+    return groups
+
+
+def _cache_run(args, out):
+    from fitkit._cachedir import default_cache_folder
+
+    folder = default_cache_folder()
+    if args.action == "info":
+        groups = _cache_files(folder) if folder.is_dir() else {k: [] for k in ("compiled", *_CACHE_KINDS)}
+        doc = {"folder": str(folder), "exists": folder.is_dir(), "enabled": os.environ.get("FITKIT_NO_CACHE") != "1",
+               "entries": {k: len(v) for k, v in groups.items()},
+               "bytes": sum(p.stat().st_size for v in groups.values() for p in v)}
+        out.info(f"{folder}: " + ", ".join(f"{n} {k}" for k, n in doc["entries"].items())
+                 + f"; {doc['bytes'] / 2**20:.1f} MiB" + ("" if doc["enabled"] else " (FITKIT_NO_CACHE=1: not used)"))
+        out.result(doc)
+        return 0
+    if args.action == "clear":
+        removed = 0
+        if folder.is_dir():
+            for files in _cache_files(folder).values():
+                for p in files:
+                    p.unlink(missing_ok=True)
+                    removed += 1
+        out.info(f"removed {removed} cache entries from {folder}")
+        out.result({"folder": str(folder), "removed": removed})
+        return 0
+    if os.environ.get("FITKIT_NO_CACHE") == "1":
+        raise ValueError("cache warm: FITKIT_NO_CACHE=1 turns the persistent cache off; unset it to warm the cache")
+    configure_jax()
+    import fitkit
+    from fitkit._fit._warm import warm_cache
+    from fitkit._select import DEFAULT_LADDER, DEFAULT_TREND
+
+    specs = [s.strip() for s in args.ladder.split(",")] if args.ladder else list(DEFAULT_LADDER) + [DEFAULT_TREND]
+    losses = [x.strip() for x in args.loss.split(",") if x.strip()]
+    for s in specs:
+        fitkit.parse_spec(s)  # every spec checked before the first compile
+
+    def progress(item):
+        out.info(f"cache warm: {item['spec']} ({item['loss']}): {item['seconds']:.1f} s")
+
+    done = warm_cache(specs, n_samples=args.samples, n_channels=args.channels, losses=losses, progress=progress)
+    out.info(f"cache warm: {len(done)} programs in {folder}")
+    out.result({"folder": str(folder), "programs": done})
+    return 0
+
+
+COMMANDS["cache"] = (
+    "Fill (warm), describe (info) or empty (clear) the persistent compilation cache ($FITKIT_CACHE_DIR).",
+    "fitkit cache warm --samples 718",
+    _cache_args, _cache_run)

@@ -10,6 +10,11 @@ import os
 import pathlib
 
 
+def default_cache_folder() -> pathlib.Path:
+    """Where ``fitkit.enable_compilation_cache()`` puts the cache: ``$FITKIT_CACHE_DIR`` or ``~/.cache/fitkit/jax``."""
+    return pathlib.Path(os.environ.get("FITKIT_CACHE_DIR") or pathlib.Path.home() / ".cache" / "fitkit" / "jax")
+
+
 def cache_folder() -> pathlib.Path | None:
     """The cache folder when the persistent cache is on, else None (JAX is not imported for it)."""
     if os.environ.get("FITKIT_NO_CACHE"):

@@ -32,6 +32,7 @@ instrumentation, PLDI.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import shutil
 import time
@@ -194,13 +195,64 @@ def spec_cost(spec, *, source: str = "callgrind") -> int:
         raise ValueError(f"spec_cost(source={source!r}) must be one of: callgrind, estimate")
     key = str(spec)
     if key not in _COST_CACHE:
-        from .export import instruction_count
+        stored = _stored_cost(key)
+        if stored is None:
+            from .export import instruction_count
 
-        count = instruction_count(canonical_model(spec))
-        if count is None:
-            raise RuntimeError("spec_cost: gcc or valgrind not found on PATH")
-        _COST_CACHE[key] = int(count)
+            count = instruction_count(canonical_model(spec))
+            if count is None:
+                raise RuntimeError("spec_cost: gcc or valgrind not found on PATH")
+            stored = int(count)
+            _store_cost(key, stored)
+        _COST_CACHE[key] = stored
     return _COST_CACHE[key]
+
+
+def _cost_path(key: str):
+    """The cache file of a spec's callgrind count (None without the persistent cache): keyed by the spec,
+    the fitkit version and the compiler's and valgrind's version lines, which decide the count."""
+    import hashlib
+    import subprocess
+
+    from ._cachedir import cache_folder
+
+    folder = cache_folder()
+    if folder is None:
+        return None, None
+    try:
+        tools = [subprocess.run([tool, "--version"], capture_output=True, text=True, timeout=10).stdout
+                 .splitlines()[:1] for tool in ("gcc", "valgrind")]
+    except (OSError, subprocess.SubprocessError):
+        return None, None
+    from . import __version__
+
+    ident = json.dumps([key, __version__, tools])
+    return folder / "cost" / (hashlib.sha256(ident.encode()).hexdigest()[:32] + ".json"), ident
+
+
+def _stored_cost(key: str):
+    path, ident = _cost_path(key)
+    if path is None:
+        return None
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        count = doc.get("count") if doc.get("key") == ident else None
+        return int(count) if isinstance(count, int) and 0 < count < 10**9 else None
+    except (OSError, ValueError, TypeError, AttributeError):
+        return None
+
+
+def _store_cost(key: str, count: int):
+    path, ident = _cost_path(key)
+    if path is None:
+        return
+    try:
+        from ._atomic import write_text
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_text(path, json.dumps({"key": ident, "count": count}))
+    except OSError:  # a read-only cache folder: measure again next time
+        pass
 
 
 def _have_callgrind() -> bool:
@@ -247,7 +299,7 @@ class Selection:
     model : fitkit.Model
         Its fitted model (``fit_result`` is its :class:`fitkit.FitResult`).
     candidates : list of dict
-        One per ladder entry, in ladder order: ``spec``, ``cost``, ``error`` (the chosen
+        One per fitted ladder entry (every entry with ``stop_early=False``), in ladder order: ``spec``, ``cost``, ``error`` (the chosen
         metric), ``ssim``, ``delta_e_mean``, ``delta_e_p95``, ``delta_e_max``, ``aic``,
         ``bic``, ``rss``, ``n_params``, ``rel_rmse``, ``converged``, ``result``,
         ``max_albedo`` (max over channels), ``under_tolerance``, ``loss`` (of the kept fit),
@@ -272,6 +324,9 @@ class Selection:
         Held-out relative RMS error of the reference with and without the trend (per loss).
     trend_loss : str or None
         The loss the kept trend was fitted with.
+    complete : bool
+        Every ladder entry was fitted (False when the selection stopped at the first candidate
+        within the tolerance).
     """
 
     chosen: str
@@ -291,6 +346,7 @@ class Selection:
     trend: str | None = None
     reference_check: dict = dataclasses.field(default_factory=dict)
     trend_loss: str | None = None
+    complete: bool = True
 
     def to_dict(self) -> dict:
         """A JSON-ready dict: ``chosen``, ``candidates`` and the settings (no model)."""
@@ -310,6 +366,7 @@ class Selection:
             "trend": self.trend,
             "reference_check": dict(self.reference_check),
             "trend_loss": self.trend_loss,
+            "complete": self.complete,
         }
 
     def table(self) -> str:
@@ -420,7 +477,8 @@ def _losses(loss, owner="select_model"):
 
 def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT_TOLERANCE,
                  metric: str = "delta_e_mean", ladder=None, size: int = 64, output=None,
-                 cost: str = "auto", trend=DEFAULT_TREND, loss=DEFAULT_SELECT_LOSSES, **fit_options) -> Selection:
+                 cost: str = "auto", trend=DEFAULT_TREND, loss=DEFAULT_SELECT_LOSSES, stop_early: bool = True,
+                 progress=None, **fit_options) -> Selection:
     """Fit a ladder of specs and pick the cheapest whose scene error is within ``tolerance``.
 
     Parameters
@@ -465,8 +523,8 @@ def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT
     Notes
     -----
     The reference table (:func:`fitkit.tabulate_samples`) and reference render are built
-    once; each candidate is fitted and rendered once. Ties in cost keep ladder order.
-    A candidate whose render is not finite gets error = inf.
+    once; each candidate is fitted and rendered once per loss. Ties in cost keep ladder order.
+    A candidate whose render is not finite gets error = inf. ``candidates`` are listed in ladder order.
     """
     from ._fit import fit
     from ._imagemetrics import image_difference
@@ -512,6 +570,9 @@ def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT
         raise ValueError(f"select_model: the data cover no pixel of scene {sc.name!r} (view range "
                          f"{sc.min_angle}–{sc.max_angle}°); pick a scene the measurement covers")
 
+    if progress is not None:
+        progress({"stage": "reference", "elapsed": time.perf_counter() - t0})
+
     def scene_error(r):
         img = render_sphere(r.model, sc, size=size)
         if np.all(np.isfinite(img)):
@@ -520,8 +581,11 @@ def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT
         return math.inf, {"ssim": math.nan, "delta_e_mean": math.inf, "delta_e_p95": math.inf,
                           "delta_e_max": math.inf}
 
-    candidates, results = [], []
-    for spec, name in zip(specs, names):
+    costs = [spec_cost(spec, source="callgrind" if use_callgrind else "estimate") for spec in specs]
+    fitting_order = sorted(range(len(specs)), key=lambda i: (costs[i], i))
+    fitted = {}
+    for step, i in enumerate(fitting_order, start=1):
+        spec, name = specs[i], names[i]
         t1 = time.perf_counter()
         best = None
         for name_loss in losses:
@@ -533,9 +597,9 @@ def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT
         err, m, r, kept_loss = best
         k = spec.n_params(samples.n_channels)
         rss, aic, bic = information_criteria(r.model, samples, k)
-        candidates.append({
+        fitted[i] = (r, {
             "spec": name,
-            "cost": spec_cost(spec, source="callgrind" if use_callgrind else "estimate"),
+            "cost": costs[i],
             "error": float(err),
             "ssim": float(m["ssim"]),
             "delta_e_mean": float(m["delta_e_mean"]),
@@ -554,8 +618,16 @@ def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT
             "chosen": False,
             "fit_time": time.perf_counter() - t1,
         })
-        results.append(r)
+        if progress is not None:
+            progress({"stage": "candidate", "spec": name, "error": float(err), "under_tolerance": bool(err <= tolerance), "index": step,
+                      "total": len(specs), "elapsed": time.perf_counter() - t0})
+        if err <= tolerance and stop_early:
+            break  # every cheaper candidate was fitted and missed the tolerance: this is the rule's choice
 
+    kept = sorted(fitted)
+    results = [fitted[i][0] for i in kept]
+    candidates = [fitted[i][1] for i in kept]
+    names = [names[i] for i in kept]
     order = sorted(range(len(candidates)), key=lambda i: (candidates[i]["cost"], i))
     under = [i for i in order if candidates[i]["under_tolerance"]]
     met = bool(under)
@@ -576,6 +648,7 @@ def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT
         aic_choice=_argmin("aic"), bic_choice=_argmin("bic"), size=size, wall_time=time.perf_counter() - t0,
         trend=trend_name, reference_check=reference_check,
         trend_loss=trend_loss(reference_check) if trend_name is not None else None,
+        complete=len(candidates) == len(specs),
     )
     if output is not None:
         save_model(results[best], output)

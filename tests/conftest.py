@@ -16,11 +16,18 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 # JAX's persistent compilation cache in a folder of this run's own (the CLI would otherwise turn on
 # the user's ~/.cache/fitkit/jax for the rest of the process): a program compiled by one module is
 # read back from disk by the next, after _release_compiled_programs dropped it from memory.
-_CACHE_DIR = tempfile.mkdtemp(prefix="fitkit-tests-jax-cache-")
+# Under pytest-xdist (pyproject's addopts) the workers share the folder the controller made, so a
+# program compiled by one worker is read from disk by the other; the controller removes it at exit.
+_SHARED = "FITKIT_TESTS_CACHE_DIR"
+if "PYTEST_XDIST_WORKER" in os.environ and os.environ.get(_SHARED):
+    _CACHE_DIR = os.environ[_SHARED]
+else:
+    _CACHE_DIR = tempfile.mkdtemp(prefix="fitkit-tests-jax-cache-")
+    os.environ[_SHARED] = _CACHE_DIR
+    atexit.register(shutil.rmtree, _CACHE_DIR, ignore_errors=True)
 os.environ["FITKIT_CACHE_DIR"] = _CACHE_DIR
 os.environ.pop("FITKIT_NO_CACHE", None)
 enable_compilation_cache(_CACHE_DIR)
-atexit.register(shutil.rmtree, _CACHE_DIR, ignore_errors=True)
 
 
 _MAPS = pathlib.Path("/proc/self/maps")

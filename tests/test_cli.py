@@ -223,6 +223,23 @@ class TestSelect:
         assert all({"spec", "cost", "error"} <= set(c) for c in doc["candidates"])
         assert chosen.is_file()
 
+    def test_select_stops_at_the_first_within_tolerance_unless_all(self, capsys, tmp_path):
+        data = tmp_path / "clay.csv"
+        assert main(["synth", "--material", "plastic", "--geometry", "hemisphere:n=400", "--seed", "2",
+                     "-o", str(data), "-q"]) == 0
+        common = ("select", str(data), "--ladder", "lambert,lambert+blinn", "--size", "16", "--tolerance", "1000",
+                  "--trend", "none", "--loss", "cosine")
+        code, out, err = run(capsys, *common)
+        assert code == 0, err
+        assert "[1/2] lambert:" in err and "[2/2]" not in err and "chosen: lambert" in err
+        code, out, err = run(capsys, *common, "--all", "--json")
+        assert code == 0, err
+        doc = json.loads(out)
+        assert [c["spec"] for c in doc["candidates"]] == ["lambert", "lambert+blinn"] and doc["complete"]
+        assert doc["chosen"] == "lambert" and "[2/2] lambert+blinn:" in err
+        code, out, err = run(capsys, *common, "-q")
+        assert code == 0 and err == "" and out == ""
+
     def test_unknown_spec_in_ladder(self, capsys, tmp_path, campaign):
         code, _, err = run(capsys, "select", str(campaign), "--ladder", "lambert,nope", "-o", str(tmp_path / "c.json"))
         assert code == 1 and "nope" in err and not (tmp_path / "c.json").exists()
@@ -270,3 +287,39 @@ class TestDemo:
         blocker.write_text("x")
         code, _, err = run(capsys, "demo", "-o", str(blocker / "demo"))
         assert code == 1 and len(err.strip().splitlines()) == 2  # the progress line and the error
+
+
+class TestCache:
+    def test_warm_info_clear(self, capsys, tmp_path, monkeypatch):
+        """warm compiles into $FITKIT_CACHE_DIR (a subprocess: the suite's own cache folder stays this
+        process's), info counts what is there, clear removes fitkit's entries and nothing else."""
+        import os
+        import subprocess
+        import sys
+
+        folder = tmp_path / "cache"
+        monkeypatch.setenv("FITKIT_CACHE_DIR", str(folder))
+        code, out, err = run(capsys, "cache", "info", "--json")
+        assert code == 0 and json.loads(out)["entries"]["programs"] == 0 and not json.loads(out)["exists"]
+        env = dict(os.environ, FITKIT_CACHE_DIR=str(folder))
+        env.pop("FITKIT_NO_CACHE", None)
+        proc = subprocess.run([sys.executable, "-m", "fitkit_cli.main", "cache", "warm", "--ladder", "lambert+blinn",
+                               "--loss", "l2", "--samples", "50", "--channels", "1", "--json"],
+                              capture_output=True, text=True, env=env, timeout=600)
+        assert proc.returncode == 0, proc.stderr
+        assert [p["spec"] for p in json.loads(proc.stdout)["programs"]] == ["lambert+blinn"]
+        assert "cache warm: lambert+blinn (l2)" in proc.stderr
+        code, out, err = run(capsys, "cache", "info", "--json")
+        doc = json.loads(out)
+        assert code == 0 and doc["entries"]["programs"] >= 2 and doc["entries"]["compiled"] >= 2 and doc["bytes"] > 0
+        keep = folder / "mine.txt"
+        keep.write_text("not fitkit's")
+        code, out, err = run(capsys, "cache", "clear")
+        assert code == 0 and "removed" in err
+        code, out, err = run(capsys, "cache", "info", "--json")
+        assert sum(json.loads(out)["entries"].values()) == 0 and keep.read_text() == "not fitkit's"
+
+    def test_warm_checks_its_arguments_first(self, capsys, tmp_path, monkeypatch):
+        monkeypatch.setenv("FITKIT_NO_CACHE", "1")
+        code, _, err = run(capsys, "cache", "warm")
+        assert code == 1 and "FITKIT_NO_CACHE" in err

@@ -59,14 +59,14 @@ def _check_rule(sel):
 @pytest.fixture(scope="module")
 def plastic_selection():
     # 300 MERL-cell samples cover few studio pixels (25): a lenient tolerance (measured ΔE 9.6 / 1.5 / 1.9)
-    return select_model(_merl_campaign("plastic"), ladder=LADDER, size=SIZE, tolerance=5.0)
+    return select_model(_merl_campaign("plastic"), ladder=LADDER, size=SIZE, tolerance=5.0, stop_early=False)
 
 
 def test_diffuse_material_picks_lambert_alone():
     truth = fitkit.Model([fitkit.Lambert()], np.array([[0.7, 0.5, 0.3]]), channels=("r", "g", "b"))
     s = ds.synthesize(truth, f"cosine:n={N}", noise="mult:0.02", seed=3)
-    sel = select_model(s, ladder=LADDER, size=SIZE)
-    assert sel.chosen == "lambert"
+    sel = select_model(s, ladder=LADDER, size=SIZE, stop_early=False)
+    assert sel.chosen == "lambert" and sel.complete
     c = _check_rule(sel)
     assert c["delta_e_mean"] < 0.5 and c["ssim"] > 0.99
     # the richer candidates fit no better where the scene can see it
@@ -105,6 +105,23 @@ def test_synthetic_campaign_rule_and_order(plastic_selection):
     # the statistical criteria prefer a specular model too
     assert sel.aic_choice != "lambert" and sel.bic_choice != "lambert"
     assert sel.cost_source == ("callgrind" if HAVE_CALLGRIND else "estimate")
+
+
+def test_stopping_at_the_first_candidate_within_tolerance_keeps_the_choice(plastic_selection):
+    """The default stops at the cheapest candidate within the tolerance: the same choice as the full
+    table, the cheaper candidates fitted (each missed it), the richer ones not; progress per candidate."""
+    events = []
+    sel = select_model(_merl_campaign("plastic"), ladder=LADDER, size=SIZE, tolerance=5.0, progress=events.append)
+    assert plastic_selection.complete and not sel.complete
+    assert sel.chosen == plastic_selection.chosen == "lambert+poly2"
+    assert [c["spec"] for c in sel.candidates] == ["lambert", "lambert+poly2"]
+    full = {c["spec"]: c for c in plastic_selection.candidates}
+    for c in sel.candidates:  # the same fits: programs and starts do not depend on what follows
+        assert c["error"] == pytest.approx(full[c["spec"]]["error"], rel=1e-9, abs=1e-9)
+    assert [e["stage"] for e in events] == ["reference", "candidate", "candidate"]
+    assert [(e["spec"], e["index"], e["total"], e["under_tolerance"]) for e in events[1:]] == [
+        ("lambert", 1, 3, False), ("lambert+poly2", 2, 3, True)]
+    assert all(b["elapsed"] >= a["elapsed"] for a, b in zip(events, events[1:]))
 
 
 def test_cornell_material(cornell_dir):
@@ -209,9 +226,10 @@ def test_bad_arguments_name_the_argument(kwargs, match):
 def test_each_candidate_keeps_its_best_loss():
     """loss=(a, b): per candidate, the lower scene error of the single-loss selections (same reference)."""
     s = _merl_campaign("plastic")
-    single = {name: select_model(s, ladder=LADDER, size=SIZE, tolerance=5.0, trend=None, loss=name)
+    single = {name: select_model(s, ladder=LADDER, size=SIZE, tolerance=5.0, trend=None, loss=name, stop_early=False)
               for name in ("cosine", "cbrt")}
-    both = select_model(s, ladder=LADDER, size=SIZE, tolerance=5.0, trend=None, loss=("cosine", "cbrt"))
+    both = select_model(s, ladder=LADDER, size=SIZE, tolerance=5.0, trend=None, loss=("cosine", "cbrt"),
+                        stop_early=False)
     for k, c in enumerate(both.candidates):
         errors = {name: sel.candidates[k]["error"] for name, sel in single.items()}
         assert c["error"] == min(errors.values())

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import pathlib
 
 
@@ -15,7 +14,9 @@ def enable_compilation_cache(path=None) -> pathlib.Path:
     """
     import jax
 
-    folder = pathlib.Path(path or os.environ.get("FITKIT_CACHE_DIR") or pathlib.Path.home() / ".cache" / "fitkit" / "jax")
+    from .._cachedir import default_cache_folder
+
+    folder = pathlib.Path(path) if path else default_cache_folder()
     folder.mkdir(parents=True, exist_ok=True)
     jax.config.update("jax_compilation_cache_dir", str(folder))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)

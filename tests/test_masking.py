@@ -1,0 +1,86 @@
+"""Smith masking of the polynomial NDF: Λ against an independent integral, and the Smith identities."""
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy import integrate
+
+import fitkit
+from fitkit._lobes.ggx import ggx_ndf, smith_lambda as ggx_lambda
+
+
+def _lambda_dblquad(lobe, cos_o):
+    """Λ(ωo) = (1/cos θo) ∫ max(0, −ωo·ωm) D(ωm) dωm by scipy's adaptive 2-D quadrature (Heitz 2014, eq. 72)."""
+    theta_o = math.acos(cos_o)
+    u0 = float(lobe.cutoff)
+    theta_c = math.acos(u0)
+    coeffs = np.asarray(lobe.coeffs, float)
+    z = float(lobe.ndf_normalization())
+    # D(u) = p((u − u0)/(1 − u0)) / Z in NumPy (the integrand is called ~10⁵ times)
+    D = lambda c: np.polynomial.polynomial.polyval((c - u0) / (1.0 - u0), coeffs) / z  # noqa: E731
+
+    def integrand(phi, theta_m):
+        a = -(math.cos(theta_o) * math.cos(theta_m) + math.sin(theta_o) * math.sin(theta_m) * math.cos(phi))
+        return max(0.0, a) * D(math.cos(theta_m)) * math.sin(theta_m)
+
+    # only microfacets beyond π/2 − θo can face away: integrate from there (the kink of max(0, ·) is in φ)
+    lo = max(0.0, math.pi / 2 - theta_o)
+    if lo >= theta_c:
+        return 0.0
+    value, _ = integrate.dblquad(integrand, lo, theta_c, 0.0, 2 * math.pi, epsabs=1e-12, epsrel=1e-10)
+    return value / cos_o
+
+
+@pytest.mark.parametrize("coeffs,cutoff", [((0.0, 0.3, 1.0), 0.2), ((0.0, 1.0, 0.2, 0.7), 0.6), ((1.0,), 0.0)])
+@pytest.mark.parametrize("theta_deg", [40.0, 70.0, 85.0, 89.0])
+def test_poly_ndf_lambda_matches_an_independent_integral(coeffs, cutoff, theta_deg):
+    lobe = fitkit.PolyNDF(coeffs, cutoff, masking="correlated")
+    c = math.cos(math.radians(theta_deg))
+    got = float(lobe.smith_lambda(jnp.asarray(c)))
+    want = _lambda_dblquad(lobe, c)
+    # 24 Gauss–Legendre nodes: ≤ 1e-7 relative except for the NDF reaching the horizon (cutoff 0) seen from
+    # 85–89°, measured 1.1e-7 and 4.7e-7
+    assert got == pytest.approx(want, rel=1e-6, abs=1e-12)
+
+
+def test_poly_ndf_lambda_is_zero_where_no_microfacet_faces_away():
+    lobe = fitkit.PolyNDF((0.0, 1.0), 0.9)  # support θm < 25.8°: every direction above 64.2° sees them all
+    assert float(lobe.smith_lambda(jnp.asarray(math.cos(math.radians(60.0))))) == 0.0
+    assert float(lobe.smith_lambda(jnp.asarray(math.cos(math.radians(75.0))))) > 0.0
+
+
+def test_poly_ndf_matching_ggx_has_ggx_lambda():
+    """A polynomial NDF fitted (least squares in the Bernstein basis) to a GGX NDF has nearly GGX's Λ:
+    the quadrature integrates the NDF it is given, not an assumed shape."""
+    alpha = 0.5
+    K = 8
+    u = np.linspace(0.0, 1.0, 400)
+    target = np.asarray(ggx_ndf(jnp.asarray(u), alpha))
+    basis = np.stack([np.polynomial.polynomial.polyval(u, np.eye(K + 1)[k]) for k in range(K + 1)], axis=1)
+    c, *_ = np.linalg.lstsq(basis, target, rcond=None)
+    lobe = fitkit.PolyNDF(c, 0.0)
+    assert float(lobe.ndf_normalization()) == pytest.approx(1.0, rel=1e-3)  # the fit is a normalised NDF
+    for theta_deg in (60.0, 75.0, 85.0):
+        cos_t = math.cos(math.radians(theta_deg))
+        want = float(ggx_lambda(jnp.asarray(cos_t), alpha))
+        assert float(lobe.smith_lambda(jnp.asarray(cos_t))) == pytest.approx(want, rel=2e-3)
+
+
+@pytest.mark.parametrize("masking", ["correlated", "smith", "vcavity"])
+def test_poly_ndf_albedo_never_exceeds_one(masking):
+    for coeffs, cutoff in (((0.0, 0.0, 1.0), 0.0), ((0.0, 1.0, 0.0, 0.0), 0.3), ((0.0, 0.2, 1.0), 0.99)):
+        lobe = fitkit.PolyNDF(coeffs, cutoff, masking=masking)
+        assert 0.0 < float(fitkit.max_albedo(lobe).value) <= 1.0 + 1e-6
+
+
+def test_masking_order_of_the_three_terms():
+    """G2 correlated ≥ separable Smith (1 + a + b ≤ (1 + a)(1 + b)) at every pair of directions."""
+    rng = np.random.default_rng(3)
+    wi = rng.normal(size=(200, 3)); wi[:, 2] = np.abs(wi[:, 2]); wi /= np.linalg.norm(wi, axis=1, keepdims=True)
+    wo = rng.normal(size=(200, 3)); wo[:, 2] = np.abs(wo[:, 2]); wo /= np.linalg.norm(wo, axis=1, keepdims=True)
+    corr = np.asarray(fitkit.PolyNDF((0.0, 0.5, 1.0), 0.1, masking="correlated")(wi, wo))
+    sep = np.asarray(fitkit.PolyNDF((0.0, 0.5, 1.0), 0.1, masking="smith")(wi, wo))
+    assert np.all(np.isfinite(corr)) and np.all(corr >= 0.0)
+    assert np.all(corr >= sep - 1e-12) and np.any(corr > sep * (1 + 1e-6))
