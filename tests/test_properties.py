@@ -130,3 +130,33 @@ def test_energy_at_most_one_after_every_fit(spec, log_n, total, noise, seed):
     assert np.all(np.asarray(r.max_albedo) <= 1.0 + 1e-6), r
     dense = np.asarray(fitkit.max_albedo(r.model).value)
     assert np.all(dense <= 1.0 + 1e-6), f"{spec}: dense max albedo {dense}"
+
+
+@settings(max_examples=4, **SETTINGS)
+@given(st.sampled_from(["lambert+poly4", "lambert+poly3:fresnel"]), st.floats(math.log(5.0), math.log(3000.0)),
+       st.floats(0.3, 1.6), st.floats(0.0, 0.05), st.integers(0, 10**6))
+def test_fitted_polynomial_lobes_keep_their_shape_constraints(spec, log_n, total, noise, seed):
+    """Random Blinn truths (some beyond the energy budget: total up to 1.6) fitted by polynomial lobes: the
+    fitted Bernstein coefficients are ≥ 0, non-decreasing, start at b₀ = 0 and end at b_N = 1, the lobe is
+    non-negative and non-decreasing in N·H on a dense grid, and the dense max albedo is ≤ 1."""
+    rng = np.random.default_rng(seed)
+    n = math.exp(log_n)
+    split = rng.uniform(0.05, 0.95)
+    truth = fitkit.Model([fitkit.Lambert(), fitkit.normalized(fitkit.BlinnPhong(n))],
+                         np.array([[total * split], [total * (1 - split)]]))
+    s = ds.synthesize(truth, f"hemisphere:n={_FIT_N}", noise=f"mult:{noise}" if noise > 0 else None, seed=seed % 1000)
+    r = fitkit.fit(spec, s, throw=False)
+    names = list(r.natural_names)
+    b = np.asarray([r.natural[names.index(f"1:{r.spec.terms[1]}.b{k}")] for k in range(r.spec.terms[1].degree + 1)])
+    assert b[0] == 0.0 and b[-1] == pytest.approx(1.0, abs=1e-12)
+    assert np.all(np.diff(b) >= -1e-12), b
+    lobe = r.model.lobes[1]
+    base = lobe.lobe if hasattr(lobe, "lobe") else lobe  # the polynomial under the Fresnel factor
+    u = np.linspace(0.0, 1.0, 2001)
+    wi = np.stack([np.zeros_like(u), np.zeros_like(u), np.ones_like(u)], -1)
+    wo = np.stack([2 * u * np.sqrt(1 - u * u), np.zeros_like(u), 2 * u * u - 1], -1)  # N·H = u for wi = N
+    up = wo[:, 2] > 1e-6
+    values = np.asarray(base(wi[up], wo[up]))
+    assert np.all(values >= 0.0) and np.all(np.diff(values) >= -1e-9 * np.max(values)), spec
+    dense = np.asarray(fitkit.max_albedo(r.model).value)
+    assert np.all(dense <= 1.0 + 1e-6), f"{spec}: dense max albedo {dense}"
