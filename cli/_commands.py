@@ -81,7 +81,8 @@ def _export_args(p):
     p.add_argument("model", help="a fitted model file (.json), or a lobe string such as 'blinn(100)'")
     p.add_argument("--format", choices=["c", "glsl", "hlsl", "json", "exr"], default=None,
                    help="output format (default: from the output file's extension)")
-    p.add_argument("--name", default="fitkit_brdf", help="prefix of the generated symbols (a C identifier)")
+    p.add_argument("--name", default=None,
+                   help="prefix of the generated symbols, a C identifier (default: the output file's stem)")
     p.add_argument("-o", "--output", required=True, help="output file (.h, .glsl, .hlsl, .json, .exr)")
 
 
@@ -117,7 +118,7 @@ def _fit_args(p):
     p.add_argument("--rgb", action="store_true", help="convert spectral data to RGB (colour-science, D65) first")
     p.add_argument("--export", action="append", metavar="FORMAT:PATH",
                    help="also export, e.g. c:paint.h or glsl:paint.glsl (repeatable)")
-    p.add_argument("--name", default="fitkit_brdf", help="symbol prefix for --export")
+    p.add_argument("--name", default=None, help="symbol prefix for --export (default: each file's stem)")
     p.add_argument("--report", metavar="DIR", default=None, help="also write the HTML fit report into DIR")
 
 

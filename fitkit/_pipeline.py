@@ -47,7 +47,7 @@ def read_samples(data, *, rgb: bool = False):
 
 def fit_file(data, spec: str, output, *, rgb: bool = False, loss: str = "l2", robust=None,
              solver: str = "levenberg_marquardt", restarts: int = 0, energy: str = "strict",
-             export=None, export_name: str = "fitkit_brdf", report=None) -> dict:
+             export=None, export_name: str | None = None, report=None) -> dict:
     """Fit ``spec`` to the samples in ``data``, save the model to ``output`` and optionally export and report.
 
     Every output is written atomically; nothing is written when reading or fitting fails, except that a

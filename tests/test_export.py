@@ -11,6 +11,7 @@ cannot hold a relative error: an input rounding of 6e-8 in a cosine changes p(s)
 p'(s)·6e-8 however small p(s) is. Exact zeros (below the horizon) must be exact.
 """
 
+import math
 import pathlib
 import shutil
 import subprocess
@@ -235,6 +236,29 @@ class TestWrite:
         out = fe.write(MODELS["phong"], tmp_path / f"m{suffix}", name="x")
         assert marker in out.read_text()
         assert sorted(p.name for p in tmp_path.iterdir()) == [f"m{suffix}"]  # no temporary left
+
+    @pytest.mark.parametrize("filename,name", [("garnet.h", "garnet"), ("garnet-red v2.glsl", "garnet_red_v2"),
+                                               ("3d.hlsl", "brdf_3d"), ("float.h", "brdf_float"),
+                                               ("__x__.h", "x"), ("é.h", "brdf")])
+    def test_default_name_is_the_file_stem(self, filename, name, tmp_path):
+        text = fe.write(MODELS["phong"], tmp_path / filename).read_text()
+        assert f" {name}_eval(" in text
+
+    @needs_gcc
+    def test_two_headers_in_one_file_do_not_collide(self, tmp_path):
+        """Each header's guard, function and constants carry its own name (the file stem by default)."""
+        fe.write(MODELS["phong"], tmp_path / "paint.h")
+        fe.write(fk.Model([fk.Lambert()], [[0.2, 0.4, 0.6]]), tmp_path / "clay.h")
+        (tmp_path / "main.c").write_text(
+            '#include <stdio.h>\n#include "paint.h"\n#include "clay.h"\n'
+            "int main(void) { const float wi[3] = {0.0f, 0.0f, 1.0f}; float a[3], b[3];\n"
+            "paint_eval(wi, wi, a); clay_eval(wi, wi, b); printf(\"%g %g\\n\", (double)a[0], (double)b[2]); return 0; }\n")
+        exe = tmp_path / "main"
+        proc = subprocess.run([GCC, *CFLAGS, str(tmp_path / "main.c"), "-o", str(exe), "-lm"],
+                              capture_output=True, text=True, check=False)
+        assert proc.returncode == 0, proc.stderr
+        a, b = (float(x) for x in subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split())
+        assert a > 0 and b == pytest.approx(0.6 / math.pi, rel=1e-6)
 
     def test_failed_export_leaves_nothing(self, tmp_path):
         two = fk.Model([fk.Lambert()], [[0.5, 0.5]])

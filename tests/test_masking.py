@@ -68,9 +68,10 @@ def test_poly_ndf_matching_ggx_has_ggx_lambda():
         assert float(lobe.smith_lambda(jnp.asarray(cos_t))) == pytest.approx(want, rel=2e-3)
 
 
-@pytest.mark.parametrize("masking", ["correlated", "smith", "vcavity"])
+@pytest.mark.parametrize("masking", ["smith", "vcavity"])  # correlated: tests/test_albedo.py's white furnace
 def test_poly_ndf_albedo_never_exceeds_one(masking):
-    for coeffs, cutoff in (((0.0, 0.0, 1.0), 0.0), ((0.0, 1.0, 0.0, 0.0), 0.3), ((0.0, 0.2, 1.0), 0.99)):
+    # one coefficient count: max_albedo compiles once per lobe structure
+    for coeffs, cutoff in (((0.0, 0.0, 1.0), 0.0), ((0.0, 1.0, 0.0), 0.3), ((0.0, 0.2, 1.0), 0.99)):
         lobe = fitkit.PolyNDF(coeffs, cutoff, masking=masking)
         assert 0.0 < float(fitkit.max_albedo(lobe).value) <= 1.0 + 1e-6
 

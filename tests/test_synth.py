@@ -354,7 +354,7 @@ def test_run_demo(tmp_path):
     out = ds.run_demo(tmp_path / "demo", seed=0, quick=True)
     assert out["model"].is_file() and out["campaign"].is_file()
     if out["header"] is not None:
-        assert "fitkit_brdf" in out["header"].read_text()
+        assert "static inline void brdf_eval(" in out["header"].read_text()  # the name from brdf.h
     truth = out["truth"]
     fitted = out["result"].model
     s = out["samples"]

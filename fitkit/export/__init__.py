@@ -19,7 +19,7 @@ import pathlib
 
 from .._atomic import write_text
 from ._c import export_c as export_c
-from ._codegen import as_model, check_name
+from ._codegen import as_model, check_name, name_from_path
 from ._cost import instruction_count as instruction_count
 from ._exr import (
     read_exr_table as read_exr_table,
@@ -68,14 +68,19 @@ def export(model, format: str, *, name: str = "fitkit_brdf") -> str:
     return FORMATS[format](model, name=name)
 
 
-def write(model, path, format: str | None = None, *, name: str = "fitkit_brdf") -> pathlib.Path:
+def write(model, path, format: str | None = None, *, name: str | None = None) -> pathlib.Path:
     """Write ``model`` to ``path`` atomically; ``format`` defaults from the extension.
+
+    ``name``, the prefix of every generated symbol (``NAME_eval``, its constants, the ``NAME_H`` guard),
+    defaults to the file's stem made an identifier (``garnet.h`` → ``garnet_eval``), so two exported
+    headers included in one file do not collide.
 
     Extensions: ``.h`` → C, ``.glsl`` → GLSL, ``.hlsl`` → HLSL, ``.exr`` → the model's
     coefficient table (:func:`write_model_exr`), ``.json`` → the versioned model file. Nothing is written when generation
     fails, and an existing file is left untouched.
     """
     path = pathlib.Path(path)
+    name = name_from_path(path) if name is None else name
     check_name(name)
     if format is None:
         if path.suffix.lower() not in EXTENSIONS:

@@ -59,6 +59,18 @@ _RESERVED = frozenset(
 )
 
 
+def name_from_path(path) -> str:
+    """The default symbol prefix of an exported file: its stem made an identifier (``garnet-red.h`` →
+    ``garnet_red``; a leading digit, a reserved word or an empty stem gets a ``brdf_`` prefix)."""
+    import pathlib
+
+    stem = re.sub(r"[^A-Za-z0-9_]", "_", pathlib.Path(path).stem)
+    stem = re.sub(r"_{2,}", "_", stem).strip("_")
+    if not stem or not _IDENT.match(stem) or stem in _RESERVED or stem.startswith("gl_"):
+        stem = f"brdf_{stem}".rstrip("_")
+    return stem
+
+
 def check_name(name) -> str:
     """Validate ``name`` as an identifier valid in C99, GLSL and HLSL; returns it."""
     if not isinstance(name, str) or not _IDENT.match(name):
@@ -164,13 +176,14 @@ class Emitter:
         self.lines.append(f"float {var} = {expr};")
         return var
 
-    def shared_prologue(self) -> list[str]:
+    def shared_prologue(self, outs=()) -> list[str]:
+        """The shared values the statements use, in dependency order. The cosines iz and oz are always
+        available to the lobes; a value nothing reads is left out (an unused variable fails
+        ``gcc -Wall -Werror``: a Lambert-only model reads neither)."""
         fmt = self._fmt()
-        out = []
-        for n in _SHARED:  # dict order is dependency order
-            if n in self.needed:
-                out.append(f"float {n} = {_SHARED[n][0].format(**fmt)};")
-        return out
+        text = "\n".join([*self.lines, *outs, *(_SHARED[n][0] for n in self.needed)])
+        used = {n for n in self.needed if n not in ("iz", "oz") or re.search(rf"\b{n}\b", text)}
+        return [f"float {n} = {_SHARED[n][0].format(**fmt)};" for n in _SHARED if n in used]
 
     def _fmt(self):
         d = self.d
@@ -440,6 +453,6 @@ def generate(model, dialect: Dialect, name: str):
     outs = []
     for c in range(3):
         outs.append(" + ".join(f"{warr}[{3 * l + c}] * {expr}" for l, (expr, _) in enumerate(terms)))
-    body = e.shared_prologue() + e.lines
+    body = e.shared_prologue(outs) + e.lines
     lines = [f" * lobe {l}: {describe(lobe)}" for l, lobe in enumerate(model.lobes)]
     return e.consts, body, outs, lines
