@@ -1,6 +1,6 @@
 """Model selection on the five Cornell materials: the table in docs/select.md.
 
-    python benchmarks/select_cornell.py [--scene studio] [--tolerance 2.0] [--size 48] [--data DIR]
+    python benchmarks/select_cornell.py [--all] [--scene studio] [--tolerance 2.0] [--size 48] [--data DIR]
         [--reference halfdiff|idw|idw_log|halfdiff_log] [--loss cosine] [--trend SPEC|none] [--materials NAME ...]
 
 Prints, per material, every candidate of the default ladder (cost, ΔE2000 mean/p95, SSIM,
@@ -42,6 +42,7 @@ def main(argv=None) -> int:
     ap.add_argument("--trend", default=fitkit.DEFAULT_TREND,
                     help="trend spec of the reference, or 'none' (default fitkit.DEFAULT_TREND)")
     ap.add_argument("--materials", nargs="+", default=list(NAMES), choices=NAMES)
+    ap.add_argument("--all", action="store_true", help="fit every candidate (select_model(stop_early=False))")
     args = ap.parse_args(argv)
     fitkit.enable_compilation_cache()
     if args.reference is not None:  # select_model tabulates with the module default
@@ -55,7 +56,7 @@ def main(argv=None) -> int:
         options = {"loss": args.loss.split(",")} if args.loss else {}
         trend = None if args.trend.lower() == "none" else args.trend
         sel = fitkit.select_model(samples, scene=args.scene, tolerance=args.tolerance, size=args.size, trend=trend,
-                                  **options)
+                                  stop_early=not args.all, **options)
         check = ", ".join(f"{k} {v:.3f}" for k, v in sel.reference_check.items())
         print(f"## {name} ({time.perf_counter() - t0:.0f} s, cost from {sel.cost_source}; reference trend "
               f"{sel.trend}; held-out check: {check or '-'})\n\n{sel.table()}\n", flush=True)

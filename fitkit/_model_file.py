@@ -59,6 +59,21 @@ _SPEC_NAMES = {"Lambert": "lambert", "Phong": "phong", "BlinnPhong": "blinn", "S
                "Lyon": "lyon", "CosQuadratic": "cosquad", "CosCubic": "coscubic", "GGX": "ggx"}
 
 
+#: Limits checked before anything is built from a model file (untrusted input: each bounds the work of
+#: loading, evaluating, integrating and exporting the model, which grows with these sizes).
+MAX_FILE_BYTES = 1 << 20
+MAX_LOBES = 16
+MAX_NESTING = 3  # SchlickFresnel / Scaled wrappers around a lobe
+MAX_COEFFICIENTS = 13  # a polynomial of degree 12, the largest a spec can fit
+MAX_EXPONENT = 1e6  # Phong, Blinn–Phong, Schlick, Lyon n (fits reach 1e5)
+MAX_GAMMA = 16  # Lyon's integer γ (the generated code unrolls it)
+ALPHA_RANGE = (1e-4, 10.0)  # GGX roughness (fits: 1e-3 … 2)
+#: (lobe type, parameter) → (lowest, highest) accepted value
+_RANGES = {("Phong", "n"): (0.0, MAX_EXPONENT), ("BlinnPhong", "n"): (0.0, MAX_EXPONENT),
+           ("Schlick", "n"): (0.0, MAX_EXPONENT), ("Lyon", "n"): (0.0, MAX_EXPONENT), ("GGX", "alpha"): ALPHA_RANGE,
+           ("SchlickFresnel", "f0"): (0.0, 1.0), ("Scaled", "scale"): (0.0, 1e6)}
+
+
 def _fail(where, field, expected, found):
     return ValueError(f"{where}: field '{field}': expected {expected}, found {found}")
 
@@ -83,7 +98,9 @@ def _finite(where, field, value):
     return float(value)
 
 
-def _lobe_from_dict(d, where, field):
+def _lobe_from_dict(d, where, field, depth=0):
+    if depth > MAX_NESTING:
+        raise _fail(where, field, f"at most {MAX_NESTING} nested SchlickFresnel/Scaled wrappers", "more")
     if not isinstance(d, dict):
         raise _fail(where, field, "an object", type(d).__name__)
     name = d.get("type")
@@ -101,16 +118,24 @@ def _lobe_from_dict(d, where, field):
     if set(params) != expected:
         raise _fail(where, f"{field}.params", f"keys {sorted(expected)}", f"{sorted(params)}")
     kw = {k: _finite(where, f"{field}.params.{k}", params[k]) for k in scalars}
+    for k, value in kw.items():
+        lo, hi = _RANGES.get((name, k), (-math.inf, math.inf))
+        if not lo <= value <= hi:
+            raise _fail(where, f"{field}.params.{k}", f"a number in [{lo:g}, {hi:g}]", repr(value))
     for k in arrays:
         v = params[k]
-        if not isinstance(v, list) or not v:
-            raise _fail(where, f"{field}.params.{k}", "a non-empty list of numbers", repr(v)[:60])
+        if not isinstance(v, list) or not v or len(v) > MAX_COEFFICIENTS:
+            raise _fail(where, f"{field}.params.{k}", f"a list of 1 … {MAX_COEFFICIENTS} numbers",
+                        f"{len(v)} entries" if isinstance(v, list) else repr(v)[:60])
         kw[k] = np.array([_finite(where, f"{field}.params.{k}[{i}]", x) for i, x in enumerate(v)])
     for k in static:
         kw[k] = params[k]
+    if name == "Lyon" and not (isinstance(kw["gamma"], int) and not isinstance(kw["gamma"], bool)
+                               and 1 <= kw["gamma"] <= MAX_GAMMA):
+        raise _fail(where, f"{field}.params.gamma", f"an integer in 1 … {MAX_GAMMA}", repr(kw["gamma"]))
     args = []
     if name in ("SchlickFresnel", "Scaled"):
-        args.append(_lobe_from_dict(d.get("lobe"), where, f"{field}.lobe"))
+        args.append(_lobe_from_dict(d.get("lobe"), where, f"{field}.lobe", depth + 1))
     try:
         return cls(*args, **kw)
     except (ValueError, TypeError) as e:
@@ -186,8 +211,9 @@ def model_from_dict(d, *, where: str = "<dict>") -> Model:
     if d.get("normalization") != NORMALIZATION:
         raise _fail(where, "normalization", repr(NORMALIZATION), repr(d.get("normalization")))
     lobes = d.get("lobes")
-    if not isinstance(lobes, list) or not lobes:
-        raise _fail(where, "lobes", "a non-empty list", repr(lobes)[:60])
+    if not isinstance(lobes, list) or not lobes or len(lobes) > MAX_LOBES:
+        raise _fail(where, "lobes", f"a list of 1 … {MAX_LOBES} lobes",
+                    f"{len(lobes)} entries" if isinstance(lobes, list) else repr(lobes)[:60])
     lobes = [_lobe_from_dict(x, where, f"lobes[{k}]") for k, x in enumerate(lobes)]
     channels = d.get("channels")
     if not isinstance(channels, list) or not channels or not all(isinstance(c, str) for c in channels):
@@ -200,6 +226,9 @@ def model_from_dict(d, *, where: str = "<dict>") -> Model:
         if not isinstance(row, list) or len(row) != len(channels):
             raise _fail(where, f"weights[{k}]", f"{len(channels)} numbers (one per channel)", repr(row)[:60])
         rows.append([_finite(where, f"weights[{k}][{c}]", v) for c, v in enumerate(row)])
+        for c, v in enumerate(rows[-1]):
+            if v < 0:  # a negative weight makes a negative BRDF: no fitkit model has one
+                raise _fail(where, f"weights[{k}][{c}]", "a number ≥ 0", repr(v))
     spec = d.get("spec")
     if spec is not None:
         from ._spec import parse_spec
@@ -223,11 +252,17 @@ def load_model(path) -> Model:
     """Read and validate a model file written by :func:`save_model`."""
     path = pathlib.Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        with open(path, "rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)  # bounded: a device or a huge file is not read whole
+        text = raw.decode("utf-8")
     except (OSError, UnicodeDecodeError) as e:
         raise ValueError(f"{path}: cannot read model file: {e}") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise ValueError(f"{path}: a model file is at most {MAX_FILE_BYTES} bytes; this one is larger")
     try:
         d = json.loads(text, parse_constant=lambda c: (_ for _ in ()).throw(ValueError(f"non-finite {c}")))
     except ValueError as e:
         raise ValueError(f"{path}: not a valid JSON model file: {e}") from None
+    except RecursionError:
+        raise ValueError(f"{path}: not a valid model file: JSON nested too deeply") from None
     return model_from_dict(d, where=str(path))

@@ -50,6 +50,12 @@ def test_fit_result_round_trip(tmp_path):
     assert fitkit.model_from_dict(fitkit.model_to_dict(r)).channels == r.model.channels
 
 
+def _nested(lobe, depth):
+    for _ in range(depth):
+        lobe = {"type": "Scaled", "params": {"scale": 1.0}, "lobe": lobe}
+    return lobe
+
+
 @pytest.mark.parametrize("edit,field", [
     (lambda d: d.update(schema="other"), "schema"),
     (lambda d: d.update(version=99), "version"),
@@ -61,6 +67,14 @@ def test_fit_result_round_trip(tmp_path):
     (lambda d: d["weights"][2].__setitem__(1, "x"), "weights[2][1]"),
     (lambda d: d.update(channels=[]), "channels"),
     (lambda d: d.update(spec="lamb"), "spec"),
+    # untrusted input: sizes and ranges checked before anything is built (each bounds the work of a later step)
+    (lambda d: d["lobes"][4]["params"].update(gamma=10**9), "lobes[4].params.gamma"),
+    (lambda d: d["lobes"][2]["lobe"]["params"].update(n=1e308), "lobes[2].lobe.params.n"),
+    (lambda d: d["lobes"][3]["params"].update(alpha=1e-300), "lobes[3].params.alpha"),
+    (lambda d: d["lobes"][1]["params"].update(coeffs=[0.5] * 100_000), "lobes[1].params.coeffs"),
+    (lambda d: d["weights"][0].__setitem__(1, -0.2), "weights[0][1]"),
+    (lambda d: d.update(lobes=d["lobes"] * 20, weights=d["weights"] * 20), "lobes"),
+    (lambda d: d["lobes"].__setitem__(0, _nested(d["lobes"][0], 4)), "lobes[0].lobe.lobe.lobe.lobe"),
 ])
 def test_bad_files_name_file_and_field(tmp_path, edit, field):
     d = fitkit.model_to_dict(model())
@@ -80,4 +94,15 @@ def test_not_json_and_nan(tmp_path):
     d = json.dumps(fitkit.model_to_dict(model())).replace("0.5", "NaN", 1)
     path.write_text(d)
     with pytest.raises(ValueError, match=str(path)):
+        fitkit.load_model(path)
+
+
+def test_deep_and_huge_files_fail_in_one_line(tmp_path):
+    path = tmp_path / "deep.json"
+    path.write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(ValueError, match="nested too deeply") as info:
+        fitkit.load_model(path)
+    assert str(path) in str(info.value) and "\n" not in str(info.value)
+    path.write_text(" " * (2 << 20) + "{}")
+    with pytest.raises(ValueError, match="at most 1048576 bytes"):
         fitkit.load_model(path)
