@@ -53,9 +53,10 @@ import numpy as np  # noqa: E402
 import data_synth as ds  # noqa: E402
 import fitkit  # noqa: E402
 from fitkit._atomic import write_text  # noqa: E402
-from fitkit._fit import _fit as _F  # noqa: E402
+from fitkit._fit._core import diagnostics, local_solve, scan  # noqa: E402
+from fitkit._fit._data import prepare  # noqa: E402
+from fitkit._fit._options import FitOptions  # noqa: E402
 from fitkit._fit._result import result_name  # noqa: E402
-from fitkit._fit._solvers import solve  # noqa: E402
 
 BASE_N = 100.0
 W_DIFFUSE, W_SPEC = 0.5, 0.4
@@ -207,29 +208,15 @@ def stresses(quick: bool) -> list[Case]:
 
 @functools.partial(jax.jit, static_argnums=(0, 1))
 def _fit_from_start(spec, opts, wi, wo, y, w, n_start):
-    """Same residual, solver and tolerances as fitkit.fit; the shape blocks start at n_start."""
+    """fitkit.fit's local solve and diagnostics, started with every lobe at the exponent n_start (the
+    linear parameters solved exactly there, as the scan does for its own starts) instead of the scan's best."""
     dtype = opts.dtype
-    wi, wo, y, w = (jnp.asarray(a, dtype) for a in (wi, wo, y, w))
-    raw0 = _F.initial_guess(spec, opts, wi, wo, y, w, 0)
-    blocks = [term.init_raw(jnp.asarray(n_start, dtype), dtype) for term in spec.terms]
-    raw0 = jnp.concatenate(blocks + [raw0[spec.n_shape:]]).astype(dtype)
-    mean_y = jnp.sum(jnp.abs(y) * w[:, None], axis=0) / jnp.sum(w)
-    delta = 1e-3 * mean_y + jnp.finfo(dtype).tiny
-    args = (wi, wo, y, w, delta)
-
-    def residual(raw, a):
-        return _F._residual_parts(spec, opts, raw, a)[1].reshape(-1)
-
-    rtol, atol = opts.tolerances
-    sol = solve(opts.solver, residual, raw0, args, rtol=rtol, atol=atol, max_steps=opts.max_steps)
-    raw = sol.value
-    J = jax.jacfwd(residual)(raw, args)
-    s = jnp.linalg.svd(J, compute_uv=False)
-    cond = (s[0] / jnp.maximum(s[-1], jnp.finfo(dtype).tiny)) ** 2
-    code = fitkit.RESULTS.promote(sol.result)._value
-    code = jnp.where(jnp.all(jnp.isfinite(raw)), code, fitkit.RESULTS.nonfinite._value)
-    code = jnp.where((code == 0) & _F.at_bound(spec, raw), fitkit.RESULTS.parameter_at_bound._value, code)
-    return raw, code, sol.stats["num_steps"], cond
+    data = prepare(wi, wo, y, w, dtype)
+    theta0 = jnp.concatenate([term.init_raw(jnp.asarray(n_start, dtype), dtype) for term in spec.terms])
+    thetas, ts, _ = scan(spec, opts, data, theta0[None])
+    raw, loss, code, steps, scale = local_solve(spec, opts, data, thetas[0], ts[0])
+    out = diagnostics(spec, opts, data, raw, loss, code, steps, scale)
+    return out["params"], out["result"], out["iterations"], out["condition_number"]
 
 
 # -- evaluation ------------------------------------------------------------------------------
@@ -299,7 +286,7 @@ def run_method(method: Method, cases: list[Case], log) -> list[dict]:
         log(f"  {method.name:>20s} batch N≤{key}: {len(group)} fits in {dt:.1f}s")
     bad = [c for c in cases if c.start_n is not None]
     if bad:
-        opts = _F.FitOptions(**method.kwargs())
+        opts = FitOptions(**method.kwargs())
         t0 = time.perf_counter()
         for c in bad:
             s = c.samples

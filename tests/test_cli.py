@@ -215,8 +215,9 @@ class TestSelect:
         assert main(["synth", "--material", "plastic", "--geometry", "hemisphere:n=1500", "--seed", "2",
                      "-o", str(data), "-q"]) == 0
         chosen = tmp_path / "chosen.json"
+        # the reference's trend is tests/test_select.py's subject: interpolation alone here, one loss
         code, out, err = run(capsys, "select", str(data), "--ladder", "lambert,lambert+blinn", "--size", "32",
-                             "--tolerance", "0.5", "-o", str(chosen), "--json")
+                             "--tolerance", "0.5", "--trend", "none", "--loss", "cosine", "-o", str(chosen), "--json")
         assert code == 0, err
         doc = json.loads(out)
         assert doc["chosen"] in ("lambert", "lambert+blinn")

@@ -263,6 +263,22 @@ def test_exponent_running_off():
 # --- batches --------------------------------------------------------------------------------
 
 
+def test_fit_batch_strict_phase_for_the_elements_beyond_the_budget(blinn100):
+    """An element whose free optimum breaks energy conservation is solved again under the constraint, in the
+    batch as in fit(): the same loss, on the bound; the feasible elements keep their free optimum."""
+    rng = np.random.default_rng(11)
+    bright = synth(rng, blinn_truth(80.0, ks=(0.9, 0.95, 1.0)), width=0.1)  # RHO + ks > 1: infeasible
+    items = [blinn100, bright, blinn100]
+    res = fitkit.fit_batch("lambert+blinn", items, chunk_size=2)
+    assert res.constraint_active.tolist() == [False, True, False]
+    assert res.result.tolist() == [0, 0, 0]
+    for i, s in enumerate(items):
+        single = fitkit.fit("lambert+blinn", s)
+        assert single.constraint_active == bool(res.constraint_active[i])
+        assert res.loss[i] == pytest.approx(single.loss, rel=1e-8)
+    assert np.max(res.max_albedo[1]) == pytest.approx(1.0, abs=1e-3) and np.all(res.max_albedo[1] <= 1 + 1e-9)
+
+
 def test_fit_batch_matches_single_and_survives_poison(blinn100):
     rng = np.random.default_rng(7)
     items = [synth(rng, blinn_truth(n), width=0.1) for n in (60.0, 150.0)]

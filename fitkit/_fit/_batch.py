@@ -47,7 +47,8 @@ def _chunked(program, spec, opts, arrays, index, chunk):
         idx = index[start:start + chunk]
         n = len(idx)
         idx = np.concatenate([idx, np.full(chunk - n, idx[0])]) if n < chunk else idx
-        out = run_program(program, spec, opts, tuple(a[idx] for a in arrays))
+        part = tuple(a[idx] for a in arrays)
+        out = run_program(program, spec, opts, part[:4], *part[4:])  # samples (padded to a bucket), then extras
         outs.append({k: v[:n] for k, v in out.items()})
     return {k: np.concatenate([o[k] for o in outs]) for k in outs[0]}
 
