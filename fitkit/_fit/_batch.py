@@ -94,7 +94,8 @@ def fit_batch(spec, batch, *, chunk_size: int = 32, loss: str = "l2", robust: st
         finite = np.all(np.isfinite(out["params"]), axis=1)
         redo = np.flatnonzero(finite & np.any(out["energy"] > 1.0, axis=1))
         if redo.size:
-            strict = _chunked(_strict_vmapped, spec, opts, arrays + (out["params"],), redo, min(chunk, redo.size))
+            # the chunk size of the free phase (padded by repetition): one compiled strict program whatever the count
+            strict = _chunked(_strict_vmapped, spec, opts, arrays + (out["params"],), redo, chunk)
             for k in out:
                 out[k][redo] = strict[k]
             active[redo] = True

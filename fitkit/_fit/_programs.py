@@ -63,14 +63,19 @@ def pad_samples(wi, wo, y, w, n: int | None = None):
     return wi, wo, y, w
 
 
+@functools.lru_cache(maxsize=None)
 def _versions() -> str:
-    import importlib.metadata
+    """JAX's versions and a digest of fitkit's own source: a program exported by other code is never reused
+    (a version number alone would not change between two checkouts of a development install)."""
+    import pathlib
 
-    try:
-        mine = importlib.metadata.version("fitkit")
-    except importlib.metadata.PackageNotFoundError:  # pragma: no cover - source tree
-        mine = "0"
-    return f"jax={jax.__version__};jaxlib={jax.lib.__version__ if hasattr(jax.lib, '__version__') else ''};fitkit={mine}"
+    root = pathlib.Path(__file__).resolve().parents[1]
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        digest.update(str(path.relative_to(root)).encode())
+        digest.update(path.read_bytes())
+    jaxlib = getattr(jax.lib, "__version__", "")
+    return f"jax={jax.__version__};jaxlib={jaxlib};fitkit-source={digest.hexdigest()[:16]}"
 
 
 class Program:
