@@ -187,7 +187,7 @@ def table(r):
         lines.append(f"| fitkit `{spec}` | " + " | ".join(cells) + " |")
     lines.append("| **peer** scipy Lambert + Cook–Torrance | " + " | ".join(f"**{r['peer'][m]['err']:.4f}**"
                                                                     for m in names) + " |")
-    for label, pool in ((f"fitkit best (`{loss}`)", [loss]), ("**fitkit best** (spec and loss)", r["losses"])):
+    for label, pool in ((f"fitkit best (`{loss}`)", [loss]), ("**oracle bound**: the best spec and loss chosen on the held-out angles", r["losses"])):
         best = []
         for m in names:
             spec, lo = min(((s, lo) for s in r["specs"] for lo in pool), key=lambda k: r["err"][k[0], k[1], m][0])
@@ -241,12 +241,14 @@ DOC_TAIL = """
   `poly4`) cannot, and stay near 1 except on acryl_blue, whose highlight the Fresnel models overshoot at 80°.
 - With `loss="cosine"` fitkit's `lambert+ggx:fresnel` is the peer's model minimising the peer's objective,
   and lands on the same numbers (to 4 digits); the energy constraint is not active on these data.
-- `loss="log"` (log(1 + f) − log(1 + y), robust to the 10⁵ dynamic range) is what makes the polynomial
-  microfacet lobe `ndfpoly4:fresnel` extrapolate the glossy paints: its shape is fitted to the whole peak,
-  not only to its brightest samples. The loss is therefore a per-material choice: pick it on the data you
-  trust (here we report both), the best row selects over specs and losses on the held-out angles.
-- `*` / codes: many of the glossy fits end on `max_steps` (256) or a shape parameter at its bound (a cutoff
-  at 0.9999 for a mirror-like peak); the returned model is still the best point found and conserves energy.
+- `loss="log"` (log(1 + f) − log(1 + y), robust to the 10⁵ dynamic range) fits the shape of the whole
+  peak, not only its brightest samples; it wins on some materials (krylon_blue) and loses on others, so the
+  loss is a per-material choice. The *oracle bound* row picks spec and loss on the held-out angles
+  themselves: it is what the best choice could reach, not a result a user gets without held-out data
+  (choosing on training data by cross-validation is the honest protocol).
+- `*` / codes: a fit that ends on `max_steps` (256) or with a shape parameter at its bound (a cutoff at
+  0.9999 for a mirror-like peak) is marked; the returned model is still the best point found and
+  conserves energy.
 """
 
 
