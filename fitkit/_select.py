@@ -32,6 +32,7 @@ instrumentation, PLDI.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import shutil
@@ -212,22 +213,29 @@ def _cost_path(key: str):
     """The cache file of a spec's callgrind count (None without the persistent cache): keyed by the spec,
     the fitkit version and the compiler's and valgrind's version lines, which decide the count."""
     import hashlib
-    import subprocess
 
     from ._cachedir import cache_folder
 
     folder = cache_folder()
-    if folder is None:
-        return None, None
-    try:
-        tools = [subprocess.run([tool, "--version"], capture_output=True, text=True, timeout=10).stdout
-                 .splitlines()[:1] for tool in ("gcc", "valgrind")]
-    except (OSError, subprocess.SubprocessError):
+    tools = _tool_versions()
+    if folder is None or tools is None:
         return None, None
     from . import __version__
 
     ident = json.dumps([key, __version__, tools])
     return folder / "cost" / (hashlib.sha256(ident.encode()).hexdigest()[:32] + ".json"), ident
+
+
+@functools.lru_cache(maxsize=1)
+def _tool_versions():
+    """The first ``--version`` line of gcc and valgrind (None when either cannot be run)."""
+    import subprocess
+
+    try:
+        return [subprocess.run([tool, "--version"], capture_output=True, text=True, timeout=10).stdout
+                .splitlines()[:1] for tool in ("gcc", "valgrind")]
+    except (OSError, subprocess.SubprocessError):
+        return None
 
 
 def _stored_cost(key: str):
@@ -299,8 +307,8 @@ class Selection:
     model : fitkit.Model
         Its fitted model (``fit_result`` is its :class:`fitkit.FitResult`).
     candidates : list of dict
-        One per fitted ladder entry (every entry with ``stop_early=False``), in ladder order: ``spec``, ``cost``, ``error`` (the chosen
-        metric), ``ssim``, ``delta_e_mean``, ``delta_e_p95``, ``delta_e_max``, ``aic``,
+        One per fitted ladder entry (every entry with ``stop_early=False``), in ladder order:
+        ``spec``, ``cost``, ``error`` (the chosen metric), ``ssim``, ``delta_e_mean``, ``delta_e_p95``, ``delta_e_max``, ``aic``,
         ``bic``, ``rss``, ``n_params``, ``rel_rmse``, ``converged``, ``result``,
         ``max_albedo`` (max over channels), ``under_tolerance``, ``loss`` (of the kept fit),
         ``chosen``, ``fit_time`` (all its fits).
