@@ -336,7 +336,8 @@ class CutoffPolynomial(AbstractFamily):
     a fit with a free b₀ stopped where it started, docs/fitting.md). ``poly``: non-decreasing
     coefficients 0 = b₀ ≤ b₁ ≤ … ≤ b_N = 1 (increments softmax(θ, 0); the closed-form normal albedo
     is the maximum). ``ndfpoly``: any non-negative b₁ … b_N = softmax(θ, 0), used as a microfacet NDF
-    with V-cavity masking (its albedo is ≤ 1 by the masking normalization).
+    with the masking of its term (height-correlated Smith by default; its albedo is ≤ 1 by the masking
+    normalization).
     """
 
     name: str

@@ -6,14 +6,14 @@ Grammar (docs/fitting.md)::
     term     := name [":" masking] [":fresnel"]
     name     := "lambert" | "phong" | "blinn" | "schlick" | "lyon" | "cosquad"
               | "coscubic" | "poly" N | "ndfpoly" N | "ggx"      (N = 1 … 12)
-    masking  := "correlated" | "smith" | "vcavity"   (ggx; ndfpoly: "vcavity")
+    masking  := "correlated" | "smith" | "vcavity"   (ggx and ndfpoly only)
 
 Each term is one lobe with one scale per channel (a colour) and shape parameters
 shared by every channel, as in Ngan et al. (2005, §4). ``:fresnel`` multiplies the
 lobe by Schlick's Fresnel factor (Schlick 1994, eq. 24) with its own fitted f0,
 shared by all channels. A microfacet term may name its shadowing–masking function
-(``ggx:smith``); without one it is the family's default (height-correlated Smith for
-GGX, V-cavity for the polynomial NDF).
+(``ggx:smith``); without one it is height-correlated Smith (``correlated``) for both
+microfacet families.
 
 A spec maps a flat, unconstrained parameter vector to a :class:`fitkit.Model`; the
 constraints hold by construction (no clipping, no penalty). Each family's map is in
