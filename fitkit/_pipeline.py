@@ -62,8 +62,18 @@ def fit_file(data, spec: str, output, *, rgb: bool = False, loss: str = "l2", ro
     parse_spec(spec)  # a bad spec fails before any work
     targets = [parse_export_target(t) for t in (export or [])]
     output = pathlib.Path(output)
+    # every output checked before the fit: a bad one must not cost the fit nor replace the model file
     if not output.parent.is_dir():
         raise FileNotFoundError(f"{output}: output folder '{output.parent}' does not exist")
+    from .export._codegen import check_name, name_from_path
+
+    for fmt, path in targets:
+        if not path.parent.is_dir():
+            raise FileNotFoundError(f"{path}: --export folder '{path.parent}' does not exist")
+        if fmt in ("c", "glsl", "hlsl"):
+            check_name(name_from_path(path) if export_name is None else export_name)
+    if report is not None and not pathlib.Path(report).resolve().parent.is_dir():
+        raise FileNotFoundError(f"{report}: --report parent folder '{pathlib.Path(report).parent}' does not exist")
     t0 = time.perf_counter()
     samples = read_samples(data, rgb=rgb)
     t_read = time.perf_counter() - t0

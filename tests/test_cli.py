@@ -147,6 +147,16 @@ class TestFit:
         assert code == 1 and "frobnicate" in err and len(err.strip().splitlines()) == 2  # progress line + error
         assert list(tmp_path.iterdir()) == []
 
+    @pytest.mark.parametrize("extra, says", [(["--export", "c:/nope/x.h"], "/nope"),
+                                             (["--export", "c:x.h", "--name", "a b"], "name="),
+                                             (["--report", "/nope/report"], "/nope")])
+    def test_bad_outputs_fail_before_the_fit_and_keep_the_old_model(self, capsys, tmp_path, campaign, extra, says):
+        old = tmp_path / "old.json"
+        old.write_text("old")
+        code, _, err = run(capsys, "fit", str(campaign), "-m", "lambert+blinn", "-o", str(old), *extra)
+        assert code == 1 and says in err
+        assert old.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["old.json"]
+
     def test_missing_data_file(self, capsys, tmp_path):
         code, _, err = run(capsys, "fit", str(tmp_path / "nope.csv"), "-m", "lambert", "-o", str(tmp_path / "m.json"))
         assert code == 1 and "nope.csv" in err
