@@ -115,18 +115,22 @@ def test_normalized_lobe_has_max_albedo_one(term_lobe):
 _FIT_N = 256
 
 
+def _blinn_campaign(log_n, total, noise, seed):
+    """Lambert + normalized Blinn–Phong(e^log_n) with albedo ``total`` split at random, _FIT_N samples."""
+    rng = np.random.default_rng(seed)
+    split = rng.uniform(0.05, 0.95)
+    truth = fitkit.Model([fitkit.Lambert(), fitkit.normalized(fitkit.BlinnPhong(math.exp(log_n)))],
+                         np.array([[total * split], [total * (1 - split)]]))
+    return ds.synthesize(truth, f"hemisphere:n={_FIT_N}", noise=f"mult:{noise}" if noise > 0 else None,
+                         seed=seed % 1000)
+
+
 @settings(max_examples=3, **SETTINGS)
 @given(st.just("lambert+blinn"), st.floats(math.log(5.0), math.log(2000.0)),
        st.floats(0.3, 0.99), st.floats(0.0, 0.1), st.integers(0, 10**6))
 def test_energy_at_most_one_after_every_fit(spec, log_n, total, noise, seed):
     """Small random synthetic fits: the fitted model's max albedo (closed form and dense quadrature) ≤ 1."""
-    rng = np.random.default_rng(seed)
-    n = math.exp(log_n)
-    split = rng.uniform(0.05, 0.95)
-    truth = fitkit.Model([fitkit.Lambert(), fitkit.normalized(fitkit.BlinnPhong(n))],
-                         np.array([[total * split], [total * (1 - split)]]))
-    s = ds.synthesize(truth, f"hemisphere:n={_FIT_N}", noise=f"mult:{noise}" if noise > 0 else None, seed=seed % 1000)
-    r = fitkit.fit(spec, s, throw=False)
+    r = fitkit.fit(spec, _blinn_campaign(log_n, total, noise, seed), throw=False)
     assert np.all(np.asarray(r.max_albedo) <= 1.0 + 1e-6), r
     dense = np.asarray(fitkit.max_albedo(r.model).value)
     assert np.all(dense <= 1.0 + 1e-6), f"{spec}: dense max albedo {dense}"
@@ -139,13 +143,7 @@ def test_fitted_polynomial_lobes_keep_their_shape_constraints(spec, log_n, total
     """Random Blinn truths (some beyond the energy budget: total up to 1.6) fitted by polynomial lobes: the
     fitted Bernstein coefficients are ≥ 0, non-decreasing, start at b₀ = 0 and end at b_N = 1, the lobe is
     non-negative and non-decreasing in N·H on a dense grid, and the dense max albedo is ≤ 1."""
-    rng = np.random.default_rng(seed)
-    n = math.exp(log_n)
-    split = rng.uniform(0.05, 0.95)
-    truth = fitkit.Model([fitkit.Lambert(), fitkit.normalized(fitkit.BlinnPhong(n))],
-                         np.array([[total * split], [total * (1 - split)]]))
-    s = ds.synthesize(truth, f"hemisphere:n={_FIT_N}", noise=f"mult:{noise}" if noise > 0 else None, seed=seed % 1000)
-    r = fitkit.fit(spec, s, throw=False)
+    r = fitkit.fit(spec, _blinn_campaign(log_n, total, noise, seed), throw=False)
     names = list(r.natural_names)
     b = np.asarray([r.natural[names.index(f"1:{r.spec.terms[1]}.b{k}")] for k in range(r.spec.terms[1].degree + 1)])
     assert b[0] == 0.0 and b[-1] == pytest.approx(1.0, abs=1e-12)

@@ -85,9 +85,8 @@ class PolyNDF(AbstractLobe):
     cutoff : float in [0, 1)
         u0.
     masking : {"correlated", "smith", "vcavity"}
-        Shadowing–masking term. Against a GGX truth with height-correlated Smith masking the
-        V-cavity term alone costs a fit 0.31 held-out relative RMSE (α = 0.3; the Smith terms 0.06,
-        docs/fitting.md): match the convention of the data and of the engine.
+        Shadowing–masking term. Match the convention of the data and of the engine: a V-cavity NDF
+        fitted to Smith-masked data leaves a grazing error its shape cannot absorb.
     """
 
     coeffs: object
