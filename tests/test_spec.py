@@ -75,3 +75,18 @@ def test_quadrature_bound_covers_fresnel_max():
     lobe = fitkit.SchlickFresnel(fitkit.BlinnPhong(40.0), 0.05)
     dense = float(fitkit.max_albedo(lobe).value)
     assert MARGIN * float(quadrature_max_albedo(lobe, jnp.float64)) >= dense
+
+
+def test_quadrature_bound_covers_a_fresnel_peak_between_grid_angles():
+    """A Fresnel polynomial lobe (from a strict fit on a glossy truth, benchmarks/fit_optimum.py) whose
+    albedo peaks near 77°, between the grid's 75° and 80°: the reduced estimate without its bracket
+    refinement was 2.7 % low, beyond MARGIN, and the strict fit ended at a dense max albedo of 1.0025."""
+    from fitkit._fit._energy import MARGIN, quadrature_max_albedo
+
+    lobe = fitkit.SchlickFresnel(fitkit.PolyLobe([0.0, 0.51687354, -0.77531032, 0.51687354, 0.74156323],
+                                                 0.9771120425840404), 0.012159005882933966)
+    dense = float(fitkit.max_albedo(lobe).value)
+    reduced = float(quadrature_max_albedo(lobe, jnp.float64))
+    assert reduced == pytest.approx(dense, rel=0.01)
+    assert MARGIN * reduced >= dense
+    assert float(quadrature_max_albedo(lobe, jnp.float64, refine=0)) < dense / MARGIN  # what the grid alone gives

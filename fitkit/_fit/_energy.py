@@ -16,7 +16,8 @@ an upper bound of the lobe's maximum directional albedo over incidence.
 - Fresnel products have no closed form and the maximum can sit away from the normal (towards
   grazing). A_l is the smaller of the Fresnel-free bound above (F ≤ 1) and a reduced-order
   version of fitkit's peak-following quadrature (``fitkit._albedo``) evaluated inside jit on
-  ``_THETA_GRID`` incidence angles (0–89.9°), maximised and inflated by ``MARGIN``; it is
+  ``_THETA_GRID`` incidence angles (0–89.9°) and ``REFINE_POINTS`` more inside the bracket of
+  their maximum, maximised and inflated by ``MARGIN``; it is
   differentiable in the lobe parameters. ``fitkit.fit`` re-checks the final model with the dense
   ``fitkit.max_albedo``.
 
@@ -36,6 +37,8 @@ from .._albedo import _lobe_albedo_one
 MARGIN = 1.02
 RADIAL_ORDER = 4
 AZIMUTH_ORDER = 16
+#: angles evaluated inside the bracket of the grid's maximum (:func:`quadrature_max_albedo`)
+REFINE_POINTS = 8
 # sin-spaced (dense towards grazing, where Fresnel growth happens) plus 80°–89.9°: with a sharp lobe
 # the Fresnel albedo keeps growing up to the 89.9° end of the dense check (``fitkit.max_albedo``); a
 # grid ending at 89° under-estimated it by ~6% (a Cornell cayman fit reached 1.037)
@@ -45,12 +48,29 @@ _THETA_GRID = tuple(sorted(
 ))
 
 
-def quadrature_max_albedo(lobe, dtype, *, grid=_THETA_GRID, radial_order=RADIAL_ORDER,
+def quadrature_max_albedo(lobe, dtype, *, grid=_THETA_GRID, refine=REFINE_POINTS, radial_order=RADIAL_ORDER,
                           azimuth_order=AZIMUTH_ORDER):
-    """max over a fixed θi grid of the reduced-order quadrature albedo (traceable)."""
+    """max over θi of the reduced-order quadrature albedo (traceable): the fixed grid, then ``refine``
+    evenly spaced angles inside the bracket of the grid's maximum (its two neighbours).
+
+    The refinement points depend on the parameters only through the argmax, so the derivative flows
+    through the albedo values alone. Without it a Fresnel polynomial lobe whose albedo peaks at
+    θi ≈ 77° (between grid angles 58.9°, 75° and 80°) was under-estimated by 2.7 %, beyond ``MARGIN``,
+    and its strict fit ended at a dense max albedo of 1.0025 (benchmarks/fit_optimum.py).
+    """
+    def curve(t):
+        return jax.vmap(lambda a: _lobe_albedo_one(lobe, a, radial_order, azimuth_order))(t)
+
     theta = jnp.asarray(grid, dtype)
-    curve = jax.vmap(lambda t: _lobe_albedo_one(lobe, t, radial_order, azimuth_order))(theta)
-    return jnp.max(curve)
+    coarse = curve(theta)
+    if not refine:
+        return jnp.max(coarse)
+    k = jnp.argmax(coarse)
+    lo = theta[jnp.maximum(k - 1, 0)]
+    hi = theta[jnp.minimum(k + 1, theta.shape[0] - 1)]
+    steps = jnp.linspace(0.0, 1.0, refine + 2, dtype=dtype)[1:-1]
+    fine = curve(jax.lax.stop_gradient(lo + (hi - lo) * steps))
+    return jnp.maximum(jnp.max(coarse), jnp.max(fine))
 
 
 def unit_bound(term) -> bool:
