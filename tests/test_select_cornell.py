@@ -62,3 +62,27 @@ def test_cornell_cayman_needs_the_coat_rung(cornell_dir):
     assert c["max_albedo"] <= 1.0 + 1e-6
     coat_over_flakes = np.asarray(sel.model.weights)[1:]
     assert np.all(coat_over_flakes[:, 1:] > 0), coat_over_flakes  # both lobes carry green and blue energy
+
+
+def test_leave_one_incidence_out_never_predicts_a_blow_up(cornell_dir):
+    """Each file's most grazing incidence held out (zero weight), every spec of the default ladder fitted to
+    the other seven (cosine loss, the programs of the fits above): no prediction at a held-out direction
+    exceeds 10× the largest measured value of its channel. Every fold and three losses:
+    benchmarks/cornell_loio.py (worst measured 3.0×, lambert+ggx:fresnel+poly2 on acryl_blue)."""
+    worst = 0.0
+    for path in sorted(cornell_dir.glob("*.brdf")):
+        s = fitkit.io.read_cornell(path, rgb=True)
+        wi, wo, v = np.asarray(s.wi), np.asarray(s.wo), np.asarray(s.values)
+        incidences, fold = np.unique(wi.round(6), axis=0, return_inverse=True)
+        fold = fold.ravel()
+        held = fold == np.argmin(incidences[:, 2])
+        train = fitkit.Samples(wi, wo, v, np.asarray(s.weights) * ~held, channels=s.channels, negative="keep")
+        top = v.max(axis=0)
+        for spec in fitkit.DEFAULT_LADDER:
+            r = fitkit.fit(spec, train, loss="cosine", throw=False)
+            f = np.asarray(r.model(wi[held], wo[held]))
+            assert np.all(np.isfinite(f)), (path.name, spec)
+            ratio = float(np.max(f / top))
+            worst = max(worst, ratio)
+            assert ratio <= 10.0, (path.name, spec, ratio)
+    assert worst > 0.1  # the held-out fold has a highlight the models predict
