@@ -22,10 +22,16 @@ quadrature on the equivalent fitkit model (the script checks that both evaluate 
 BRDF to 1e-10).
 
 fitkit fits every spec on the five materials at once with ``fitkit.fit_batch`` (one
-compilation per spec and loss) under ``energy="strict"``, for each loss of ``--losses``;
-the loss used in the table is the one with the lowest mean held-out error over all
-specs and materials (printed). Every fitted model's max albedo is re-measured with the
-dense ``fitkit.max_albedo``.
+compilation per spec and loss) under ``energy="strict"``, for each loss of ``--losses``.
+Every choice is made on the training angles alone, by leave-one-incidence-out
+cross-validation: each training incidence in turn gets zero weight, the other three are
+fitted (the same batch and program: 5 materials × (1 + 4 folds)), and the CV error is the
+same metric pooled over the four left-out incidences. The loss of the per-spec table is
+the one with the lowest mean CV error; the "cross-validated choice" rows pick, per
+material, the spec and loss of lowest CV error within a pool (every spec; the polynomial
+specs; the GGX specs) and report that model's held-out error. The *oracle bound* picks on
+the held-out angles themselves and is labelled so. Every fitted model's max albedo is
+re-measured with the dense ``fitkit.max_albedo``.
 """
 
 from __future__ import annotations
@@ -54,6 +60,8 @@ TEST_DEG = (20, 40, 60, 80)
 SPECS = ("lambert+blinn", "lambert+poly4", "lambert+blinn:fresnel", "lambert+ndfpoly4:fresnel",
          "lambert+ggx:fresnel", "lambert+ggx:fresnel+ggx")
 LOSSES = ("cosine", "log")
+#: the pools of the cross-validated choice rows (issue 14: the best polynomial spec against the best GGX spec)
+POOLS = (("every spec", None), ("polynomial specs", ("poly", "ndfpoly")), ("GGX specs", ("ggx",)))
 DEFAULT_DIR = pathlib.Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "cornell"
 
 
@@ -61,6 +69,25 @@ def split(samples):
     """(train, test) Samples by incidence angle (degrees rounded to the nearest integer)."""
     deg = np.round(np.degrees(np.arccos(np.clip(np.asarray(samples.wi)[:, 2], -1, 1))))
     return samples.subset(np.isin(deg, TRAIN_DEG)), samples.subset(np.isin(deg, TEST_DEG))
+
+
+def cv_folds(train):
+    """[(fold's training Samples with the left-out incidence at zero weight, left-out mask)] per training angle."""
+    deg = np.round(np.degrees(np.arccos(np.clip(np.asarray(train.wi)[:, 2], -1, 1))))
+    out = []
+    for d in TRAIN_DEG:
+        held = deg == d
+        w = np.asarray(train.weights) * ~held
+        out.append((fitkit.Samples(train.wi, train.wo, train.values, w, channels=train.channels, negative="keep"),
+                    held))
+    return out
+
+
+def in_pool(spec, families):
+    if families is None:
+        return True
+    lobes = [t.split(":")[0] for t in spec.split("+")[1:]]
+    return bool(lobes) and all(any(lobe.rstrip("0123456789") == f for f in families) for lobe in lobes)
 
 
 def heldout_error(f, samples):
@@ -154,24 +181,36 @@ def run(data_dir, specs, losses, restarts):
               f"max albedo {fmt_alb(peer[m]['alb'])}", flush=True)
     t_peer = time.perf_counter() - t0
     t0 = time.perf_counter()
-    fits = fitkit_fits([splits[m][0] for m in names], specs, losses, restarts)
+    folds = {m: cv_folds(splits[m][0]) for m in names}
+    K = 1 + len(TRAIN_DEG)
+    trains = [x for m in names for x in [splits[m][0]] + [fs for fs, _ in folds[m]]]
+    fits = fitkit_fits(trains, specs, losses, restarts)
     t_fit = time.perf_counter() - t0
-    err = {}
+    err, cv = {}, {}
     for (spec, loss), res in fits.items():
         for i, m in enumerate(names):
             test = splits[m][1]
-            model = res.model(i)
+            model = res.model(K * i)
             f = np.asarray(model(np.asarray(test.wi), np.asarray(test.wo)))
-            err[spec, loss, m] = (heldout_error(f, test) if np.all(np.isfinite(f)) else np.inf, int(res.result[i]))
-    mean_by_loss = {loss: float(np.mean([min(err[s, loss, m][0], 10.0) for s in specs for m in names]))
+            err[spec, loss, m] = (heldout_error(f, test) if np.all(np.isfinite(f)) else np.inf, int(res.result[K * i]))
+            num = den = 0.0
+            train = splits[m][0]
+            for k, (_, held) in enumerate(folds[m]):
+                wi, wo = np.asarray(train.wi)[held], np.asarray(train.wo)[held]
+                y, c2 = np.asarray(train.values)[held], wi[:, 2:3] ** 2
+                f = np.asarray(res.model(K * i + 1 + k)(wi, wo))
+                num += float(np.sum(c2 * (f - y) ** 2)) if np.all(np.isfinite(f)) else np.inf
+                den += float(np.sum(c2 * y**2))
+            cv[spec, loss, m] = math.sqrt(num / den)
+    mean_by_loss = {loss: float(np.mean([min(cv[s, loss, m], 10.0) for s in specs for m in names]))
                     for loss in losses}
     loss = min(mean_by_loss, key=mean_by_loss.get)
-    print("mean held-out error by loss:", {k: round(v, 4) for k, v in mean_by_loss.items()}, "->", loss)
+    print("mean CV error by loss:", {k: round(v, 4) for k, v in mean_by_loss.items()}, "->", loss)
     alb = {}
     for (spec, lo), res in fits.items():
         for i, m in enumerate(names):
-            alb[spec, lo, m] = np.asarray(fitkit.max_albedo(res.model(i)).value)
-    return dict(names=names, specs=specs, losses=losses, loss=loss, mean_by_loss=mean_by_loss, err=err,
+            alb[spec, lo, m] = np.asarray(fitkit.max_albedo(res.model(K * i)).value)
+    return dict(names=names, specs=specs, losses=losses, loss=loss, mean_by_loss=mean_by_loss, err=err, cv=cv,
                 alb=alb, peer=peer, t_peer=t_peer, t_fit=t_fit, restarts=restarts,
                 n_train={m: splits[m][0].n_samples for m in names}, n_test={m: splits[m][1].n_samples for m in names})
 
@@ -187,29 +226,46 @@ def table(r):
         lines.append(f"| fitkit `{spec}` | " + " | ".join(cells) + " |")
     lines.append("| **peer** scipy Lambert + Cook–Torrance | " + " | ".join(f"**{r['peer'][m]['err']:.4f}**"
                                                                     for m in names) + " |")
-    for label, pool in ((f"fitkit best (`{loss}`)", [loss]), ("**oracle bound**: the best spec and loss chosen on the held-out angles", r["losses"])):
+    chosen = {}
+    for label, families in POOLS:
+        pool = [s for s in r["specs"] if in_pool(s, families)]
+        if not pool:
+            continue
         best = []
         for m in names:
-            spec, lo = min(((s, lo) for s in r["specs"] for lo in pool), key=lambda k: r["err"][k[0], k[1], m][0])
+            spec, lo = min(((s, lo) for s in pool for lo in r["losses"]), key=lambda k: r["cv"][k[0], k[1], m])
             e = r["err"][spec, lo, m][0]
+            chosen[label, m] = e
             mark = "≤ peer" if e <= r["peer"][m]["err"] else "> peer"
             best.append(f"**{e:.4f}** `{spec}` {lo} ({mark})")
-        lines.append(f"| {label} | " + " | ".join(best) + " |")
-    lines += ["", "Max albedo per channel (r/g/b, dense `fitkit.max_albedo`) of fitkit's best model (spec and loss) and the peer:", "",
-              "| material | fitkit best | peer | peer conserves energy |", "|---|---|---|---|"]
+        lines.append(f"| fitkit, cross-validated choice among the {label} (chosen on the training angles) | "
+                     + " | ".join(best) + " |")
+    best = []
     for m in names:
         spec, lo = min(((s, lo) for s in r["specs"] for lo in r["losses"]), key=lambda k: r["err"][k[0], k[1], m][0])
+        best.append(f"{r['err'][spec, lo, m][0]:.4f} `{spec}` {lo}")
+    lines.append("| *oracle bound*: the best spec and loss chosen on the held-out angles (not a result a user gets) | "
+                 + " | ".join(best) + " |")
+    if all(("polynomial specs", m) in chosen and ("GGX specs", m) in chosen for m in names):
+        within = [m for m in names if chosen["polynomial specs", m] <= 1.1 * chosen["GGX specs", m]]
+        lines += ["", f"Cross-validated polynomial choice within 10 % of (or better than) the cross-validated GGX choice "
+                  f"on {len(within)} of {len(names)} materials ({', '.join(within) or 'none'})."]
+    lines += ["", "Max albedo per channel (r/g/b, dense `fitkit.max_albedo`) of fitkit's cross-validated choice and the peer:", "",
+              "| material | fitkit best | peer | peer conserves energy |", "|---|---|---|---|"]
+    for m in names:
+        spec, lo = min(((s, lo) for s in r["specs"] for lo in r["losses"]), key=lambda k: r["cv"][k[0], k[1], m])
         pa = r["peer"][m]["alb"]
         lines.append(f"| {m} | {fmt_alb(r['alb'][spec, lo, m])} | {fmt_alb(pa)} | "
                      f"{'yes' if np.all(pa <= 1 + 1e-6) else '**no** (max ' + f'{pa.max():.3f})'} |")
-    lines += ["", "Mean held-out error over all specs and materials, by loss: "
+    lines += ["", "Mean cross-validation error (training angles) over all specs and materials, by loss: "
               + ", ".join(f"`{k}` {v:.4f}" for k, v in r["mean_by_loss"].items()) + f" → `{loss}` used above.", ""]
-    lines += ["Held-out error for every loss (rows: spec / loss):", "",
+    lines += ["Held-out error (and in brackets the cross-validation error on the training angles) for every loss:", "",
               "| spec | loss | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names)]
     for spec in r["specs"]:
         for lo in r["losses"]:
             lines.append(f"| `{spec}` | {lo} | " + " | ".join(f"{r['err'][spec, lo, m][0]:.4f}"
                                                            + ("" if r['err'][spec, lo, m][1] == 0 else "*")
+                                                           + f" ({r['cv'][spec, lo, m]:.4f})"
                                                            for m in names) + " |")
     lines += ["", "`*`: result code ≠ 0 (not converged, e.g. `parameter_at_bound` or max_steps); the error is still "
               "that of the returned model.",
@@ -243,9 +299,9 @@ DOC_TAIL = """
   and lands on the same numbers (to 4 digits); the energy constraint is not active on these data.
 - `loss="log"` (log(1 + f) − log(1 + y), robust to the 10⁵ dynamic range) fits the shape of the whole
   peak, not only its brightest samples; it wins on some materials (krylon_blue) and loses on others, so the
-  loss is a per-material choice. The *oracle bound* row picks spec and loss on the held-out angles
-  themselves: it is what the best choice could reach, not a result a user gets without held-out data
-  (choosing on training data by cross-validation is the honest protocol).
+  loss is a per-material choice, made here by cross-validation on the training angles. The *oracle
+  bound* row picks spec and loss on the held-out angles themselves: it is what the best choice could
+  reach, not a result a user gets without held-out data.
 - `*` / codes: a fit that ends on `max_steps` (256) or with a shape parameter at its bound (a cutoff at
   0.9999 for a mirror-like peak) is marked; the returned model is still the best point found and
   conserves energy.
@@ -268,7 +324,8 @@ def main(argv=None):
     tail = ("\n\nTraining / held-out samples per material: "
             + ", ".join(f"{m} {r['n_train'][m]}/{r['n_test'][m]}" for m in r["names"])
             + f". Wall time: peer {r['t_peer']:.1f} s (5 materials × 3 starts), fitkit fit_batch "
-            f"{r['t_fit']:.1f} s ({len(r['specs'])} specs × {len(r['losses'])} losses, including compilation), "
+            f"{r['t_fit']:.1f} s ({len(r['specs'])} specs × {len(r['losses'])} losses × 5 materials × (1 + 4 CV folds), "
+            "including compilation), "
             f"total {wall:.0f} s on a shared 2-core CPU.\n")
     print(text + tail)
     if args.write:

@@ -16,7 +16,9 @@ Studies:
 - ``polynomial``: GGX truths (α 0.1–0.5, F0 0.02–0.08, height-correlated Smith) fitted by
   ``lambert+ndfpoly4:fresnel`` and ``lambert+ndfpoly4:fresnel+ndfpoly2:fresnel``, Blinn–Phong truths
   (n = 140, 850) by ``lambert+poly4``: the relative RMSE on held-out directions (a second draw of the
-  same geometry) against the noise-free truth.
+  same geometry) against the noise-free truth. ``lambert+ndfpoly8:fresnel`` shows what degree buys.
+- ``basins``: the two-lobe polynomial spec on the GGX α = 0.1 truth from the six best of 296 starts
+  (a dense grid over both cutoffs and f0): whether its held-out error is a local minimum or the spec's.
 """
 
 from __future__ import annotations
@@ -141,7 +143,8 @@ def study_polynomial(out):
         wi, wo = glossy_geometry(rng, 1500, alpha)
         wit, wot = glossy_geometry(rng, 1500, alpha)
         s = noisy(truth, wi, wo, rng)
-        for spec in ("lambert+ndfpoly4:fresnel", "lambert+ndfpoly4:fresnel+ndfpoly2:fresnel", "lambert+ggx:fresnel"):
+        for spec in ("lambert+ndfpoly4:fresnel", "lambert+ndfpoly4:fresnel+ndfpoly2:fresnel", "lambert+ndfpoly8:fresnel",
+                     "lambert+ggx:fresnel"):
             t = time.perf_counter()
             r = fitkit.fit(spec, s, loss="cosine", throw=False)
             rows.append((f"GGX α {alpha}, F0 {f0}", spec, r.result_name, r.rel_rmse, held_out(r.model, truth, wit, wot),
@@ -169,9 +172,50 @@ def study_polynomial(out):
     out.append("")
 
 
+def study_basins(out, spec="lambert+ndfpoly4:fresnel+ndfpoly2:fresnel", alpha=0.1, f0=0.04, kd=(0.3, 0.2, 0.1)):
+    """Is the two-lobe polynomial fit of a GGX α = 0.1 truth a poor local minimum? A dense grid of starts
+    (both cutoffs, the first f0; every linear parameter solved exactly at each), then the local solve from
+    the six best: where they all end at one loss, that is the spec's optimum on these data."""
+    import itertools
+
+    from fitkit._fit._core import local_solve, scan
+    from fitkit._fit._data import prepare
+    from fitkit._fit._options import FitOptions
+    from fitkit._fit._params import lobes_and_scales
+    from fitkit._fit._starts import shapes_from_exponents
+
+    rng = np.random.default_rng(int(alpha * 100))  # the polynomial study's draw of this truth
+    truth = fitkit.Model([fitkit.Lambert(), fitkit.SchlickFresnel(fitkit.GGX(alpha), f0)], np.stack([kd, [1, 1, 1]]))
+    wi, wo = glossy_geometry(rng, 1500, alpha)
+    wit, wot = glossy_geometry(rng, 1500, alpha)
+    s = noisy(truth, wi, wo, rng)
+    parsed = fitkit.parse_spec(spec)
+    opts = FitOptions(loss="cosine")
+    data = prepare(s.wi, s.wo, s.values, s.weights, jnp.float64)
+    rows = [shapes_from_exponents(parsed, jnp.asarray([a, b]), jnp.asarray([fa, f0]), jnp.float64)
+            for a, b in itertools.product(np.geomspace(30, 5000, 14), np.geomspace(2, 800, 14)) if a >= 1.5 * b
+            for fa in (f0, 0.2)]
+    thetas, ts, objs = jax.jit(lambda c: scan(parsed, opts, data, c))(jnp.stack(rows))
+    order = np.argsort(np.asarray(objs))[:6]
+    solve = jax.jit(lambda th, t: local_solve(parsed, opts, data, th, t))
+    y = np.asarray(s.values)
+    f_truth = np.asarray(truth(jnp.asarray(wi), jnp.asarray(wo)))
+    floor = 0.5 * float(np.sum(wi[:, 2:3] ** 2 * (f_truth - y) ** 2))
+    out.append(f"### Basins: `{spec}` on the GGX α {alpha} truth, {len(rows)} starts\n")
+    out.append(f"The truth's own loss on the training samples (the noise floor): {floor:.2f}.\n")
+    out.append("| start (scan objective) | local-solve loss | held-out rel-RMSE |")
+    out.append("| ---: | ---: | ---: |")
+    for i in order:
+        raw, loss, _, _, _ = solve(thetas[i], ts[i])
+        lobes, _, _, w = lobes_and_scales(parsed, raw, 3)
+        out.append(f"| {float(objs[i]):.2f} | {float(loss):.4f} | {held_out(fitkit.Model(lobes, w), truth, wit, wot):.4f} |")
+        print(out[-1], flush=True)
+    out.append("")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--study", choices=("all", "strict", "polynomial"), default="all")
+    ap.add_argument("--study", choices=("all", "strict", "polynomial", "basins"), default="all")
     ap.add_argument("--truths", type=int, default=34)
     ap.add_argument("--specs", default=",".join(fitkit.DEFAULT_LADDER))
     ap.add_argument("--write", default=None)
@@ -182,6 +226,8 @@ def main(argv=None):
         study_strict(args.truths, args.specs.split(","), out)
     if args.study in ("all", "polynomial"):
         study_polynomial(out)
+    if args.study in ("all", "basins"):
+        study_basins(out)
     text = "\n".join(out)
     print(text)
     if args.write:

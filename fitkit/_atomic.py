@@ -1,7 +1,17 @@
 """Write files atomically: to a temporary file beside the target, then rename.
 
-A failed or interrupted write (an exception, Ctrl-C) leaves no partial output and
-does not touch an existing file at the target path.
+One write path for every output fitkit writes (model files, headers, EXR tables, reports, caches):
+
+- the target is checked first: anything that is not a regular file (a device node, a FIFO, a
+  socket, a directory) or is a symbolic link is refused, so ``-o /dev/null`` never replaces a
+  device and a link never leads a write into another folder;
+- the content goes to a temporary file in the target's folder, which is flushed and fsynced, and
+  checked by the caller's ``verify`` where the writer cannot report its own failure (OpenEXR's
+  Python binding returns normally from a write that hit a full disk);
+- only then is it renamed over the target (and the folder fsynced).
+
+A failure at any point (an exception, a full disk, Ctrl-C) removes the temporary file and leaves
+the previous file at the target untouched; the error names the target and the reason.
 """
 
 from __future__ import annotations
@@ -9,29 +19,86 @@ from __future__ import annotations
 import contextlib
 import os
 import pathlib
+import stat
 import tempfile
 
 
+class OutputError(OSError):
+    """An output that could not be written; the previous file at its path is unchanged."""
+
+    def __init__(self, path, reason: str):
+        super().__init__(f"{path}: {reason}")
+        self.path = pathlib.Path(path)
+        self.reason = reason
+
+    def __str__(self) -> str:
+        return self.args[0]
+
+
+_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+          (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"))
+
+
+def check_target(path) -> pathlib.Path:
+    """``path`` as a Path, after checking it can be replaced: absent, or a regular file (not a link)."""
+    path = pathlib.Path(path)
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return path
+    except OSError as err:
+        raise OutputError(path, f"cannot inspect the output path ({err.strerror})") from err
+    if stat.S_ISLNK(st.st_mode):
+        raise OutputError(path, "is a symbolic link; refusing to replace it (write to the link's target path instead)")
+    for test, kind in _KINDS:
+        if test(st.st_mode):
+            raise OutputError(path, f"is {kind}, not a regular file; refusing to write over it")
+    return path
+
+
+def _fsync(path, directory: bool = False):
+    fd = os.open(path, os.O_RDONLY | (getattr(os, "O_DIRECTORY", 0) if directory else 0))
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 @contextlib.contextmanager
-def atomic_path(path, suffix: str | None = None):
+def atomic_path(path, suffix: str | None = None, verify=None):
     """Yield a temporary path in the target's folder; rename it onto ``path`` on success.
 
     For writers that need a file name (OpenEXR, ``np.save``). The temporary file keeps
     the target's suffix unless ``suffix`` is given, since some writers choose the
-    format by extension.
+    format by extension. ``verify(tmp)``, if given, runs after the writer and before the
+    rename, and raises (any exception) when the written file is not what was meant.
     """
-    path = pathlib.Path(path)
+    path = check_target(path)
     folder = path.parent if str(path.parent) else pathlib.Path(".")
     if not folder.is_dir():
         raise FileNotFoundError(f"{path}: output folder '{folder}' does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix if suffix is not None else path.suffix,
-                               dir=folder)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix if suffix is not None else path.suffix,
+                                   dir=folder)
+    except OSError as err:
+        raise OutputError(path, f"cannot create a file in '{folder}' ({err.strerror})") from err
     os.close(fd)
     try:
-        yield pathlib.Path(tmp)
-        # mkstemp creates 0600; give the file the mode a plain open() would (0666 minus the umask).
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
+        try:
+            yield pathlib.Path(tmp)
+            _fsync(tmp)
+            if verify is not None:
+                verify(pathlib.Path(tmp))
+            # mkstemp creates 0600; give the file the mode a plain open() would (0666 minus the umask).
+            os.chmod(tmp, 0o666 & ~_umask())
+            check_target(path)  # nothing replaced the target with a link or a device meanwhile
+            os.replace(tmp, path)
+        except OutputError:
+            raise
+        except OSError as err:
+            raise OutputError(path, f"cannot write ({err.strerror or err}); the previous file is unchanged") from err
+        with contextlib.suppress(OSError):
+            _fsync(folder, directory=True)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)

@@ -17,13 +17,16 @@ the OpenEXR Python API (``OpenEXR.File(header, channels)``), openexr.com.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
+import os
 import pathlib
+import sys
 
 import numpy as np
 
-from .._atomic import atomic_path
+from .._atomic import OutputError, atomic_path
 from .._lobes import AbstractLobe
 
 _MAGIC = b"\x76\x2f\x31\x01"
@@ -38,6 +41,25 @@ _STANDARD = frozenset({
     "screenWindowCenter", "screenWindowWidth", "type", "tiles", "name", "version", "chunkCount",
     "maxSamplesPerPixel",
 })
+
+
+@contextlib.contextmanager
+def _silenced():
+    """File descriptors 1 and 2 to /dev/null: the OpenEXR library prints its own diagnostics of a damaged
+    file there, and the caller reports the failure in one line."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 1)
+        os.dup2(null, 2)
+        yield
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in saved + [null]:
+            os.close(fd)
 
 
 def write_exr_table(path, columns: dict, *, pixel_type: str = "float32", attributes: dict | None = None):
@@ -95,7 +117,22 @@ def write_exr_table(path, columns: dict, *, pixel_type: str = "float32", attribu
         if key in _STANDARD or key.startswith("fitkit.table."):
             raise ValueError(f"write_exr_table(attributes=...): {key!r} is a reserved EXR/fitkit header name")
         header[key] = value
-    with atomic_path(path, suffix=".exr") as tmp:
+    expected = {k: v.copy() for k, v in channels.items()}  # OpenEXR.File(header, channels) turns the values into Channels
+
+    def verify(tmp):
+        # OpenEXR's write returns normally when the disk fills up (the file is cut short): read it back
+        try:
+            with _silenced():
+                f = OpenEXR.File(str(tmp), separate_channels=True)
+                back = {name: np.asarray(ch.pixels) for name, ch in f.channels().items()}
+        except Exception as err:  # noqa: BLE001 - whatever the binding raises, the file is not the one written
+            raise OutputError(path, f"the written EXR does not read back ({str(err).splitlines()[0]}; a full disk?); "
+                                    "the previous file is unchanged") from err
+        if set(back) != set(expected) or not all(np.array_equal(back[k], expected[k], equal_nan=True) for k in expected):
+            raise OutputError(path, "the written EXR does not read back the values written (a full disk?); "
+                                    "the previous file is unchanged")
+
+    with atomic_path(path, suffix=".exr", verify=verify) as tmp:
         OpenEXR.File(header, channels).write(str(tmp))
     return path
 
