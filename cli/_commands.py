@@ -84,6 +84,9 @@ def _export_args(p):
     p.add_argument("--name", default=None,
                    help="prefix of the generated symbols, a C identifier (default: the output file's stem)")
     p.add_argument("-o", "--output", required=True, help="output file (.h, .glsl, .hlsl, .json, .exr)")
+    p.add_argument("--allow-unphysical", action="store_true",
+                   help="export a model whose max albedo exceeds 1 (or with a negative or non-finite part) anyway, "
+                        "with a warning and the output marked NOT PHYSICAL")
 
 
 def _export_run(args, out):
@@ -91,7 +94,8 @@ def _export_run(args, out):
     import fitkit.export
 
     model = fitkit.load_brdf(args.model)
-    path = fitkit.export.write(model, args.output, args.format, name=args.name)
+    path = fitkit.export.write(model, args.output, args.format, name=args.name,
+                               allow_unphysical=args.allow_unphysical)
     out.info(f"wrote {path}")
     out.result({"output": str(path), "format": args.format or path.suffix.lstrip("."), "name": args.name})
     return 0

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 import traceback
+import warnings
 
 from . import _commands
 from ._output import Output
@@ -119,7 +120,13 @@ def main(argv=None) -> int:
             listen()
         _commands.configure_jax()
     try:
-        return run(args, out) or EXIT_OK
+        with warnings.catch_warnings():
+            # a warning is one line on stderr, named like the errors (not Python's two-line file:line form),
+            # each time it happens
+            warnings.simplefilter("always", UserWarning)
+            warnings.showwarning = lambda message, *_, **__: print(f"fitkit {args.command}: warning: {message}",
+                                                                    file=sys.stderr)
+            return run(args, out) or EXIT_OK
     except FitFailed as err:
         print(f"fitkit {args.command}: {err}", file=sys.stderr)
         return EXIT_FIT

@@ -43,9 +43,65 @@ def albedo_report(brdf, theta_deg=(0.0, 30.0, 60.0, 80.0), *, limit: float = 1.0
         "normal_albedo": closed,
         "max_albedo": value.tolist(),
         "max_theta_deg": np.rad2deg(np.asarray(m.theta_i)).tolist(),
-        "conserves_energy": bool(np.all(value <= limit + 1e-6)),
+        # NaN and a negative maximum are not "conserving": only a finite value in [0, limit + 1e-6] is
+        "conserves_energy": bool(np.all(np.isfinite(value) & (value >= 0.0) & (value <= limit + 1e-6))),
         "limit": limit,
     }
 
 
 
+
+
+#: a model exported or reported as physical has max albedo ≤ 1 + ENERGY_TOLERANCE in every channel
+ENERGY_TOLERANCE = 1e-6
+
+
+def physical_violation(brdf) -> str | None:
+    """Why a lobe or model is not physical, or None when it is (the checks every fitted model passes).
+
+    Finite parameters; non-negative weights and polynomial lobes (checked on the lobe's support); max
+    directional albedo ≤ 1 + ``ENERGY_TOLERANCE`` per channel — the closed-form normal albedo where every
+    lobe's maximum is at normal incidence (``_families``: no Fresnel, no microfacet), else the dense
+    ``fitkit.max_albedo``.
+    """
+    import jax
+
+    from ._lobes import AbstractLobe
+    from ._model import Model
+
+    model = Model([brdf], np.ones((1, 1))) if isinstance(brdf, AbstractLobe) else brdf
+    leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(model)
+              if isinstance(x, (int, float)) or hasattr(x, "dtype")]
+    if not all(np.all(np.isfinite(x)) for x in leaves if np.issubdtype(x.dtype, np.number)):
+        return "a parameter or weight is not finite"
+    weights = np.asarray(model.weights)
+    if np.any(weights < 0):
+        return f"a weight is negative ({weights.min():.6g})"
+    for k, lobe in enumerate(model.lobes):
+        base = getattr(lobe, "lobe", lobe)
+        if hasattr(base, "min_on_support") and float(base.min_on_support()) < -1e-12:
+            return f"lobe {k} ({type(base).__name__}) is negative on its support ({float(base.min_on_support()):.6g})"
+    value = None
+    try:
+        from ._model_file import spec_of_model
+
+        terms = spec_of_model(model).terms
+    except ValueError:  # lobes without a spec name: measured
+        terms = None
+    if terms is not None and all(t.closed_form_max or t.unit_bound for t in terms):
+        # per lobe: the exact maximum (closed form) or an upper bound of 1 (microfacet lobes without Fresnel)
+        bounds = np.asarray([float(lobe.normal_albedo()) if t.closed_form_max else 1.0
+                             for t, lobe in zip(terms, model.lobes)])
+        value = np.sum(bounds[:, None] * weights.reshape(len(terms), -1), axis=0)
+        exact = all(t.closed_form_max for t in terms)
+        if not exact and np.any(value > 1.0 + ENERGY_TOLERANCE):
+            value = None  # the bound does not decide: measure
+    if value is None:
+        value = np.asarray(max_albedo(model).value, np.float64)
+    value = np.atleast_1d(value)
+    if not np.all(np.isfinite(value)) or np.any(value > 1.0 + ENERGY_TOLERANCE):
+        channels = getattr(model, "channels", None) or [f"c{c}" for c in range(value.size)]
+        worst = int(np.nanargmax(np.where(np.isfinite(value), value, np.inf)))
+        return (f"max albedo {value[worst]:.6g} > 1 in channel {channels[worst]!r} "
+                "(it reflects more light than it receives)")
+    return None

@@ -242,9 +242,16 @@ def model_from_dict(d, *, where: str = "<dict>") -> Model:
     return Model(lobes, np.array(rows), channels=tuple(channels))
 
 
-def save_model(model_or_result, path) -> None:
-    """Write a Model or FitResult as a versioned JSON model file (atomically)."""
-    text = json.dumps(model_to_dict(model_or_result), indent=1, allow_nan=False)
+def save_model(model_or_result, path, *, unphysical: str | None = None) -> None:
+    """Write a Model or FitResult as a versioned JSON model file (atomically).
+
+    ``unphysical``: the reason a model exported with ``allow_unphysical`` is not physical, stored as the
+    file's ``"unphysical"`` field (absent otherwise).
+    """
+    d = model_to_dict(model_or_result)
+    if unphysical is not None:
+        d["unphysical"] = str(unphysical)
+    text = json.dumps(d, indent=1, allow_nan=False)
     write_text(path, text + "\n")
 
 

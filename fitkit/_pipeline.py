@@ -85,7 +85,9 @@ def fit_file(data, spec: str, output, *, rgb: bool = False, loss: str = "l2", ro
         from .export import write
 
         for fmt, path in targets:
-            outputs[f"export:{fmt}"] = str(write(result.model, path, fmt, name=export_name))
+            # energy="none" asked for an unconstrained model: its exports are written, marked, with a warning
+            outputs[f"export:{fmt}"] = str(write(result.model, path, fmt, name=export_name,
+                                                 allow_unphysical=energy != "strict"))
     if report is not None:
         from ._report import write_report
 

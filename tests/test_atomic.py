@@ -81,22 +81,21 @@ def test_full_disk_keeps_the_previous_file(tmp_path, limit):
     """Every export format written under a file-size limit (RLIMIT_FSIZE: the kernel fails the writes as a full
     disk would, whatever writes them — OpenEXR's C library included): exit 1, one line on stderr naming the
     file, the previous file byte for byte, no temporary left."""
-    import resource
-    import signal
     import subprocess
     import sys
 
-    def limited():
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
-
-    script = ("import sys; from fitkit_cli.main import main\n"
-              "for path in sys.argv[2:]: print(main(['export', sys.argv[1], '-q', '-o', path]), flush=True)\n")
+    # the limit is set by the child itself (no preexec_fn: forking a process that runs JAX's threads can deadlock)
+    script = ("import resource, signal, sys\n"
+              "limit = int(sys.argv[1])\n"
+              "if limit: signal.signal(signal.SIGXFSZ, signal.SIG_IGN); "
+              "resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))\n"
+              "from fitkit_cli.main import main\n"
+              "for path in sys.argv[3:]: print(main(['export', sys.argv[2], '-q', '-o', path]), flush=True)\n")
     paths = [tmp_path / f"model{ext}" for ext in FORMATS]
-    subprocess.run([sys.executable, "-c", script, "blinn(100)", *map(str, paths)], check=True, cwd=tmp_path,
+    subprocess.run([sys.executable, "-c", script, "0", "blinn(100)", *map(str, paths)], check=True, cwd=tmp_path,
                    capture_output=True, timeout=120)
     old = {path: path.read_bytes() for path in paths}
-    proc = subprocess.run([sys.executable, "-c", script, "blinn(200)", *map(str, paths)], preexec_fn=limited,
+    proc = subprocess.run([sys.executable, "-c", script, str(limit), "blinn(200)", *map(str, paths)],
                           capture_output=True, text=True, cwd=tmp_path, timeout=120)
     assert proc.stdout.split() == ["1"] * len(FORMATS), (proc.stdout, proc.stderr)
     errors = proc.stderr.strip().splitlines()

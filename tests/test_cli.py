@@ -334,3 +334,54 @@ class TestCache:
         monkeypatch.setenv("FITKIT_NO_CACHE", "1")
         code, _, err = run(capsys, "cache", "warm")
         assert code == 1 and "FITKIT_NO_CACHE" in err
+
+
+class TestPhysicsAtTheDoor:
+    """A model that is not physical (max albedo above 1) is refused at export, or written marked as such."""
+
+    @pytest.mark.parametrize("ext", [".h", ".glsl", ".hlsl", ".json", ".exr"])
+    def test_refused_and_nothing_changed(self, capsys, tmp_path, ext):
+        target = tmp_path / f"m{ext}"
+        target.write_bytes(b"old")
+        rc, out, err = run(capsys, "export", "blinn(1)", "-o", str(target))  # raw (N·H)^1: albedo 2.86
+        assert rc == 1 and out == ""
+        assert err.count("\n") == 1 and f"{target}: refusing to export a model that is not physical" in err
+        assert "max albedo 2.86028 > 1" in err and "--allow-unphysical" in err
+        assert target.read_bytes() == b"old" and sorted(p.name for p in tmp_path.iterdir()) == [target.name]
+
+    def test_allowed_with_one_warning_and_marked(self, capsys, tmp_path):
+        import fitkit.export
+
+        for ext in (".h", ".json", ".exr"):
+            target = tmp_path / f"m{ext}"
+            rc, _, err = run(capsys, "export", "blinn(1)", "-o", str(target), "--allow-unphysical")
+            warned = [line for line in err.splitlines() if "warning:" in line]
+            assert rc == 0 and len(warned) == 1 and "not physical" in warned[0], err
+        assert tmp_path.joinpath("m.h").read_text().startswith("/* fitkit: NOT PHYSICAL")
+        assert "max albedo 2.86028" in json.loads(tmp_path.joinpath("m.json").read_text())["unphysical"]
+        _, attributes = fitkit.export.read_exr_table(tmp_path / "m.exr")
+        assert "max albedo" in attributes["fitkit.unphysical"]
+        # the marked model file loads (to inspect it) but is refused again at the next export
+        rc, _, err = run(capsys, "export", str(tmp_path / "m.json"), "-o", str(tmp_path / "again.h"))
+        assert rc == 1 and "not physical" in err and not (tmp_path / "again.h").exists()
+
+    def test_microfacet_bound_and_measured_cases(self, tmp_path):
+        import numpy as np
+
+        import fitkit
+        from fitkit._energy_report import physical_violation
+
+        assert physical_violation(fitkit.GGX(0.3)) is None  # the unit bound decides, no quadrature
+        assert "max albedo" in physical_violation(fitkit.Model([fitkit.GGX(0.3)], np.array([[2.0]])))  # measured
+        assert physical_violation(fitkit.Model([fitkit.Lambert(), fitkit.SchlickFresnel(fitkit.GGX(0.2), 0.04)],
+                                               np.array([[0.5], [0.4]]))) is None
+        with pytest.raises(ValueError, match="not physical"):
+            fitkit.export.write(fitkit.Model([fitkit.Lambert()], np.array([[1.2]])), tmp_path / "x.h")
+
+    def test_albedo_never_calls_a_negative_maximum_conserving(self):
+        import numpy as np
+
+        import fitkit
+
+        report = fitkit.albedo_report(fitkit.Model([fitkit.Lambert()], np.array([[-0.5]])))
+        assert report["conserves_energy"] is False

@@ -335,14 +335,16 @@ class TestEXR:
             fe.read_exr_table(tmp_path / "missing.exr")
 
     def test_model_table(self, tmp_path):
-        model = MODELS["scaled"]
-        path = fe.write(model, tmp_path / "m.exr")
+        model = MODELS["scaled"]  # layout test values, not a physical model (max albedo 3.77): exported marked
+        with pytest.warns(UserWarning, match="not physical"):
+            path = fe.write(model, tmp_path / "m.exr", allow_unphysical=True)
         cols, layout = fe.read_model_exr(path)
         assert layout["lobes"][0]["type"] == "Scaled" and layout["lobes"][1]["lobe"]["lobe"]["type"] == "Phong"
         assert cols["weight.c0"].tolist() == [1.0, np.float32(0.3)]  # float32 table
         assert cols["lobe0.lobe.n"].tolist() == [10.0] and cols["lobe1.lobe.lobe.n"].tolist() == [5.0]
         poly = fk.Model([fk.PolyLobe([0.25, 0.5, 1.0, 3.0, 5.0], 0.8)], [[1.0, 2.0, 3.0]], channels="RGB")
-        cols, _ = fe.read_model_exr(fe.write(poly, tmp_path / "p.exr"))
+        with pytest.warns(UserWarning, match="not physical"):
+            cols, _ = fe.read_model_exr(fe.write(poly, tmp_path / "p.exr", allow_unphysical=True))
         assert cols["lobe0.coeffs"].tolist() == [0.25, 0.5, 1.0, 3.0, 5.0]
         assert cols["lobe0.cutoff"].tolist() == [np.float32(0.8)]
         assert cols["weight.B"].tolist() == [3.0]

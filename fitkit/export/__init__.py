@@ -16,6 +16,7 @@ cosine factor, zero at or below the horizon.
 from __future__ import annotations
 
 import pathlib
+import warnings
 
 from .._atomic import write_text
 from ._c import export_c as export_c
@@ -68,7 +69,8 @@ def export(model, format: str, *, name: str = "fitkit_brdf") -> str:
     return FORMATS[format](model, name=name)
 
 
-def write(model, path, format: str | None = None, *, name: str | None = None) -> pathlib.Path:
+def write(model, path, format: str | None = None, *, name: str | None = None,
+          allow_unphysical: bool = False) -> pathlib.Path:
     """Write ``model`` to ``path`` atomically; ``format`` defaults from the extension.
 
     ``name``, the prefix of every generated symbol (``NAME_eval``, its constants, the ``NAME_H`` guard),
@@ -78,10 +80,24 @@ def write(model, path, format: str | None = None, *, name: str | None = None) ->
     Extensions: ``.h`` → C, ``.glsl`` → GLSL, ``.hlsl`` → HLSL, ``.exr`` → the model's
     coefficient table (:func:`write_model_exr`), ``.json`` → the versioned model file. Nothing is written when generation
     fails, and an existing file is left untouched.
+
+    Physics at the door: a model that is not physical (``fitkit._energy_report.physical_violation``: a
+    non-finite parameter, a negative weight or lobe, max albedo above 1 in a channel) is refused with a
+    ``ValueError`` naming the file and the reason. ``allow_unphysical=True`` writes it anyway with one
+    warning, and marks the output: a ``NOT PHYSICAL`` comment first in C/GLSL/HLSL, an ``"unphysical"``
+    field in the model file, a ``fitkit.unphysical`` attribute in the EXR table.
     """
+    from .._energy_report import physical_violation
+
     path = pathlib.Path(path)
     name = name_from_path(path) if name is None else name
     check_name(name)
+    reason = physical_violation(as_model(model))
+    if reason is not None:
+        if not allow_unphysical:
+            raise ValueError(f"{path}: refusing to export a model that is not physical: {reason} "
+                             "(allow_unphysical=True, or --allow-unphysical, exports it marked as such)")
+        warnings.warn(f"{path}: exporting a model that is not physical: {reason}", UserWarning, stacklevel=2)
     if format is None:
         if path.suffix.lower() not in EXTENSIONS:
             raise ValueError(
@@ -90,13 +106,15 @@ def write(model, path, format: str | None = None, *, name: str | None = None) ->
             )
         format = EXTENSIONS[path.suffix.lower()]
     if format == "exr":
-        return write_model_exr(model, path)
+        return write_model_exr(model, path, unphysical=reason)
     if format == "json":  # the versioned fitkit model file (fitkit.save_model)
         from .._model_file import save_model
 
-        save_model(as_model(model), path)
+        save_model(as_model(model), path, unphysical=reason)
         return path
     if format not in FORMATS:
         raise ValueError(f"write(format={format!r}) must be one of {sorted(FORMATS) + ['exr', 'json']}")
     text = FORMATS[format](model, name=name)  # generate fully before touching the file
+    if reason is not None:
+        text = f"/* fitkit: NOT PHYSICAL, exported with allow_unphysical: {reason} */\n" + text
     return write_text(path, text)

@@ -215,7 +215,7 @@ def _lobe_params(lobe: AbstractLobe, prefix: str, columns: dict, spec: dict):
             columns[f"{prefix}.{f.name}"] = np.atleast_1d(np.asarray(v, dtype=np.float64))
 
 
-def write_model_exr(model, path, *, pixel_type: str = "float32"):
+def write_model_exr(model, path, *, pixel_type: str = "float32", unphysical: str | None = None):
     """Write a model's coefficients as one EXR table (layout in docs/export.md).
 
     Channels: ``weight.<channel>`` (length L, the per-lobe weights of each colour
@@ -241,7 +241,10 @@ def write_model_exr(model, path, *, pixel_type: str = "float32"):
     width = max(lengths.values())
     padded = {k: np.pad(v, (0, width - v.size)) for k, v in columns.items()}
     layout = {"version": 1, "channels": list(model.channels), "lobes": lobes, "lengths": lengths}
-    return write_exr_table(path, padded, pixel_type=pixel_type, attributes={"fitkit.model": json.dumps(layout)})
+    attributes = {"fitkit.model": json.dumps(layout)}
+    if unphysical is not None:  # exported with allow_unphysical: the reason travels with the table
+        attributes["fitkit.unphysical"] = str(unphysical)
+    return write_exr_table(path, padded, pixel_type=pixel_type, attributes=attributes)
 
 
 def read_model_exr(path):
