@@ -148,7 +148,9 @@ def fitkit_fits(trains, specs, losses, restarts):
     for spec in specs:
         for loss in losses:
             t = time.perf_counter()
-            out[spec, loss] = fitkit.fit_batch(spec, batch, loss=loss, restarts=restarts)
+            # chunks of 5 (one material's fit and its four folds): the strict phase of lambert+ndfpoly4:fresnel
+            # under the log loss needs ≈ 1.2 GB per element, and 25 at once ran out of memory
+            out[spec, loss] = fitkit.fit_batch(spec, batch, loss=loss, restarts=restarts, chunk_size=5)
             print(f"  fit_batch {spec:30s} loss={loss:7s} {time.perf_counter() - t:6.1f} s, "
                   f"codes {out[spec, loss].result.tolist()}", flush=True)
     return out

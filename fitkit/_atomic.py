@@ -123,3 +123,103 @@ def write_bytes(path, data: bytes) -> pathlib.Path:
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
     return pathlib.Path(path)
+
+
+class Staged:
+    """Several outputs as one transaction: each written under a temporary name beside its target, all renamed
+    into place at the end (``with Staged() as stage: …``); on an exception or Ctrl-C every temporary is removed
+    and every previous output is still there.
+
+    :meth:`file` gives the temporary path of a file output (write it with any writer, atomic or not);
+    :meth:`folder` the temporary folder of a folder output (a report), which replaces the previous folder as a
+    whole. The renames at the end are one ``os.replace`` per file and two renames per folder (the previous
+    folder is moved aside, then removed), so an interruption can only fall between two of them.
+    """
+
+    def __init__(self):
+        self._items: list[tuple[pathlib.Path, pathlib.Path, bool]] = []
+
+    def file(self, target) -> pathlib.Path:
+        target = check_target(target)
+        folder = target.parent if str(target.parent) else pathlib.Path(".")
+        if not folder.is_dir():
+            raise FileNotFoundError(f"{target}: output folder '{folder}' does not exist")
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.staged-", suffix=target.suffix, dir=folder)
+        except OSError as err:
+            raise OutputError(target, f"cannot create a file in '{folder}' ({err.strerror})") from err
+        os.close(fd)
+        self._items.append((pathlib.Path(tmp), target, False))
+        return pathlib.Path(tmp)
+
+    def folder(self, target, *, replaceable=None) -> pathlib.Path:
+        """A temporary folder for ``target``; an existing ``target`` must be a real directory for which
+        ``replaceable(path)`` is true (default: an empty one), else it is refused untouched."""
+        target = pathlib.Path(target)
+        parent = target.parent if str(target.parent) else pathlib.Path(".")
+        if not parent.is_dir():
+            raise FileNotFoundError(f"{target}: parent folder '{parent}' does not exist")
+        if os.path.lexists(target):
+            if target.is_symlink() or not target.is_dir():
+                raise OutputError(target, "exists and is not a folder (or is a symbolic link); refusing to replace it")
+            ok = replaceable(target) if replaceable is not None else not any(target.iterdir())
+            if not ok:
+                raise OutputError(target, "exists and holds files fitkit did not write; refusing to replace it "
+                                          "(choose a new folder)")
+        try:
+            tmp = pathlib.Path(tempfile.mkdtemp(prefix=f".{target.name}.staged-", dir=parent))
+        except OSError as err:
+            raise OutputError(target, f"cannot create a folder in '{parent}' ({err.strerror})") from err
+        self._items.append((tmp, target, True))
+        return tmp
+
+    def commit(self):
+        import shutil
+
+        for tmp, target, is_dir in self._items:
+            if is_dir:
+                _fsync(tmp, directory=True)
+                old = None
+                if os.path.lexists(target):
+                    old = pathlib.Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
+                    os.rename(target, old / target.name)
+                os.rename(tmp, target)
+                if old is not None:
+                    shutil.rmtree(old, ignore_errors=True)
+            else:
+                try:
+                    _fsync(tmp)
+                    os.chmod(tmp, 0o666 & ~_umask())
+                    check_target(target)
+                    os.replace(tmp, target)
+                except OutputError:
+                    raise
+                except OSError as err:
+                    raise OutputError(target, f"cannot write ({err.strerror or err}); the previous file is "
+                                              "unchanged") from err
+        self._items = []
+
+    def abort(self):
+        import shutil
+
+        for tmp, _, is_dir in self._items:
+            if is_dir:
+                shutil.rmtree(tmp, ignore_errors=True)
+            else:
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(tmp)
+        self._items = []
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, value, tb):
+        if kind is None:
+            try:
+                self.commit()
+            except BaseException:
+                self.abort()
+                raise
+        else:
+            self.abort()
+        return False

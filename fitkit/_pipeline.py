@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import pathlib
 import time
 
@@ -74,24 +75,37 @@ def fit_file(data, spec: str, output, *, rgb: bool = False, loss: str = "l2", ro
             check_name(name_from_path(path) if export_name is None else export_name)
     if report is not None and not pathlib.Path(report).resolve().parent.is_dir():
         raise FileNotFoundError(f"{report}: --report parent folder '{pathlib.Path(report).parent}' does not exist")
+    from ._atomic import OutputError, check_target
+    from ._report import is_report_folder
+
+    for path in [output] + [p for _, p in targets]:
+        check_target(path)  # not a device, FIFO, folder or link
+    if report is not None and os.path.lexists(report):
+        rp = pathlib.Path(report)
+        if rp.is_symlink() or not rp.is_dir() or not is_report_folder(rp):
+            raise OutputError(rp, "--report folder exists and is not a fitkit report (nor empty); refusing to "
+                                  "replace it (choose a new folder)")
     t0 = time.perf_counter()
     samples = read_samples(data, rgb=rgb)
     t_read = time.perf_counter() - t0
     result = fit(spec, samples, loss=loss, robust=robust, solver=solver, restarts=restarts, energy=energy,
                  throw=False)
-    save_model(result, output)
-    outputs = {"model": str(output)}
-    if targets:
-        from .export import write
+    from ._atomic import Staged
+    from ._report import stage_report
+    from .export import write
 
+    # every output of the command as one transaction: staged beside its target, renamed into place together
+    # at the end; an error or Ctrl-C (during the report, say) leaves every previous output as it was
+    with Staged() as stage:
+        save_model(result, stage.file(output))
+        outputs = {"model": str(output)}
         for fmt, path in targets:
             # energy="none" asked for an unconstrained model: its exports are written, marked, with a warning
-            outputs[f"export:{fmt}"] = str(write(result.model, path, fmt, name=export_name,
-                                                 allow_unphysical=energy != "strict"))
-    if report is not None:
-        from ._report import write_report
-
-        outputs["report"] = str(write_report(result.model, samples, report, fit_result=result))
+            write(result.model, stage.file(path), fmt, name=export_name or name_from_path(path),
+                  allow_unphysical=energy != "strict", shown_path=path)
+            outputs[f"export:{fmt}"] = str(path)
+        if report is not None:
+            outputs["report"] = str(stage_report(stage, result.model, samples, report, fit_result=result))
     summary = _summary(result)
     summary.update({"data": str(data), "n_samples": int(samples.n_samples), "read_time": t_read,
                     "outputs": outputs})

@@ -30,7 +30,7 @@ import re
 
 import numpy as np
 
-from ._atomic import atomic_path, write_text
+from ._atomic import Staged, atomic_path, write_text
 from ._imagemetrics import delta_e_map, image_difference, to_srgb8
 from ._lobes import AbstractLobe
 from ._render import render_sphere, render_sphere_from_samples, rgb_matrix_for, sphere_alpha, tabulate_samples
@@ -331,7 +331,16 @@ def _rel_rmse(samples, model_values):
 
 def write_report(model, samples, out_dir, *, scene="studio", title: str | None = None, fit_result=None,
                  size: int = 128) -> pathlib.Path:
-    """Write the HTML fit report of ``model`` against ``samples`` into ``out_dir``.
+    """Write the HTML fit report of ``model`` against ``samples`` into ``out_dir`` (see :func:`stage_report`)."""
+    with Staged() as stage:
+        return stage_report(stage, model, samples, out_dir, scene=scene, title=title, fit_result=fit_result,
+                            size=size)
+
+
+def stage_report(stage, model, samples, out_dir, *, scene="studio", title: str | None = None, fit_result=None,
+                 size: int = 128) -> pathlib.Path:
+    """The report of :func:`write_report` as part of a ``fitkit._atomic.Staged`` transaction (renamed into
+    place when the transaction commits, with the other outputs of a command).
 
     Parameters
     ----------
@@ -341,7 +350,9 @@ def write_report(model, samples, out_dir, *, scene="studio", title: str | None =
         The measured (or synthetic) data, with the model's channels (1, 3 or spectral).
     out_dir : path-like
         Created if absent (its parent must exist). Holds ``index.html``, PNG figures,
-        EXR renders and ``report.json`` (all numbers of the page).
+        EXR renders and ``report.json`` (all numbers of the page). Written as a whole: the files go to a
+        temporary folder beside it, which then replaces ``out_dir``, so an error or Ctrl-C leaves the previous
+        report (or nothing) in place. An existing ``out_dir`` that holds other files is refused.
     scene : str, path or Scene
         The environment scene of the second render (``"studio"`` by default); the first
         render is always the ``"point"`` preset.
@@ -354,7 +365,7 @@ def write_report(model, samples, out_dir, *, scene="studio", title: str | None =
     Returns
     -------
     pathlib.Path
-        ``out_dir / "index.html"``, written last.
+        ``out_dir / "index.html"``.
     """
     from ._fit import FitResult
 
@@ -368,10 +379,27 @@ def write_report(model, samples, out_dir, *, scene="studio", title: str | None =
         raise ValueError(f"write_report: the model has {len(m_channels)} channels {m_channels[:4]}, the samples "
                          f"{samples.n_channels} {tuple(samples.channels)[:4]}; they must match")
     env_scene = load_scene(scene)
-    out = pathlib.Path(out_dir)
-    if not out.parent.is_dir():
-        raise FileNotFoundError(f"{out}: parent folder '{out.parent}' does not exist")
-    out.mkdir(exist_ok=True)
+    target = pathlib.Path(out_dir)
+    out = stage.folder(target, replaceable=is_report_folder)
+    _write_into(out, model, samples, env_scene, title, fit_result, size, m_channels)
+    return target / "index.html"
+
+
+#: the files a report folder holds (``write_report``); a folder with anything else is not replaced
+REPORT_FILES = ("index.html", "report.json")
+
+
+def is_report_folder(path) -> bool:
+    """True for an empty folder or one fitkit's ``write_report`` wrote (its index.html, report.json, PNG and EXR
+    files, nothing else): the only folders a new report may replace."""
+    names = [p.name for p in pathlib.Path(path).iterdir()]
+    if not names:
+        return True
+    return all(n in REPORT_FILES or n.endswith((".png", ".exr")) for n in names) and "report.json" in names
+
+
+def _write_into(out, model, samples, env_scene, title, fit_result, size, m_channels):
+    """Every file of the report into the (staged) folder ``out``; index.html last."""
 
     from ._render import rgb_view
 

@@ -157,6 +157,36 @@ class TestFit:
         assert code == 1 and says in err
         assert old.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["old.json"]
 
+    def test_interrupted_report_keeps_every_previous_output(self, capsys, tmp_path, campaign, monkeypatch):
+        """Ctrl-C while the report renders (injected: the renderer raises KeyboardInterrupt): exit 130, and the
+        model, the export and the report folder are the previous ones, byte for byte, with nothing staged left."""
+        import fitkit._report
+
+        model, header, report = tmp_path / "m.json", tmp_path / "m.h", tmp_path / "rep"
+        argv = ["fit", str(campaign), "-m", "lambert+blinn", "-o", str(model), "--export", f"c:{header}",
+                "--report", str(report), "-q"]
+        assert main(argv) == 0
+        before = {p.relative_to(tmp_path): p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+        assert (report / "index.html").is_file()
+
+        def interrupt(*_, **__):
+            raise KeyboardInterrupt
+
+        monkeypatch.setattr(fitkit._report, "_renders", interrupt)
+        code, _, err = run(capsys, *argv, "--loss", "cosine")  # a different model: a replaced file would show
+        assert code == 130 and "interrupted" in err
+        after = {p.relative_to(tmp_path): p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+        assert after == before
+
+    def test_report_over_a_foreign_folder_is_refused_before_the_fit(self, capsys, tmp_path, campaign):
+        folder = tmp_path / "docs"
+        folder.mkdir()
+        (folder / "notes.txt").write_text("mine")
+        code, _, err = run(capsys, "fit", str(campaign), "-m", "lambert+blinn", "-o", str(tmp_path / "m.json"),
+                           "--report", str(folder))
+        assert code == 1 and "not a fitkit report" in err and "docs" in err
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["docs"] and (folder / "notes.txt").read_text() == "mine"
+
     def test_missing_data_file(self, capsys, tmp_path):
         code, _, err = run(capsys, "fit", str(tmp_path / "nope.csv"), "-m", "lambert", "-o", str(tmp_path / "m.json"))
         assert code == 1 and "nope.csv" in err

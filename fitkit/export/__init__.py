@@ -70,7 +70,7 @@ def export(model, format: str, *, name: str = "fitkit_brdf") -> str:
 
 
 def write(model, path, format: str | None = None, *, name: str | None = None,
-          allow_unphysical: bool = False) -> pathlib.Path:
+          allow_unphysical: bool = False, shown_path=None) -> pathlib.Path:
     """Write ``model`` to ``path`` atomically; ``format`` defaults from the extension.
 
     ``name``, the prefix of every generated symbol (``NAME_eval``, its constants, the ``NAME_H`` guard),
@@ -85,19 +85,21 @@ def write(model, path, format: str | None = None, *, name: str | None = None,
     non-finite parameter, a negative weight or lobe, max albedo above 1 in a channel) is refused with a
     ``ValueError`` naming the file and the reason. ``allow_unphysical=True`` writes it anyway with one
     warning, and marks the output: a ``NOT PHYSICAL`` comment first in C/GLSL/HLSL, an ``"unphysical"``
-    field in the model file, a ``fitkit.unphysical`` attribute in the EXR table.
+    field in the model file, a ``fitkit.unphysical`` attribute in the EXR table. ``shown_path``: the path
+    messages name (default ``path``; a staged write names its final target).
     """
     from .._energy_report import physical_violation
 
     path = pathlib.Path(path)
     name = name_from_path(path) if name is None else name
     check_name(name)
+    shown = path if shown_path is None else shown_path
     reason = physical_violation(as_model(model))
     if reason is not None:
         if not allow_unphysical:
-            raise ValueError(f"{path}: refusing to export a model that is not physical: {reason} "
+            raise ValueError(f"{shown}: refusing to export a model that is not physical: {reason} "
                              "(allow_unphysical=True, or --allow-unphysical, exports it marked as such)")
-        warnings.warn(f"{path}: exporting a model that is not physical: {reason}", UserWarning, stacklevel=2)
+        warnings.warn(f"{shown}: exporting a model that is not physical: {reason}", UserWarning, stacklevel=2)
     if format is None:
         if path.suffix.lower() not in EXTENSIONS:
             raise ValueError(
