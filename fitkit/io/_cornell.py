@@ -15,7 +15,7 @@ import numpy as np
 
 from .._atomic import write_text
 from .._samples import Samples
-from ._errors import FormatError
+from ._errors import FormatError, read_text
 from ._spectral import spectral_to_rgb
 
 __all__ = ["read_cornell", "write_cornell"]
@@ -25,7 +25,7 @@ _MAX_WAVELENGTHS = 10_000
 
 def _tokens(path):
     """Numbers as strings, the line of each, and the leading header comments."""
-    text = pathlib.Path(path).read_text(encoding="utf-8", errors="strict")
+    text = read_text(path)
     tokens, lines, header = [], [], []
     in_header = True  # the first block of comment lines (material name...)
     for number, raw in enumerate(text.splitlines(), start=1):

@@ -22,7 +22,7 @@ import numpy as np
 
 from .._atomic import write_text
 from .._samples import Samples
-from ._errors import FormatError
+from ._errors import FormatError, read_text
 
 __all__ = ["read_csv", "write_csv"]
 
@@ -169,7 +169,7 @@ def read_csv(path, *, degrees: bool = True, columns=None, delimiter=None, negati
         outside [−360°, 360°], a negative weight or non-positive sigma.
     """
     path = pathlib.Path(path)
-    text = path.read_text(encoding="utf-8", errors="strict")
+    text = read_text(path)
     lines, file_notes = _data_lines(path, text)
     if not lines:
         raise FormatError(path, "end of file", "a header row and at least one data row", "no data lines")

@@ -29,3 +29,15 @@ class FormatError(ValueError):
         if hint:
             message += f" ({hint})"
         super().__init__(message)
+
+
+def read_text(path) -> str:
+    """A text file's content as UTF-8; a byte that is not UTF-8 is a ``FormatError`` naming its offset."""
+    with open(path, "rb") as fh:
+        data = fh.read()
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        line = data.count(b"\n", 0, err.start) + 1
+        raise FormatError(path, f"byte offset {err.start} (line {line})", "UTF-8 text",
+                          f"byte 0x{data[err.start]:02x}") from None
