@@ -194,6 +194,11 @@ class MaxAlbedo(eqx.Module):
     value: jax.Array
     theta_i: jax.Array
 
+    def __repr__(self) -> str:
+        from ._pretty import readable
+
+        return readable(self)
+
 
 @eqx.filter_jit
 def _max_albedo_impl(brdf, grid_t, refine: int, radial_order: int, azimuth_order: int):

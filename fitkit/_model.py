@@ -27,6 +27,12 @@ class Model(eqx.Module):
         Channel names, kept for export and reports.
     """
 
+    def __repr__(self) -> str:
+        from ._pretty import readable
+
+        return readable(self)
+
+
     lobes: tuple
     weights: object
     channels: tuple[str, ...] = eqx.field(static=True)

@@ -57,9 +57,29 @@ class TestAlbedo:
         assert code == 0 and out == ""
         assert "max albedo" in err
 
-    def test_quiet(self, capsys):
-        code, out, err = run(capsys, "-q", "albedo", "lambert") if False else run(capsys, "albedo", "lambert", "-q")
-        assert code == 0 and err == ""
+    @pytest.mark.parametrize("before", [True, False], ids=["before", "after"])
+    def test_global_options_before_or_after_the_command(self, capsys, before):
+        def call(opt, *argv):
+            return run(capsys, opt, *argv) if before else run(capsys, *argv, opt)
+
+        code, out, err = call("--json", "albedo", "lambert")
+        assert code == 0 and json.loads(out)["conserves_energy"] is True and "max albedo" not in out
+        code, out, err = call("-q", "albedo", "lambert")
+        assert code == 0 and out == "" and err == ""
+        code, _, err = call("-v", "albedo", "foo(1)")
+        assert code == 1 and "Traceback" in err and "unknown lobe" in err
+
+    def test_installed_command_takes_global_options_first(self, tmp_path):
+        import shutil
+        import subprocess
+
+        exe = shutil.which("fitkit")
+        if exe is None:
+            pytest.skip("the fitkit command is not installed on PATH")
+        proc = subprocess.run([exe, "--json", "-q", "albedo", "blinn(100)"], capture_output=True, text=True,
+                              cwd=tmp_path, timeout=120)
+        assert proc.returncode == 0 and proc.stderr == ""
+        assert json.loads(proc.stdout)["max_albedo"] == pytest.approx(0.2369225229, rel=1e-9)
 
     @pytest.mark.parametrize("arg,needle", [("foo(1)", "unknown lobe"), ("blinn(-3)", "n=-3"),
                                             ("blinn(__import__('os'))", "expected a number")])

@@ -286,3 +286,16 @@ class TestValidation:
         # Inside jit the constructor sees tracers: no Python-side check may fire.
         f = jax.jit(lambda n: fitkit.BlinnPhong(n)(np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 1.0])))
         assert float(f(3.0)) == 1.0
+
+
+def test_reprs_show_the_numbers_users_read():
+    import jax.numpy as jnp
+
+    model = fitkit.Model([fitkit.Lambert(), fitkit.SchlickFresnel(fitkit.GGX(0.2), 0.04)],
+                         np.array([[0.3, 0.2, 0.1], [0.1, 0.1, 0.1]]), channels=("r", "g", "b"))
+    assert repr(fitkit.BlinnPhong(10.0)) == "BlinnPhong(n=10.0)"
+    assert "GGX(alpha=0.2, masking='correlated'), f0=0.04" in repr(model)
+    assert "weights=[[0.3, 0.2, 0.1], [0.1, 0.1, 0.1]]" in repr(model)
+    m = fitkit.max_albedo(fitkit.BlinnPhong(10.0))
+    assert repr(m) == f"MaxAlbedo(value={float(m.value):.6g}, theta_i=0.0)"
+    assert "f64[" not in repr(fitkit.normalized(fitkit.PolyLobe(jnp.asarray([0.0, 0.5, 1.0]), 0.8)))

@@ -166,6 +166,12 @@ class BatchFitResult:
     def messages(self) -> list[str]:
         return [result_message(c) for c in self.result]
 
+    def __repr__(self) -> str:
+        codes = ", ".join(f"{result_name(c)} {n}" for c, n in zip(*np.unique(self.result, return_counts=True)))
+        return (f"BatchFitResult(spec='{self.spec}', materials={len(self)}, results={{{codes}}}, "
+                f"rel_rmse median {np.median(self.rel_rmse):.4g} (max {np.max(self.rel_rmse):.4g}), "
+                f"max_albedo max {np.max(self.max_albedo):.6g}, wall_time={self.wall_time:.3g}s)")
+
     def model(self, i: int):
         return self.spec.model(self.params[i], len(self.channels), channels=self.channels)
 

@@ -101,6 +101,12 @@ class AbstractLobe(eqx.Module):
     benchmarks/bench_fit_batch.py).
     """
 
+    def __repr__(self) -> str:
+        from .._pretty import readable
+
+        return readable(self)
+
+
     reciprocal: ClassVar[bool] = True
 
     @abc.abstractmethod
