@@ -143,6 +143,11 @@ def _fit_run(args, out):
                    ["spec", "loss", "rel-RMSE", "max albedo", "iterations", "time", "result"]))
     for kind, path in summary["outputs"].items():
         out.info(f"wrote {kind}: {path}")
+    t = summary["times"]
+    out.info(f"took {sum(t.values()):.2f}s: read {t['read']:.2f}s, fit {t['fit']:.2f}s, "
+             f"writing the outputs{' and the report' if args.report else ''} {t['write']:.2f}s")
+    if summary["quality_warning"]:
+        out.info(f"warning: {summary['quality_warning']}")
     out.result(summary)
     if not summary["converged"]:
         raise FitFailed(f"the fit did not converge: {summary['message']} (model saved to {args.output})")

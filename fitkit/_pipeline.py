@@ -22,6 +22,7 @@ def _summary(result) -> dict:
         "iterations": int(result.iterations),
         "wall_time": float(result.wall_time),
         "channels": list(result.model.channels),
+        "quality_warning": result.quality_warning,
     }
 
 
@@ -88,8 +89,11 @@ def fit_file(data, spec: str, output, *, rgb: bool = False, loss: str = "l2", ro
     t0 = time.perf_counter()
     samples = read_samples(data, rgb=rgb)
     t_read = time.perf_counter() - t0
+    t0 = time.perf_counter()
     result = fit(spec, samples, loss=loss, robust=robust, solver=solver, restarts=restarts, energy=energy,
                  throw=False)
+    t_fit = time.perf_counter() - t0
+    t0 = time.perf_counter()
     from ._atomic import Staged
     from ._report import stage_report
     from .export import write
@@ -107,6 +111,8 @@ def fit_file(data, spec: str, output, *, rgb: bool = False, loss: str = "l2", ro
         if report is not None:
             outputs["report"] = str(stage_report(stage, result.model, samples, report, fit_result=result))
     summary = _summary(result)
+    # where the command's time went (the fit's own wall_time includes compiling its programs)
+    times = {"read": t_read, "fit": t_fit, "write": time.perf_counter() - t0}
     summary.update({"data": str(data), "n_samples": int(samples.n_samples), "read_time": t_read,
-                    "outputs": outputs})
+                    "outputs": outputs, "times": times})
     return summary

@@ -55,7 +55,8 @@ window.addEventListener('load', function () {
 _CSS = """body{font-family:system-ui,sans-serif;max-width:1200px;margin:1em auto;padding:0 1em;color:#222}
 table{border-collapse:collapse;margin:0.5em 0}td,th{border:1px solid #ccc;padding:2px 8px;text-align:right}
 th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}img{max-width:100%}
-figure{margin:1em 0}figcaption{color:#555;font-size:0.9em}code{background:#f5f5f5}"""
+figure{margin:1em 0}figcaption{color:#555;font-size:0.9em}code{background:#f5f5f5}
+.warning{background:#fff3cd;border:1px solid #e0b84c;padding:0.4em 0.8em}"""
 
 
 def _fig(path, fig):
@@ -436,7 +437,7 @@ def _write_into(out, model, samples, env_scene, title, fit_result, size, m_chann
             "rmse": float(fit_result.rmse), "rel_rmse": float(fit_result.rel_rmse),
             "converged": bool(fit_result.converged), "result": fit_result.result_name,
             "iterations": int(fit_result.iterations), "max_albedo": np.asarray(fit_result.max_albedo).tolist(),
-            "wall_time_s": float(fit_result.wall_time),
+            "wall_time_s": float(fit_result.wall_time), "quality_warning": fit_result.quality_warning,
         }
     write_text(out / "report.json", json.dumps(numbers, indent=2, allow_nan=True) + "\n")
 
@@ -448,6 +449,8 @@ def _write_into(out, model, samples, env_scene, title, fit_result, size, m_chann
              f"Model: <code>{html.escape(_model_text(model))}</code>.</p>", "<h2>Summary</h2>"]
     if fit_result is not None:
         fr = numbers["fit"]
+        if fr["quality_warning"]:
+            parts.append(f"<p class='warning'><strong>Warning:</strong> {html.escape(fr['quality_warning'])}</p>")
         parts.append(_table(["spec", "loss", "value", "rel-RMSE", "RMSE (1/sr)", "converged", "iterations", "time (s)"],
                             [[fr["spec"], fr["loss_name"], fr["loss"], fr["rel_rmse"], fr["rmse"],
                               f"{fr['converged']} ({fr['result']})", fr["iterations"], fr["wall_time_s"]]]))

@@ -435,3 +435,29 @@ class TestPhysicsAtTheDoor:
 
         report = fitkit.albedo_report(fitkit.Model([fitkit.Lambert()], np.array([[-0.5]])))
         assert report["conserves_energy"] is False
+
+
+class TestQualityWarning:
+    """Converged is not the same as good: a fit that explains little says so in the summary, the JSON and the
+    report, and a good one does not."""
+
+    def test_poor_fit_warns_everywhere(self, capsys, tmp_path):
+        data = tmp_path / "mirror.csv"
+        assert main(["synth", "--material", "near_mirror", "--noise", "mult:0.01", "--seed", "2", "-o", str(data),
+                     "-q"]) == 0
+        code, out, err = run(capsys, "fit", str(data), "-m", "lambert", "-o", str(tmp_path / "m.json"), "--json",
+                             "--report", str(tmp_path / "rep"))
+        doc = json.loads(out)
+        assert code == 0 and doc["converged"] and doc["rel_rmse"] >= 0.5, doc["rel_rmse"]
+        assert "explains little" in doc["quality_warning"]
+        assert "warning: the model explains little" in err
+        assert set(doc["times"]) == {"read", "fit", "write"} and "took " in err
+        page = (tmp_path / "rep" / "index.html").read_text()
+        assert "class='warning'" in page and "explains little" in page
+        assert "explains little" in json.loads((tmp_path / "rep" / "report.json").read_text())["fit"]["quality_warning"]
+
+    def test_good_fit_has_no_warning(self, capsys, tmp_path, campaign):
+        code, out, err = run(capsys, "fit", str(campaign), "-m", "lambert+blinn", "-o", str(tmp_path / "m.json"),
+                             "--json")
+        doc = json.loads(out)
+        assert code == 0 and doc["rel_rmse"] < 0.05 and doc["quality_warning"] is None and "warning:" not in err

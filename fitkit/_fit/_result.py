@@ -41,6 +41,22 @@ def result_message(code: int) -> str:
     return RESULTS._index_to_message[int(code)] or "successful"
 
 
+#: a fit whose cosine-weighted relative RMSE reaches this explains little of the data (1 is the error of a
+#: model that predicts zero everywhere; at 0.5 the residual still carries a quarter of the signal's energy)
+POOR_REL_RMSE = 0.5
+
+
+def quality_warning(rel_rmse: float, code: int) -> str | None:
+    """A one-line warning when a converged fit is still not a good one (converged is not the same as good)."""
+    if code == int(RESULTS.lobe_vanished._value):
+        return ("a specular lobe carries no energy while the data have a peak: the spec cannot follow the "
+                "highlight (try another family, or more lobes)")
+    if not np.isfinite(rel_rmse) or rel_rmse >= POOR_REL_RMSE:
+        return (f"the model explains little of the data (rel-RMSE {rel_rmse:.3g} ≥ {POOR_REL_RMSE}; 1 is the error "
+                "of predicting zero): try a spec with a lobe that can follow the highlight (fitkit select)")
+    return None
+
+
 @dataclasses.dataclass(frozen=True)
 class FitResult:
     """The outcome of :func:`fitkit.fit` (concrete values, not traced).
@@ -114,6 +130,11 @@ class FitResult:
         return result_name(self.result)
 
     @property
+    def quality_warning(self) -> str | None:
+        """None for a good fit; else why a fit, converged or not, explains little (:func:`quality_warning`)."""
+        return quality_warning(float(self.rel_rmse), int(self.result))
+
+    @property
     def coefficients(self) -> np.ndarray:
         """Per-lobe, per-channel scales (L, C)."""
         return np.asarray(self.model.weights)
@@ -165,6 +186,10 @@ class BatchFitResult:
 
     def messages(self) -> list[str]:
         return [result_message(c) for c in self.result]
+
+    def quality_warnings(self) -> list[str | None]:
+        """Per material: None for a good fit, else the one-line warning of :func:`quality_warning`."""
+        return [quality_warning(float(e), int(c)) for e, c in zip(self.rel_rmse, self.result)]
 
     def __repr__(self) -> str:
         codes = ", ".join(f"{result_name(c)} {n}" for c, n in zip(*np.unique(self.result, return_counts=True)))
