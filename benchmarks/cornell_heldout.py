@@ -61,7 +61,7 @@ SPECS = ("lambert+blinn", "lambert+poly4", "lambert+blinn:fresnel", "lambert+ndf
          "lambert+ggx:fresnel", "lambert+ggx:fresnel+ggx")
 LOSSES = ("cosine", "log")
 #: the pools of the cross-validated choice rows (issue 14: the best polynomial spec against the best GGX spec)
-POOLS = (("every spec", None), ("polynomial specs", ("poly", "ndfpoly")), ("GGX specs", ("ggx",)))
+POOLS = (("all specs", None), ("polynomial specs", ("poly", "ndfpoly")), ("GGX specs", ("ggx",)))
 DEFAULT_DIR = pathlib.Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "cornell"
 
 
@@ -304,6 +304,11 @@ DOC_TAIL = """
   loss is a per-material choice, made here by cross-validation on the training angles. The *oracle
   bound* row picks spec and loss on the held-out angles themselves: it is what the best choice could
   reach, not a result a user gets without held-out data.
+- The cross-validation on the training angles is leave-one-incidence-out over 10°, 30°, 50°, 70°: two of
+  its four folds (10°, 70°) extrapolate, and a model that extrapolates a mirror-like peak badly gets a
+  large CV error (the bracketed figures) even where it interpolates well. The choice it makes is what a
+  user without held-out data can make; that it differs from the oracle's on most materials is the
+  honest gap between the two rows.
 - `*` / codes: a fit that ends on `max_steps` (256) or with a shape parameter at its bound (a cutoff at
   0.9999 for a mirror-like peak) is marked; the returned model is still the best point found and
   conserves energy.
