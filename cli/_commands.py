@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 
 
 #: commands that never import JAX (``cache warm`` imports it itself)
@@ -62,6 +63,21 @@ def _albedo_run(args, out):
     return 0
 
 
+def check_specs(texts, option: str):
+    """Every spec in ``texts`` parsed before any work; an error names the command-line option, not the library
+    function (``-m/--model: unknown term 'foo'; valid lobe names: …``)."""
+    import fitkit
+
+    for text in texts:
+        try:
+            fitkit.parse_spec(text)
+        except ValueError as err:
+            raise ValueError(f"{option} {text!r}: {_LIBRARY_PREFIX.sub('', str(err))}") from None
+
+
+_LIBRARY_PREFIX = re.compile(r"^parse_spec\(spec=.*?\): ")
+
+
 def _fmt(v):
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_fmt(x) for x in v) + "]"
@@ -93,6 +109,11 @@ def _export_run(args, out):
     import fitkit
     import fitkit.export
 
+    suffix = os.path.splitext(args.output)[1].lower()
+    if args.format is None and suffix not in fitkit.export.EXTENSIONS:
+        raise ValueError(f"{args.output}: cannot infer the export format from extension {suffix!r}; use one of "
+                         f"{', '.join(sorted(fitkit.export.EXTENSIONS))} or --format "
+                         f"{{{','.join(sorted(fitkit.export.FORMATS) + ['exr', 'json'])}}}")
     model = fitkit.load_brdf(args.model)
     path = fitkit.export.write(model, args.output, args.format, name=args.name,
                                allow_unphysical=args.allow_unphysical)
@@ -131,6 +152,7 @@ def _fit_run(args, out):
 
     from .main import FitFailed
 
+    check_specs([args.spec], "-m/--model")
     out.info(f"fitting {args.spec} to {args.data} ...")
     summary = fitkit.fit_file(args.data, args.spec, args.output, rgb=args.rgb, loss=args.loss,
                               robust=args.robust, solver=args.solver, restarts=args.restarts, energy=args.energy,
@@ -406,6 +428,7 @@ def _select_run(args, out):
     if args.trend is not None:
         options["trend"] = None if args.trend.lower() == "none" else args.trend
     ladder = [s.strip() for s in args.ladder.split(",")] if args.ladder else None
+    check_specs(ladder or [], "--ladder")
     def progress(event):
         if event["stage"] == "reference":
             out.info(f"select: reference rendered ({event['elapsed']:.1f} s)")
@@ -497,7 +520,7 @@ def _cache_run(args, out):
     specs = [s.strip() for s in args.ladder.split(",")] if args.ladder else list(DEFAULT_LADDER) + [DEFAULT_TREND]
     losses = [x.strip() for x in args.loss.split(",") if x.strip()]
     for s in specs:
-        fitkit.parse_spec(s)  # every spec checked before the first compile
+        check_specs([s], "--ladder")  # every spec checked before the first compile
 
     def progress(item):
         out.info(f"cache warm: {item['spec']} ({item['loss']}): {item['seconds']:.1f} s")

@@ -164,7 +164,7 @@ class TestFit:
 
     def test_unknown_spec_writes_nothing(self, capsys, tmp_path, campaign):
         code, _, err = run(capsys, "fit", str(campaign), "-m", "lambert+frobnicate", "-o", str(tmp_path / "m.json"))
-        assert code == 1 and "frobnicate" in err and len(err.strip().splitlines()) == 2  # progress line + error
+        assert code == 1 and "frobnicate" in err and len(err.strip().splitlines()) == 1  # checked before any work
         assert list(tmp_path.iterdir()) == []
 
     @pytest.mark.parametrize("extra, says", [(["--export", "c:/nope/x.h"], "/nope"),
@@ -461,3 +461,18 @@ class TestQualityWarning:
                              "--json")
         doc = json.loads(out)
         assert code == 0 and doc["rel_rmse"] < 0.05 and doc["quality_warning"] is None and "warning:" not in err
+
+
+class TestCommandLineVocabulary:
+    """Errors at the command line name the option, not the library function behind it."""
+
+    def test_unknown_term_names_the_option(self, capsys, tmp_path, campaign):
+        code, _, err = run(capsys, "fit", str(campaign), "-m", "lambert+foo", "-o", str(tmp_path / "m.json"))
+        assert code == 1 and "-m/--model 'lambert+foo': unknown term 'foo'" in err and "parse_spec(" not in err
+        code, _, err = run(capsys, "select", str(campaign), "--ladder", "lambert,foo")
+        assert code == 1 and "--ladder 'foo': unknown term 'foo'" in err and "parse_spec(" not in err
+
+    def test_unknown_extension_names_the_format_option(self, capsys, tmp_path):
+        code, _, err = run(capsys, "export", "blinn(100)", "-o", str(tmp_path / "x.txt"))
+        assert code == 1 and "--format {c,glsl,hlsl,exr,json}" in err and "format=" not in err
+        assert list(tmp_path.iterdir()) == []

@@ -93,13 +93,6 @@ def write(model, path, format: str | None = None, *, name: str | None = None,
     path = pathlib.Path(path)
     name = name_from_path(path) if name is None else name
     check_name(name)
-    shown = path if shown_path is None else shown_path
-    reason = physical_violation(as_model(model))
-    if reason is not None:
-        if not allow_unphysical:
-            raise ValueError(f"{shown}: refusing to export a model that is not physical: {reason} "
-                             "(allow_unphysical=True, or --allow-unphysical, exports it marked as such)")
-        warnings.warn(f"{shown}: exporting a model that is not physical: {reason}", UserWarning, stacklevel=2)
     if format is None:
         if path.suffix.lower() not in EXTENSIONS:
             raise ValueError(
@@ -107,6 +100,13 @@ def write(model, path, format: str | None = None, *, name: str | None = None,
                 f"use one of {sorted(EXTENSIONS)} or pass format= (one of {sorted(FORMATS) + ['exr', 'json']})"
             )
         format = EXTENSIONS[path.suffix.lower()]
+    shown = path if shown_path is None else shown_path
+    reason = physical_violation(as_model(model))
+    if reason is not None:
+        if not allow_unphysical:
+            raise ValueError(f"{shown}: refusing to export a model that is not physical: {reason} "
+                             "(allow_unphysical=True, or --allow-unphysical, exports it marked as such)")
+        warnings.warn(f"{shown}: exporting a model that is not physical: {reason}", UserWarning, stacklevel=2)
     if format == "exr":
         return write_model_exr(model, path, unphysical=reason)
     if format == "json":  # the versioned fitkit model file (fitkit.save_model)
