@@ -292,14 +292,16 @@ def _chart_args(p):
                         "breaks down; solvers: fit time vs fit error per solver")
     p.add_argument("--cost", default="callgrind", help="speed-accuracy cost axis: callgrind | sass | flops")
     p.add_argument("--points", type=int, default=16, help="error-vs-exponent: exponents from 1 to 1000 (log-spaced)")
-    p.add_argument("--degrees", default="2,3,4,5,6", help="polynomial degrees to chart")
+    # one vocabulary with `approx --degree`: a degree or a comma-separated list (--degrees still accepted)
+    p.add_argument("--degree", "--degrees", dest="degrees", default="2,3,4,5,6",
+                   help="polynomial degree, or a comma-separated list (2,3,4) to chart")
     p.add_argument("--data", default=None, help="solvers chart: a data file to fit (default: a synthetic campaign)")
     p.add_argument("-m", "--model", dest="spec", default="lambert+blinn", help="solvers chart: model spec")
     p.add_argument("-o", "--output", required=True, help="PNG file")
 
 
 def _degrees(text):
-    return tuple(int(d) for d in _csv_floats(text, "--degrees"))
+    return tuple(int(d) for d in _csv_floats(text, "--degree"))
 
 
 def _chart_run(args, out):

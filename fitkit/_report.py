@@ -242,9 +242,17 @@ def _albedo(ctx, out):
     ax.set_xlabel("θi (°)")
     ax.set_ylabel("directional albedo a(θi)")
     ax.set_title("directional albedo of the model per channel (fitkit.albedo)", fontsize=9)
+    # one energy figure, computed one way: the dense maximum over incidence (grid bracket, golden-section
+    # refinement, up to 89.9°), the same measure as the fit's energy check
+    from ._albedo import max_albedo
+
+    m = max_albedo(ctx.model)
+    value = np.atleast_1d(np.asarray(m.value, float))
+    at = np.degrees(np.atleast_1d(np.asarray(m.theta_i, float)))
+    ax.plot(at, value, "kx", ms=6, label="maximum (fitkit.max_albedo)")
     ax.legend(fontsize=8)
     _fig(out / "albedo.png", fig)
-    return names, a.max(axis=0), np.degrees(theta[np.argmax(a, axis=0)])
+    return names, value, at
 
 
 def _halfdiff(ctx, table, out):
@@ -454,12 +462,10 @@ def _write_into(out, model, samples, env_scene, title, fit_result, size, m_chann
         parts.append(_table(["spec", "loss", "value", "rel-RMSE", "RMSE (1/sr)", "converged", "iterations", "time (s)"],
                             [[fr["spec"], fr["loss_name"], fr["loss"], fr["rel_rmse"], fr["rmse"],
                               f"{fr['converged']} ({fr['result']})", fr["iterations"], fr["wall_time_s"]]]))
-        parts.append(_table(["channel"] + [str(c) for c in _short(names)],
-                            [["max albedo (fit)"] + _short(np.asarray(fit_result.max_albedo).tolist())]))
     parts.append(_table(["quantity", "value"], [["rel-RMSE (cosine-weighted)", rel_rmse],
                                                  ["median |relative residual|", numbers["median_abs_relative_residual"]]]))
     parts.append(_table(["channel"] + [str(c) for c in _short(names)],
-                        [["max albedo over θi ∈ [0°, 89°]"] + _short(amax.tolist()),
+                        [["max albedo over θi (fitkit.max_albedo)"] + _short(amax.tolist()),
                          ["at θi (°)"] + _short(amax_at.tolist())]))
     parts.append("<h2>Renders: model vs measured</h2>")
     parts.append(_table(["scene", "SSIM", "ΔE2000 mean", "ΔE2000 p95", "ΔE2000 max", "covered pixels"],
@@ -499,6 +505,14 @@ def _img(src, caption):
 
 
 def _model_text(model):
-    if isinstance(model, AbstractLobe):
-        return type(model).__name__
-    return " + ".join(type(lobe).__name__ for lobe in model.lobes)
+    """The model named in full: its spec (``lambert+ggx:fresnel``) and every lobe with its parameters."""
+    from ._model_file import spec_of_model
+    from ._pretty import readable
+
+    lobes = [model] if isinstance(model, AbstractLobe) else list(model.lobes)
+    try:
+        spec = str(spec_of_model(model)) if not isinstance(model, AbstractLobe) else None
+    except ValueError:
+        spec = None
+    parts = " + ".join(readable(lobe).replace("\n", " ") for lobe in lobes)
+    return f"{spec}: {parts}" if spec else parts

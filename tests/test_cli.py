@@ -253,7 +253,7 @@ def pathlib_suffixes(paths):
 class TestChart:
     def test_error_vs_exponent(self, capsys, tmp_path):
         target = tmp_path / "c.png"
-        code, _, _ = run(capsys, "chart", "error-vs-exponent", "--points", "2", "--degrees", "3", "-o", str(target), "-q")
+        code, _, _ = run(capsys, "chart", "error-vs-exponent", "--points", "2", "--degree", "3", "-o", str(target), "-q")
         assert code == 0 and target.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
     def test_unknown_chart(self, capsys, tmp_path):

@@ -68,7 +68,12 @@ def test_report_synthetic_fit(tmp_path):
     numbers = _check_files(index)
     assert numbers["fit"]["spec"] == "lambert+blinn" and numbers["fit"]["rel_rmse"] < 1e-6
     assert numbers["rel_rmse"] < 1e-6
-    np.testing.assert_allclose(numbers["max_albedo"]["value"], result.max_albedo, rtol=1e-3)
+    # one energy figure, the dense maximum (the fit's own figure is the closed form here: equal)
+    dense = fitkit.max_albedo(result.model)
+    np.testing.assert_allclose(numbers["max_albedo"]["value"], np.asarray(dense.value), rtol=1e-12)
+    np.testing.assert_allclose(numbers["max_albedo"]["value"], result.max_albedo, rtol=1e-6)
+    page = index.read_text()
+    assert page.count("max albedo") == 1 and "lambert+blinn: Lambert() + BlinnPhong(n=" in page
     for tag in ("point", "studio"):
         m = numbers["renders"][tag]
         assert 0.5 < m["ssim"] <= 1.0 and 0.0 <= m["delta_e_mean"] < 10.0 and m["covered_fraction"] > 0.5
