@@ -78,6 +78,12 @@ def check_specs(texts, option: str):
 _LIBRARY_PREFIX = re.compile(r"^parse_spec\(spec=.*?\): ")
 
 
+def _fmt4(v):
+    if isinstance(v, (list, tuple)):
+        return "/".join(_fmt4(x) for x in v)
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
 def _fmt(v):
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_fmt(x) for x in v) + "]"
@@ -230,10 +236,16 @@ def _demo_run(args, out):
     fit = res["result"]
     paths = {k: str(res[k]) for k in ("campaign", "model", "header", "report") if res.get(k) is not None}
     out.info(f"fitted {fit.spec}: rel-RMSE {fit.rel_rmse:.4g}, max albedo {_fmt(list(map(float, fit.max_albedo)))}")
+    from ._output import table
+
+    rows = res["truth_vs_fit"]
+    out.info("known truth beside the fit (each lobe's shape and albedo at normal incidence):\n" + table(
+        [[r["quantity"], _fmt4(r["truth"]), _fmt4(r["fit"]), _fmt4(r["relative_error"])] for r in rows],
+        ["quantity", "truth", "fit", "relative error"]))
     for kind, path in paths.items():
         out.info(f"wrote {kind}: {path}")
     out.result({"outputs": paths, "spec": str(fit.spec), "rel_rmse": float(fit.rel_rmse),
-                "converged": bool(fit.converged), "truth": res["truth_params"],
+                "converged": bool(fit.converged), "truth": res["truth_params"], "truth_vs_fit": rows,
                 "max_albedo": [float(a) for a in fit.max_albedo]})
     return 0
 

@@ -339,15 +339,15 @@ def _rel_rmse(samples, model_values):
 
 
 def write_report(model, samples, out_dir, *, scene="studio", title: str | None = None, fit_result=None,
-                 size: int = 128) -> pathlib.Path:
+                 size: int = 128, truth=None) -> pathlib.Path:
     """Write the HTML fit report of ``model`` against ``samples`` into ``out_dir`` (see :func:`stage_report`)."""
     with Staged() as stage:
         return stage_report(stage, model, samples, out_dir, scene=scene, title=title, fit_result=fit_result,
-                            size=size)
+                            size=size, truth=truth)
 
 
 def stage_report(stage, model, samples, out_dir, *, scene="studio", title: str | None = None, fit_result=None,
-                 size: int = 128) -> pathlib.Path:
+                 size: int = 128, truth=None) -> pathlib.Path:
     """The report of :func:`write_report` as part of a ``fitkit._atomic.Staged`` transaction (renamed into
     place when the transaction commits, with the other outputs of a command).
 
@@ -370,6 +370,9 @@ def stage_report(stage, model, samples, out_dir, *, scene="studio", title: str |
         Adds spec, loss, rel-RMSE, iterations and max albedo per channel.
     size : int
         Render size in pixels.
+    truth : list of dict, optional
+        For synthetic data with a known truth: rows ``{"quantity", "truth", "fit", "relative_error"}``
+        (``data_synth.compare_to_truth``), shown beside the fit and stored in report.json.
 
     Returns
     -------
@@ -390,7 +393,7 @@ def stage_report(stage, model, samples, out_dir, *, scene="studio", title: str |
     env_scene = load_scene(scene)
     target = pathlib.Path(out_dir)
     out = stage.folder(target, replaceable=is_report_folder)
-    _write_into(out, model, samples, env_scene, title, fit_result, size, m_channels)
+    _write_into(out, model, samples, env_scene, title, fit_result, size, m_channels, truth)
     return target / "index.html"
 
 
@@ -407,7 +410,7 @@ def is_report_folder(path) -> bool:
     return all(n in REPORT_FILES or n.endswith((".png", ".exr")) for n in names) and "report.json" in names
 
 
-def _write_into(out, model, samples, env_scene, title, fit_result, size, m_channels):
+def _write_into(out, model, samples, env_scene, title, fit_result, size, m_channels, truth=None):
     """Every file of the report into the (staged) folder ``out``; index.html last."""
 
     from ._render import rgb_view
@@ -447,6 +450,8 @@ def _write_into(out, model, samples, env_scene, title, fit_result, size, m_chann
             "iterations": int(fit_result.iterations), "max_albedo": np.asarray(fit_result.max_albedo).tolist(),
             "wall_time_s": float(fit_result.wall_time), "quality_warning": fit_result.quality_warning,
         }
+    if truth:
+        numbers["truth_vs_fit"] = truth
     write_text(out / "report.json", json.dumps(numbers, indent=2, allow_nan=True) + "\n")
 
     title = title or f"fitkit report: {pathlib.Path(samples.provenance.source).name}"
@@ -462,6 +467,13 @@ def _write_into(out, model, samples, env_scene, title, fit_result, size, m_chann
         parts.append(_table(["spec", "loss", "value", "rel-RMSE", "RMSE (1/sr)", "converged", "iterations", "time (s)"],
                             [[fr["spec"], fr["loss_name"], fr["loss"], fr["rel_rmse"], fr["rmse"],
                               f"{fr['converged']} ({fr['result']})", fr["iterations"], fr["wall_time_s"]]]))
+    if truth:
+        parts.append("<h2>Known truth beside the fit</h2><p>Synthetic data: the truth is known. Each lobe's "
+                     "shape and its albedo at normal incidence (weight × the lobe's normal albedo), one "
+                     "parametrisation for both.</p>")
+        parts.append(_table(["quantity", "truth", "fit", "relative error"],
+                            [[r["quantity"], _cell(r["truth"]), _cell(r["fit"]), _cell(r["relative_error"])]
+                             for r in truth]))
     parts.append(_table(["quantity", "value"], [["rel-RMSE (cosine-weighted)", rel_rmse],
                                                  ["median |relative residual|", numbers["median_abs_relative_residual"]]]))
     parts.append(_table(["channel"] + [str(c) for c in _short(names)],
@@ -502,6 +514,12 @@ def _short(values, n=8):
 
 def _img(src, caption):
     return f"<figure><img src='{src}' alt='{html.escape(src)}'><figcaption>{caption}</figcaption></figure>"
+
+
+def _cell(v):
+    if isinstance(v, (list, tuple)):
+        return " / ".join(f"{x:.4g}" for x in v)
+    return f"{v:.4g}" if isinstance(v, float) else v
 
 
 def _model_text(model):

@@ -338,7 +338,18 @@ class TestDemo:
     def test_quick_demo_leaves_model_header_report(self, capsys, tmp_path):
         code, out, err = run(capsys, "demo", "--quick", "-o", str(tmp_path / "demo"), "--json")
         assert code == 0, err
-        outputs = json.loads(out)["outputs"]
+        doc = json.loads(out)
+        outputs = doc["outputs"]
+        # the known truth beside the fit, in one parametrisation (albedo at normal incidence), in every output
+        rows = {r["quantity"]: r for r in doc["truth_vs_fit"]}
+        n = rows["lobe 1 (BlinnPhong) n"]
+        assert n["truth"] == 200.0 and n["relative_error"] < 0.1
+        share = rows["lobe 1 (BlinnPhong) albedo at normal incidence"]
+        assert share["truth"] == pytest.approx([0.06] * 3) and max(share["relative_error"]) < 0.2
+        assert "known truth beside the fit" in err and "albedo at normal incidence" in err
+        page = (tmp_path / "demo" / "report" / "index.html").read_text()
+        assert "Known truth beside the fit" in page
+        assert json.loads((tmp_path / "demo" / "report" / "report.json").read_text())["truth_vs_fit"] == doc["truth_vs_fit"]
         assert set(outputs) >= {"campaign", "model", "header", "report"}
         for path in outputs.values():
             assert (tmp_path / "demo").joinpath(path).is_file() or __import__("pathlib").Path(path).is_file()
