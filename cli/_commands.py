@@ -480,8 +480,9 @@ COMMANDS["select"] = (
 # --- cache --------------------------------------------------------------------------------------------------
 
 # what fitkit writes to its cache folder: JAX's compiled executables (``*-cache``, ``*-atime``) at the top,
-# exported programs, colorimetric matrices and callgrind counts in sub-folders
-_CACHE_KINDS = {"programs": ("programs", "*.jaxexport"), "colour": ("colour", "*.json"), "cost": ("cost", "*.json")}
+# exported programs, colorimetric matrices, callgrind counts and measured max albedos in sub-folders
+_CACHE_KINDS = {"programs": ("programs", "*.jaxexport"), "colour": ("colour", "*.json"), "cost": ("cost", "*.json"),
+                "physics": ("physics", "*.json")}
 
 
 def _cache_args(p):

@@ -97,7 +97,10 @@ def physical_violation(brdf) -> str | None:
         if not exact and np.any(value > 1.0 + ENERGY_TOLERANCE):
             value = None  # the bound does not decide: measure
     if value is None:
-        value = np.asarray(max_albedo(model).value, np.float64)
+        value = _cached_dense(model)
+        if value is None:
+            value = np.asarray(max_albedo(model).value, np.float64)
+            record_dense(model, value)
     value = np.atleast_1d(value)
     if not np.all(np.isfinite(value)) or np.any(value > 1.0 + ENERGY_TOLERANCE):
         channels = getattr(model, "channels", None) or [f"c{c}" for c in range(value.size)]
@@ -105,3 +108,59 @@ def physical_violation(brdf) -> str | None:
         return (f"max albedo {value[worst]:.6g} > 1 in channel {channels[worst]!r} "
                 "(it reflects more light than it receives)")
     return None
+
+
+def _content_key(model) -> str:
+    """A digest of what a model *is* (lobes, parameters, weights, channels), not where it came from."""
+    import hashlib
+    import json
+
+    from ._model_file import model_to_dict
+
+    d = model_to_dict(model)
+    for k in ("diagnostics", "source", "source_hash", "fitkit_version", "spec"):
+        d.pop(k, None)
+    return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:32]
+
+
+def _dense_path(model):
+    from ._cachedir import cache_folder
+
+    folder = cache_folder()
+    return None if folder is None else folder / "physics" / f"{_content_key(model)}.json"
+
+
+def _cached_dense(model):
+    """The dense max albedo fitkit measured earlier for exactly this model (this user's cache), or None.
+
+    Keyed by the model's content, so an edited model file misses; entries are written only by fitkit's own
+    measurements (:func:`record_dense`), never taken from the model file.
+    """
+    import json
+
+    path = _dense_path(model)
+    if path is None or not path.is_file():
+        return None
+    try:
+        value = np.asarray(json.loads(path.read_text(encoding="utf-8"))["max_albedo"], np.float64)
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    channels = np.asarray(model.weights).shape[-1]
+    return value if value.shape == (channels,) and np.all(np.isfinite(value)) else None
+
+
+def record_dense(model, value) -> None:
+    """Remember a dense max albedo measured for ``model`` (a fit's energy check, an export's physics check), so
+    that a later ``fitkit export`` of the same model skips the quadrature (≈ 0.6 s)."""
+    import json
+
+    from ._atomic import write_text
+
+    try:
+        path = _dense_path(model)
+        if path is None:
+            return
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_text(path, json.dumps({"max_albedo": np.atleast_1d(np.asarray(value, np.float64)).tolist()}))
+    except (OSError, ValueError, TypeError):  # a read-only cache, or a model without a file form
+        pass

@@ -94,6 +94,10 @@ def fit_file(data, spec: str, output, *, rgb: bool = False, loss: str = "l2", ro
                  throw=False)
     t_fit = time.perf_counter() - t0
     t0 = time.perf_counter()
+    if result.max_albedo_method == "dense quadrature":  # measured: a later export of this model need not redo it
+        from ._energy_report import record_dense
+
+        record_dense(result.model, result.max_albedo)
     from ._atomic import Staged
     from ._report import stage_report
     from .export import write

@@ -487,3 +487,25 @@ class TestCommandLineVocabulary:
         code, _, err = run(capsys, "export", "blinn(100)", "-o", str(tmp_path / "x.txt"))
         assert code == 1 and "--format {c,glsl,hlsl,exr,json}" in err and "format=" not in err
         assert list(tmp_path.iterdir()) == []
+
+
+def test_physics_check_is_remembered_by_content(tmp_path, monkeypatch):
+    """The dense max albedo of an export's physics check is kept in the cache by the model's content: the same
+    model skips the quadrature next time, an edited one (same file name) is measured again."""
+    import numpy as np
+
+    import fitkit
+    from fitkit import _energy_report
+
+    import fitkit._cachedir
+
+    monkeypatch.setattr(fitkit._cachedir, "cache_folder", lambda: tmp_path / "cache")  # this test's own folder
+    model = fitkit.Model([fitkit.Lambert(), fitkit.SchlickFresnel(fitkit.GGX(0.2), 0.04)],
+                         np.array([[0.3, 0.2, 0.1], [0.5, 0.5, 0.5]]), channels=("r", "g", "b"))
+    assert _energy_report.physical_violation(model) is None
+    assert len(list((tmp_path / "cache" / "physics").glob("*.json"))) == 1
+    calls = []
+    monkeypatch.setattr(_energy_report, "max_albedo", lambda m: calls.append(m) or fitkit.max_albedo(m))
+    assert _energy_report.physical_violation(model) is None and calls == []  # remembered
+    brighter = fitkit.Model(model.lobes, np.array([[0.3, 0.2, 0.1], [3.0, 3.0, 3.0]]), channels=("r", "g", "b"))
+    assert "max albedo" in _energy_report.physical_violation(brighter) and len(calls) == 1  # measured
