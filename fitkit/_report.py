@@ -192,27 +192,32 @@ def _relative_residual(ctx):
 def _residuals(ctx, out):
     _, to, _, th, td, phi_rel = ctx.ang
     rel = _relative_residual(ctx)
+    # the colour scale from the data: symmetric, at the 98th percentile of |residual| (a ±1 scale left a good
+    # fit's ±0.04 residuals blank)
+    finite = np.abs(rel[np.isfinite(rel)])
+    vmax = float(max(np.percentile(finite, 98) if finite.size else 1.0, 1e-12))
     fig = _figure(13, 4.2)
     axes = fig.subplots(1, 3)
-    sc = axes[0].scatter(np.degrees(th), np.degrees(td), c=rel, cmap="RdBu_r", vmin=-1, vmax=1, s=6)
+    sc = axes[0].scatter(np.degrees(th), np.degrees(td), c=rel, cmap="RdBu_r", vmin=-vmax, vmax=vmax, s=6)
     axes[0].set_xlabel("θh (°)")
     axes[0].set_ylabel("θd (°)")
     axes[0].set_title("relative residual (model − data)/data over (θh, θd)", fontsize=9)
     x, yy = np.degrees(to) * np.cos(phi_rel), np.degrees(to) * np.sin(phi_rel)
-    axes[1].scatter(x, yy, c=rel, cmap="RdBu_r", vmin=-1, vmax=1, s=6)
+    axes[1].scatter(x, yy, c=rel, cmap="RdBu_r", vmin=-vmax, vmax=vmax, s=6)
     axes[1].set_aspect("equal")
     axes[1].set_xlim(-92, 92)
     axes[1].set_ylim(-92, 92)
     axes[1].set_xlabel("θo cos(φo − φi) (°)")
     axes[1].set_ylabel("θo sin(φo − φi) (°)")
     axes[1].set_title("over the outgoing hemisphere (mirror at left)", fontsize=9)
-    fig.colorbar(sc, ax=axes[:2], shrink=0.8, label="relative residual (clipped to ±1)")
+    fig.colorbar(sc, ax=axes[:2], shrink=0.8,
+                 label=f"relative residual (model − data)/data, scale ±{vmax:.2g} (98th percentile of |residual|)")
     axes[2].hist(np.clip(rel, -2, 2), bins=60, color="0.4")
     axes[2].set_xlabel("relative residual (clipped to ±2)")
     axes[2].set_ylabel("samples")
     axes[2].set_title(f"median |rel| = {np.median(np.abs(rel)):.3g}", fontsize=9)
     _fig(out / "residuals.png", fig)
-    return rel
+    return rel, vmax
 
 
 def _albedo(ctx, out):
@@ -268,7 +273,14 @@ def _halfdiff(ctx, table, out):
         lm = np.where(above & (fm > 0), np.log10(np.where(fm > 0, fm, 1.0)), np.nan)
         ld = np.where(above & cov & (fd > 0), np.log10(np.where(fd > 0, fd, 1.0)), np.nan)
     finite = np.concatenate([lm[np.isfinite(lm)], ld[np.isfinite(ld)]])
-    lo, hi = (np.percentile(finite, 1), finite.max()) if finite.size else (-3.0, 1.0)
+    # the colour scale from the data: the top at the 99.5th percentile, the bottom as far below the median as
+    # the top is above it (at least half a decade), so the bulk of the image (the diffuse level) sits mid-scale
+    # instead of black at the 1st percentile
+    if finite.size:
+        hi, med = float(np.percentile(finite, 99.5)), float(np.median(finite))
+        lo = min(float(np.percentile(finite, 1)), med - max(hi - med, 0.5))
+    else:
+        lo, hi = -3.0, 1.0
     fig = _figure(11, 4.6)
     axes = fig.subplots(1, 2)
     for ax, img, name in ((axes[0], lm, "model"), (axes[1], ld, "data (interpolated, covered only)")):
@@ -279,6 +291,7 @@ def _halfdiff(ctx, table, out):
         ax.set_title(f"{name}: log10 BRDF at φd = 90°", fontsize=9)
     fig.colorbar(im, ax=axes, shrink=0.85, label="log10 BRDF (1/sr), mean of channels")
     _fig(out / "halfdiff.png", fig)
+    return {"log10_range": [lo, hi], "values": finite}
 
 
 def _safe(name):
@@ -426,10 +439,10 @@ def _write_into(out, model, samples, env_scene, title, fit_result, size, m_chann
     ctx = _Ctx(model, rgbm, samples, matrix, k, y, f, _angles(wi, wo))
 
     levels = _slices(ctx, out)
-    rel = _residuals(ctx, out)
+    rel, rel_scale = _residuals(ctx, out)
     names, amax, amax_at = _albedo(ctx, out)
     table = tabulate_samples(samples)
-    _halfdiff(ctx, table, out)
+    halfdiff = _halfdiff(ctx, table, out)
     scenes = [("point light", load_scene("point"))]
     if env_scene.name != "point":
         scenes.append(("environment" if env_scene.environment is not None else "scene", env_scene))
@@ -441,6 +454,15 @@ def _write_into(out, model, samples, env_scene, title, fit_result, size, m_chann
         "channels": list(m_channels), "rel_rmse": rel_rmse, "median_abs_relative_residual": float(np.median(np.abs(rel))),
         "max_albedo": {"channels": list(names), "value": amax.tolist(), "theta_i_deg": amax_at.tolist()},
         "renders": {tag: {"scene": sc.name, **m} for _, sc, tag, m in renders},
+        # the colour scales of the figures and the data they show, for a check that each scale spans its data
+        "scales": {"residuals": {"scale": rel_scale,
+                                 "abs_max_data": float(np.nanmax(np.abs(rel))) if rel.size else 0.0},
+                   "halfdiff": {"log10_range": halfdiff["log10_range"],
+                                "p2_p98": np.percentile(halfdiff["values"], [2, 98]).tolist()
+                                if halfdiff["values"].size else [0.0, 0.0],
+                                "fraction_at_bottom": float(np.mean(halfdiff["values"] <= halfdiff["log10_range"][0]
+                                                                    + 0.05 * np.diff(halfdiff["log10_range"])[0]))
+                                if halfdiff["values"].size else 0.0}},
     }
     if fit_result is not None:
         numbers["fit"] = {

@@ -31,7 +31,17 @@ def _check_files(index: pathlib.Path):
     for href in re.findall(r"href='([^']+)'", text):
         assert (index.parent / href).is_file(), href
     assert not list(index.parent.glob(".*")), "temporary files left behind"
-    return json.loads((index.parent / "report.json").read_text())
+    numbers = json.loads((index.parent / "report.json").read_text())
+    # every colour scale spans its data (computed, not a screenshot): the residual scale within the residuals'
+    # range, the θh×θd scale over their 2nd–98th percentiles with most of the image above its bottom colour
+    res = numbers["scales"]["residuals"]
+    assert 0 < res["scale"] <= res["abs_max_data"] + 1e-12
+    hd = numbers["scales"]["halfdiff"]
+    lo, hi = hd["log10_range"]
+    assert lo <= hd["p2_p98"][0] and hd["p2_p98"][1] <= hi and hd["fraction_at_bottom"] < 0.5
+    if "fit" in numbers:  # the model named in full: its spec, then every lobe with its parameters
+        assert f"Model: <code>{numbers['fit']['spec']}: " in text
+    return numbers
 
 
 def _chromium(index: pathlib.Path, tmp_path: pathlib.Path, screenshot: pathlib.Path):
@@ -72,6 +82,7 @@ def test_report_synthetic_fit(tmp_path):
     dense = fitkit.max_albedo(result.model)
     np.testing.assert_allclose(numbers["max_albedo"]["value"], np.asarray(dense.value), rtol=1e-12)
     np.testing.assert_allclose(numbers["max_albedo"]["value"], result.max_albedo, rtol=1e-6)
+    assert numbers["scales"]["residuals"]["scale"] < 1e-3  # a ±1 scale left residuals this small blank
     page = index.read_text()
     assert page.count("max albedo") == 1 and "lambert+blinn: Lambert() + BlinnPhong(n=" in page
     for tag in ("point", "studio"):
