@@ -284,8 +284,9 @@ script's docstring; in short: train on θi ∈ {10°, 30°, 50°, 70°}, report 
 sqrt(Σ cos²θi (f − y)² / Σ cos²θi y²) on the unseen θi ∈ {20°, 40°, 60°, 80°}, RGB (linear sRGB, D65).
 The peer is a NumPy Lambert + Cook–Torrance (GGX, Smith height-correlated, Schlick) fitted by
 `scipy.optimize.least_squares` directly on that metric (residual (f − y)·cos θi), best of three starts, with
-no energy constraint. fitkit fits with `fitkit.fit_batch(spec, five_materials, loss=..., restarts=RESTARTS)`,
-`energy="strict"`.
+no energy constraint. fitkit fits with `fitkit.fit_batch(spec, batch, loss=..., restarts=RESTARTS)`,
+`energy="strict"`, the batch holding each material's training set and its four cross-validation folds
+(each training incidence in turn at zero weight); every choice below is made on those folds.
 
 """
 
