@@ -74,35 +74,52 @@ def atomic_path(path, suffix: str | None = None, verify=None):
     rename, and raises (any exception) when the written file is not what was meant.
     """
     path = check_target(path)
-    folder = path.parent if str(path.parent) else pathlib.Path(".")
-    if not folder.is_dir():
-        raise FileNotFoundError(f"{path}: output folder '{folder}' does not exist")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix if suffix is not None else path.suffix,
-                                   dir=folder)
-    except OSError as err:
-        raise OutputError(path, f"cannot create a file in '{folder}' ({err.strerror})") from err
-    os.close(fd)
+    tmp = _temp_beside(path, "", path.suffix if suffix is None else suffix)
     try:
         try:
-            yield pathlib.Path(tmp)
-            _fsync(tmp)
-            if verify is not None:
-                verify(pathlib.Path(tmp))
-            # mkstemp creates 0600; give the file the mode a plain open() would (0666 minus the umask).
-            os.chmod(tmp, 0o666 & ~_umask())
-            check_target(path)  # nothing replaced the target with a link or a device meanwhile
-            os.replace(tmp, path)
-        except OutputError:
-            raise
-        except OSError as err:
-            raise OutputError(path, f"cannot write ({err.strerror or err}); the previous file is unchanged") from err
+            yield tmp
+        except OSError as err:  # the writer's own failure (a full disk)
+            raise _write_error(path, err) from err
+        _install(tmp, path, verify)
         with contextlib.suppress(OSError):
-            _fsync(folder, directory=True)
+            _fsync(path.parent if str(path.parent) else pathlib.Path("."), directory=True)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+def _temp_beside(target: pathlib.Path, tag: str, suffix: str) -> pathlib.Path:
+    """An empty temporary file ``.NAME.TAG…SUFFIX`` in the target's folder (which must exist)."""
+    folder = target.parent if str(target.parent) else pathlib.Path(".")
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{target}: output folder '{folder}' does not exist")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.{tag}", suffix=suffix, dir=folder)
+    except OSError as err:
+        raise OutputError(target, f"cannot create a file in '{folder}' ({err.strerror})") from err
+    os.close(fd)
+    return pathlib.Path(tmp)
+
+
+def _write_error(target, err: OSError) -> OutputError:
+    if isinstance(err, OutputError):
+        return err
+    return OutputError(target, f"cannot write ({err.strerror or err}); the previous file is unchanged")
+
+
+def _install(tmp: pathlib.Path, target: pathlib.Path, verify=None) -> None:
+    """Flush ``tmp``, check it (``verify``), give it a plain file's mode and rename it over ``target``."""
+    try:
+        _fsync(tmp)
+        if verify is not None:
+            verify(tmp)
+        # mkstemp creates 0600; give the file the mode a plain open() would (0666 minus the umask).
+        os.chmod(tmp, 0o666 & ~_umask())
+        check_target(target)  # nothing replaced the target with a link or a device meanwhile
+        os.replace(tmp, target)
+    except OSError as err:
+        raise _write_error(target, err) from err
 
 
 def _umask() -> int:
@@ -141,16 +158,9 @@ class Staged:
 
     def file(self, target) -> pathlib.Path:
         target = check_target(target)
-        folder = target.parent if str(target.parent) else pathlib.Path(".")
-        if not folder.is_dir():
-            raise FileNotFoundError(f"{target}: output folder '{folder}' does not exist")
-        try:
-            fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.staged-", suffix=target.suffix, dir=folder)
-        except OSError as err:
-            raise OutputError(target, f"cannot create a file in '{folder}' ({err.strerror})") from err
-        os.close(fd)
-        self._items.append((pathlib.Path(tmp), target, False))
-        return pathlib.Path(tmp)
+        tmp = _temp_beside(target, "staged-", target.suffix)
+        self._items.append((tmp, target, False))
+        return tmp
 
     def folder(self, target, *, replaceable=None) -> pathlib.Path:
         """A temporary folder for ``target``; an existing ``target`` must be a real directory for which
@@ -187,16 +197,7 @@ class Staged:
                 if old is not None:
                     shutil.rmtree(old, ignore_errors=True)
             else:
-                try:
-                    _fsync(tmp)
-                    os.chmod(tmp, 0o666 & ~_umask())
-                    check_target(target)
-                    os.replace(tmp, target)
-                except OutputError:
-                    raise
-                except OSError as err:
-                    raise OutputError(target, f"cannot write ({err.strerror or err}); the previous file is "
-                                              "unchanged") from err
+                _install(tmp, target)
         self._items = []
 
     def abort(self):
