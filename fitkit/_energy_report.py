@@ -151,7 +151,7 @@ def _cached_dense(model):
 
 def record_dense(model, value) -> None:
     """Remember a dense max albedo measured for ``model`` (a fit's energy check, an export's physics check), so
-    that a later ``fitkit export`` of the same model skips the quadrature (≈ 0.6 s)."""
+    that a later ``fitkit export`` of the same model skips the quadrature."""
     import json
 
     from ._atomic import write_text
