@@ -61,8 +61,8 @@ def quadrature_max_albedo(lobe, dtype, *, grid=_THETA_GRID, refine=REFINE_POINTS
     def curve(t):
         # four angles at a time (lax.map in batches, not one vmap): a Smith-masked polynomial NDF integrates
         # Λ at every quadrature direction, and all angles at once held 1154 MiB per material in the strict
-        # phase (forward-mode tangents of every intermediate; fit_batch of 25 ran out of memory); in fours
-        # 265 MiB, for 7 % more time on a lambert+poly4:fresnel strict fit (0.60 → 0.64 s)
+        # phase (XLA's memory analysis of the compiled program; fit_batch of 25 ran out of memory); in fours
+        # 265 MiB
         return jax.lax.map(lambda a: _lobe_albedo_one(lobe, a, radial_order, azimuth_order), t, batch_size=4)
 
     theta = jnp.asarray(grid, dtype)
