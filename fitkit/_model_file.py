@@ -11,6 +11,9 @@ Layout (schema ``fitkit.model``, version 1)::
      "weights": [[...C...], ...L rows...],
      "diagnostics": {...} | null, "source": "...", "source_hash": "sha256:..."}
 
+Diagnostic numbers that are not finite (an infinite condition number, an infinite standard
+error) are written as ``null``: JSON has no infinity.
+
 ``normalization = "raw-lobes"``: each lobe is the core's formula exactly as defined in
 ``fitkit._lobes`` (BlinnPhong is (N·H)ⁿ with no factor) and ``weights[l][c]`` carries
 the whole per-channel scale, so f_c = Σ_l weights[l][c] · lobe_l. Nested lobes
@@ -164,6 +167,16 @@ def spec_of_model(model: Model):
     return parse_spec("+".join(terms))
 
 
+def _number(value) -> float | None:
+    """A diagnostic as a JSON number; ``null`` where it is not finite (JSON has no infinity).
+
+    An infinite condition number (a singular Jacobian, for example a lobe that holds no
+    energy) or an infinite standard error is written as ``null``.
+    """
+    value = float(value)
+    return value if np.isfinite(value) else None
+
+
 def model_to_dict(model_or_result, *, diagnostics=None) -> dict:
     """The JSON-ready dict of a Model or FitResult (schema in the module docstring)."""
     from . import __version__
@@ -175,10 +188,11 @@ def model_to_dict(model_or_result, *, diagnostics=None) -> dict:
         model, spec, source, source_hash = r.model, str(r.spec), r.source, r.source_hash
         diagnostics = {
             "converged": r.converged, "result": r.result_name, "message": r.message, "iterations": r.iterations,
-            "loss": r.loss, "loss_name": r.loss_name, "rmse": r.rmse, "rel_rmse": r.rel_rmse,
-            "max_albedo": [float(v) for v in np.asarray(r.max_albedo)], "condition_number": r.condition_number,
+            "loss": _number(r.loss), "loss_name": r.loss_name, "rmse": _number(r.rmse), "rel_rmse": _number(r.rel_rmse),
+            "max_albedo": [_number(v) for v in np.asarray(r.max_albedo)],
+            "condition_number": _number(r.condition_number),
             "energy": r.energy, "natural_names": list(r.natural_names),
-            "natural": [float(v) for v in r.natural], "stderr": [float(v) for v in r.stderr],
+            "natural": [_number(v) for v in r.natural], "stderr": [_number(v) for v in r.stderr],
             "wall_time": r.wall_time, **(diagnostics or {}),
         }
     elif isinstance(model_or_result, Model):

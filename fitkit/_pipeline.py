@@ -41,10 +41,26 @@ def parse_export_target(text: str) -> tuple[str, pathlib.Path]:
 
 
 def read_samples(data, *, rgb: bool = False):
-    """Samples from a file (any format ``fitkit.io.read`` knows); ``rgb`` converts spectral data to RGB."""
+    """Samples from a file (any format ``fitkit.io.read`` knows); ``rgb`` converts spectral data to RGB.
+
+    A file that is RGB already (an RGL ``rgb`` table, an ASTM file with R, G, B columns) reads
+    the same with or without ``rgb``; a file with other channels and no spectral→RGB
+    conversion (one ALTA output, a CSV) is an error naming the file and its channels.
+    """
+    import inspect
+
     from . import io
 
-    return io.read(data, rgb=True) if rgb else io.read(data)
+    if not rgb:
+        return io.read(data)
+    reader = io.FORMATS[io.detect_format(data)][0]
+    if "rgb" in inspect.signature(reader).parameters:
+        return io.read(data, rgb=True)
+    samples = io.read(data)
+    if tuple(samples.channels) != ("r", "g", "b"):
+        raise ValueError(f"{data}: --rgb converts spectral data to RGB; this {io.detect_format(data)} file holds "
+                         f"channels {list(samples.channels)}, which are not wavelengths (leave out --rgb)")
+    return samples
 
 
 def fit_file(data, spec: str, output, *, rgb: bool = False, loss: str = "l2", robust=None,

@@ -5,14 +5,18 @@ from __future__ import annotations
 import inspect
 import pathlib
 
+from ._alta import read_alta
+from ._astm import looks_like_astm, read_astm
 from ._cornell import read_cornell, write_cornell
 from ._csv import read_csv, write_csv
 from ._errors import FormatError
 from ._merl import read_merl, write_merl
+from ._rgl import read_rgl
+from ._tensorfile import MAGIC as _TENSOR_MAGIC
 
 __all__ = ["FORMATS", "detect_format", "read", "write"]
 
-#: Format name → (reader, writer, extensions, one-line description).
+#: Format name → (reader, writer or None for a read-only format, extensions, one-line description).
 FORMATS = {
     "csv": (read_csv, write_csv, (".csv", ".tsv", ".txt"),
             "CSV/TSV with a header row theta_i,phi_i,theta_o,phi_o,<channels>[,weight|sigma]"),
@@ -20,6 +24,12 @@ FORMATS = {
                 "Cornell spectral text: wavelength count, wavelengths, records θi φi θs φs + values"),
     "merl": (read_merl, write_merl, (".binary",),
              "MERL .binary: int32 dims 90 90 180 + three float64 planes"),
+    "rgl": (read_rgl, None, (".bsdf",),
+            "RGL (EPFL) material database tensor file: magic 'tensor_file', VNDF-warped tables (read only)"),
+    "astm": (read_astm, None, (".astm",),
+             "ASTM E1392 text: KEYWORD header with NUM_POINTS and VARS, comma-separated records (read only)"),
+    "alta": (read_alta, None, (".dat", ".alta"),
+             "ALTA text data: #DIM, #PARAM_IN, #PARAM_OUT header, one record per line (read only)"),
 }
 _SNIFF_BYTES = 4096
 
@@ -39,7 +49,10 @@ def _by_extension(path: pathlib.Path):
 def detect_format(path) -> str:
     """The format name of a file: from its first bytes, the extension deciding ties.
 
-    Binary content (NUL bytes or not UTF-8) is MERL. Text whose first non-comment line
+    A file starting with the magic ``tensor_file\\0`` is an RGL ``.bsdf``; other binary content
+    (NUL bytes or not UTF-8) is MERL. Text with a ``#DIM`` header line is ALTA's; text whose
+    first lines are ``KEYWORD value`` lines naming ``VARS`` or ``NUM_POINTS`` is ASTM E1392.
+    Other text whose first non-comment line
     holds a word (a header row) is CSV; text whose first number is an integer alone on
     its line, or any numeric text with a ``.brdf`` extension, is Cornell; a numeric
     first row with a CSV extension is a header-less CSV.
@@ -53,9 +66,8 @@ def detect_format(path) -> str:
     with open(path, "rb") as fh:
         head = fh.read(_SNIFF_BYTES)
     by_ext = _by_extension(path)
-    if head.startswith(b"tensor_file\x00"):
-        raise ValueError(f"{path}: an RGL/Mitsuba tensor_file (.bsdf), which fitkit.io does not read yet; "
-                         f"formats read: {_listing()}")
+    if head.startswith(_TENSOR_MAGIC):
+        return "rgl"
     try:
         text = head.decode("utf-8")
         binary = "\x00" in text
@@ -63,7 +75,14 @@ def detect_format(path) -> str:
         binary = err.start < len(head) - 4  # a multi-byte character cut by the sniff window is still text
         text = head[:err.start].decode("utf-8")
     if binary:
+        if by_ext == "rgl":
+            raise ValueError(f"{path}: a .bsdf file without the magic 'tensor_file\\0' of an RGL/Mitsuba tensor "
+                             f"file (first bytes {head[:12]!r}); formats read: {_listing()}")
         return "merl"
+    if any(raw.strip().upper().startswith("#DIM") for raw in text.splitlines()[:100]):
+        return "alta"
+    if looks_like_astm(text):
+        return "astm"
     for raw in text.splitlines():
         body = raw.split("#", 1)[0].strip() if not raw.lstrip().startswith("#") else ""
         if not body:
@@ -111,10 +130,11 @@ def read(path, format: str | None = None, **options):
     Parameters
     ----------
     path : path-like
-    format : {None, "csv", "cornell", "merl"}
+    format : {None, "csv", "cornell", "merl", "rgl", "astm", "alta"}
         Force a reader; ``None`` detects it (:func:`detect_format`).
     **options
-        Passed to the reader (:func:`read_csv`, :func:`read_cornell`, :func:`read_merl`).
+        Passed to the reader (:func:`read_csv`, :func:`read_cornell`, :func:`read_merl`,
+        :func:`read_rgl`, :func:`read_astm`, :func:`read_alta`).
 
     Returns
     -------
@@ -148,6 +168,9 @@ def write(path, samples, format: str | None = None, **options):
         raise ValueError(f"{path}: cannot tell the output format from the extension {path.suffix!r}; expected one "
                          f"of: {_listing()}; or pass format=...")
     _check_format("write", fmt)
+    if FORMATS[fmt][1] is None:
+        writable = [name for name, entry in FORMATS.items() if entry[1] is not None]
+        raise ValueError(f"fitkit.io.write(format={fmt!r}): the {fmt} format is read only; write one of {writable}")
     if fmt == "csv" and path.suffix.lower() == ".tsv":
         options.setdefault("delimiter", "\t")
     return _call("write", fmt, FORMATS[fmt][1], (path, samples), options)

@@ -41,3 +41,31 @@ def read_text(path) -> str:
         line = data.count(b"\n", 0, err.start) + 1
         raise FormatError(path, f"byte offset {err.start} (line {line})", "UTF-8 text",
                           f"byte 0x{data[err.start]:02x}") from None
+
+
+def numeric_rows(path, rows, width: int, names) -> "np.ndarray":
+    """Rows of number cells as a float64 array (N, width); a ``FormatError`` names the line and column.
+
+    ``rows`` holds ``(line number, cells)``; every row must have exactly ``width`` finite numbers,
+    named by ``names`` in the messages.
+    """
+    import numpy as np
+
+    for number, cells in rows:
+        if len(cells) != width:
+            raise FormatError(path, f"line {number}", f"{width} numbers ({', '.join(names)})", f"{len(cells)} values")
+    try:
+        table = np.array([cells for _, cells in rows], dtype=np.float64).reshape(len(rows), width)
+    except ValueError:
+        for number, cells in rows:
+            for name, cell in zip(names, cells):
+                try:
+                    float(cell)
+                except ValueError:
+                    raise FormatError(path, f"line {number}, column {name!r}", "a number", repr(cell)) from None
+        raise  # pragma: no cover
+    bad = ~np.isfinite(table)
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        raise FormatError(path, f"line {rows[r][0]}, column {names[c]!r}", "a finite number", repr(rows[r][1][c]))
+    return table
