@@ -113,3 +113,34 @@ def gonio_directions(rng, n, width=0.3, thetas=(10, 20, 30, 40, 50, 60, 70)):
     ok = np.flatnonzero(wo2[:, 2] > 0.05)[: n - m]
     assert ok.size == n - m
     return wi, np.concatenate([wo1, wo2[ok]])
+
+
+def write_tensor_file(path, fields, *, magic=b"tensor_file\x00", version=(1, 0), offsets=None):
+    """A Mitsuba/RGL tensor file from named NumPy arrays (Mitsuba's layout, ``src/core/tensor.cpp``).
+
+    Written here, independently of fitkit's reader, to build valid and malformed variants:
+    ``offsets`` overrides the data offset of named fields.
+    """
+    import struct
+
+    codes = {np.dtype("uint8"): 1, np.dtype("int8"): 2, np.dtype("uint16"): 3, np.dtype("int16"): 4,
+             np.dtype("uint32"): 5, np.dtype("int32"): 6, np.dtype("uint64"): 7, np.dtype("int64"): 8,
+             np.dtype("float16"): 9, np.dtype("float32"): 10, np.dtype("float64"): 11}
+    items = [(name, np.ascontiguousarray(arr)) for name, arr in fields.items()]
+    header_size = 12 + 2 + 4 + sum(2 + len(n.encode()) + 2 + 1 + 8 + 8 * a.ndim for n, a in items)
+    offset, blobs, entries = header_size, [], b""
+    for name, arr in items:
+        offset = (offset + 7) // 8 * 8
+        blobs.append((offset, arr.tobytes()))
+        at = (offsets or {}).get(name, offset)
+        raw = name.encode()
+        entries += struct.pack("<H", len(raw)) + raw + struct.pack("<HBQ", arr.ndim, codes[arr.dtype], at)
+        entries += struct.pack(f"<{arr.ndim}Q", *arr.shape)
+        offset += arr.nbytes
+    out = bytearray(magic + bytes(version) + struct.pack("<I", len(items)) + entries)
+    for at, blob in blobs:
+        out += b"\x00" * (at - len(out))
+        out += blob
+    with open(path, "wb") as fh:
+        fh.write(bytes(out))
+    return path

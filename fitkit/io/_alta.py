@@ -12,9 +12,11 @@ The inputs are converted to the light direction L (fitkit's ``wi``) and the view
 (``wo``) with ALTA's own formulas (``sources/core/params.cpp``, ``params::to_cartesian`` and
 ``from_cartesian``; ALTA puts V in coordinates 0..2 and L in 3..5). Parametrisations read:
 
-- ``ISOTROPIC_TL_TV_PROJ_DPHI`` (θl, θv cos Δφ, θv sin Δφ), L in the x–z plane;
+- ``ISOTROPIC_TL_TV_PROJ_DPHI`` (θl, θv cos Δφ, θv sin Δφ), L in the x–z plane and V at
+  azimuth Δφ, as ALTA's ``to_cartesian`` reads it (its ``from_cartesian`` writes
+  Δφ = φl − φv, the mirror image: the same isotropic BRDF);
 - ``SPHERICAL_TL_PL_TV_PV`` (θl, φl, θv, φv);
-- ``ISOTROPIC_TV_TL_DPHI`` (θv, θl, Δφ = φl − φv);
+- ``ISOTROPIC_TV_TL_DPHI`` (θv, θl, Δφ = φl − φv), V in the x–z plane;
 - ``RUSIN_TH_TD_PD`` (θh, θd, φd) and ``RUSIN_TH_PH_TD_PD`` (θh, φh, θd, φd), Rusinkiewicz's
   half/difference angles, V the difference vector in the half-vector frame;
 - ``CARTESIAN`` (Vx, Vy, Vz, Lx, Ly, Lz).

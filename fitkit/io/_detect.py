@@ -52,6 +52,7 @@ def detect_format(path) -> str:
     A file starting with the magic ``tensor_file\\0`` is an RGL ``.bsdf``; other binary content
     (NUL bytes or not UTF-8) is MERL. Text with a ``#DIM`` header line is ALTA's; text whose
     first lines are ``KEYWORD value`` lines naming ``VARS`` or ``NUM_POINTS`` is ASTM E1392.
+    (``.alta`` text is always ALTA's, so that its reader names a missing ``#DIM``.)
     Other text whose first non-comment line
     holds a word (a header row) is CSV; text whose first number is an integer alone on
     its line, or any numeric text with a ``.brdf`` extension, is Cornell; a numeric
@@ -75,11 +76,9 @@ def detect_format(path) -> str:
         binary = err.start < len(head) - 4  # a multi-byte character cut by the sniff window is still text
         text = head[:err.start].decode("utf-8")
     if binary:
-        if by_ext == "rgl":
-            raise ValueError(f"{path}: a .bsdf file without the magic 'tensor_file\\0' of an RGL/Mitsuba tensor "
-                             f"file (first bytes {head[:12]!r}); formats read: {_listing()}")
-        return "merl"
-    if any(raw.strip().upper().startswith("#DIM") for raw in text.splitlines()[:100]):
+        return "rgl" if by_ext == "rgl" else "merl"  # the RGL reader names a wrong magic
+    if path.suffix.lower() == ".alta" or any(raw.strip().upper().startswith(("#DIM", "#PARAM_IN"))
+                                             for raw in text.splitlines()[:100]):
         return "alta"
     if looks_like_astm(text):
         return "astm"
