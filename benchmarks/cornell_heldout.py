@@ -141,8 +141,8 @@ def peer_as_fitkit(p):
 
 
 # -- fitkit ------------------------------------------------------------------------------------
-def fitkit_fits(trains, specs, losses, restarts):
-    """{(spec, loss): BatchFitResult} over the stacked training sets."""
+def fitkit_fits(trains, specs, losses, restarts, chunk_size=5):
+    """{(spec, loss): BatchFitResult} over the stacked training sets (``chunk_size`` elements vmapped at once)."""
     batch = fitkit.Samples.stack(trains)
     out = {}
     for spec in specs:
@@ -150,7 +150,8 @@ def fitkit_fits(trains, specs, losses, restarts):
             t = time.perf_counter()
             # chunks of 5 (one material's fit and its four folds): the strict phase of lambert+ndfpoly4:fresnel
             # under the log loss needs ≈ 1.2 GB per element, and 25 at once ran out of memory
-            out[spec, loss] = fitkit.fit_batch(spec, batch, loss=loss, restarts=restarts, chunk_size=5)
+            chunk = chunk_size(spec) if callable(chunk_size) else chunk_size
+            out[spec, loss] = fitkit.fit_batch(spec, batch, loss=loss, restarts=restarts, chunk_size=chunk)
             print(f"  fit_batch {spec:30s} loss={loss:7s} {time.perf_counter() - t:6.1f} s, "
                   f"codes {out[spec, loss].result.tolist()}", flush=True)
     return out
