@@ -75,6 +75,9 @@ def check_specs(texts, option: str):
             raise ValueError(f"{option} {text!r}: {_LIBRARY_PREFIX.sub('', str(err))}") from None
 
 
+#: the formats ``fitkit.io.read`` detects (kept here as text: ``--help`` does not import JAX;
+#: tests/test_cli_databases.py checks it names every format of ``fitkit.io.FORMATS``)
+_READ_FORMATS = "CSV/TSV, Cornell .brdf, MERL .binary, RGL .bsdf, ASTM E1392 .astm, ALTA .dat"
 _LIBRARY_PREFIX = re.compile(r"^parse_spec\(spec=.*?\): ")
 
 
@@ -137,7 +140,7 @@ COMMANDS["export"] = (
 # --- fit ----------------------------------------------------------------------------------------------------
 
 def _fit_args(p):
-    p.add_argument("data", help="measured or synthetic samples: CSV/TSV, Cornell .brdf, MERL .binary")
+    p.add_argument("data", help=f"measured or synthetic samples: {_READ_FORMATS}")
     p.add_argument("-m", "--model", dest="spec", required=True, help="model spec, e.g. 'lambert+poly4' "
                    "or 'lambert+ndfpoly4:fresnel' (grammar: docs/fitting.md)")
     p.add_argument("-o", "--output", required=True, help="fitted model file (.json)")
@@ -391,7 +394,7 @@ COMMANDS["bench"] = (
 
 def _report_args(p):
     p.add_argument("model", help="a fitted model file (.json)")
-    p.add_argument("--data", required=True, help="the samples to compare with (CSV, Cornell .brdf, MERL .binary)")
+    p.add_argument("--data", required=True, help=f"the samples to compare with ({_READ_FORMATS})")
     p.add_argument("--rgb", action="store_true", help="convert spectral data to RGB first (as 'fitkit fit --rgb')")
     p.add_argument("--scene", default="studio", help="scene preset (point, front, studio, sun, overcast, grazing, "
                                                      "furnace) or a scene JSON file")
@@ -419,7 +422,7 @@ COMMANDS["report"] = (
 # --- select -------------------------------------------------------------------------------------------------
 
 def _select_args(p):
-    p.add_argument("data", help="the samples (CSV, Cornell .brdf, MERL .binary)")
+    p.add_argument("data", help=f"the samples ({_READ_FORMATS})")
     p.add_argument("--rgb", action="store_true", help="convert spectral data to RGB first")
     p.add_argument("--scene", default="studio", help="scene preset or scene JSON file (docs/report.md)")
     p.add_argument("--tolerance", type=float, default=2.0, help="largest acceptable scene error (default 2 ΔE2000)")

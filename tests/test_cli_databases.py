@@ -55,3 +55,14 @@ def test_fit_and_export_each_database_format(tmp_path, kind, capsys):
         assert (tmp_path / "report" / "index.html").is_file()
         assert report["n_samples"] == fitkit.io.read(data).n_samples > 5000
         assert report["source"] == str(data)
+
+
+def test_fit_help_names_every_format_the_readers_detect(capsys):
+    import fitkit_cli._commands as commands
+
+    with pytest.raises(SystemExit):
+        main(["fit", "--help"])
+    shown = capsys.readouterr().out
+    for name, (_, _, extensions, _) in fitkit.io.FORMATS.items():
+        assert any(ext.lower() in commands._READ_FORMATS.lower() for ext in extensions), name
+    assert "RGL" in shown and "ALTA" in shown
