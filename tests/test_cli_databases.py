@@ -64,5 +64,5 @@ def test_fit_help_names_every_format_the_readers_detect(capsys):
         main(["fit", "--help"])
     shown = capsys.readouterr().out
     for name, (_, _, extensions, _) in fitkit.io.FORMATS.items():
-        assert any(ext.lower() in commands._READ_FORMATS.lower() for ext in extensions), name
+        assert ("csv/tsv" if name == "csv" else extensions[0]) in commands._READ_FORMATS.lower(), name
     assert "RGL" in shown and "ALTA" in shown
