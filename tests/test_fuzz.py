@@ -21,6 +21,8 @@ import data_synth as ds
 import fitkit
 import fitkit.io
 
+from .helpers import write_tensor_file
+
 #: FITKIT_FUZZ_SCALE multiplies every budget and draws new examples (benchmarks/fuzz_readers.py); the suite's
 #: run (scale 1) is derandomized: the same examples every time
 SCALE = max(1, int(os.environ.get("FITKIT_FUZZ_SCALE", "1")))
@@ -41,8 +43,24 @@ def seeds(tmp_path_factory):
     model = fitkit.Model([fitkit.Lambert(), fitkit.SchlickFresnel(fitkit.PolyLobe([0.0, 0.3, 1.0], 0.9), 0.04)],
                          np.array([[0.3, 0.2, 0.1], [0.1, 0.1, 0.1]]), channels=("r", "g", "b"))
     fitkit.save_model(model, folder / "m.json")
-    return {ext: (folder / f"a{ext}" if ext != ".json" else folder / "m.json").read_bytes()
-            for ext in (".csv", ".brdf", ".json")}
+    out = {ext: (folder / f"a{ext}" if ext != ".json" else folder / "m.json").read_bytes()
+           for ext in (".csv", ".brdf", ".json")}
+    # the database formats fitkit reads but does not write: ASTM and ALTA text of the same samples, and a
+    # small RGL tensor file (two incidences, an 8 × 8 table, a 16 × 16 VNDF)
+    ti, pi_, to, po = s.angles(degrees=False)
+    rows = np.column_stack([ti, pi_, to, po, np.asarray(s.values)])
+    out[".astm"] = ("SAMPLE_NAME fuzz\nNUM_POINTS %d\nVARS theta_i,phi_i,theta_s,phi_s,R,G,B\n\n" % len(rows)
+                    + "\n".join(",".join(repr(float(x)) for x in r) for r in rows) + "\n").encode()
+    out[".alta"] = ("#DIM 4 3\n#PARAM_IN SPHERICAL_TL_PL_TV_PV\n#PARAM_OUT RGB_COLOR\n#VS 0\n"
+                    + "\n".join(" ".join(repr(float(x)) for x in r) for r in rows) + "\n").encode()
+    rng = np.random.default_rng(0)
+    tables = {"theta_i": np.array([0.0, 0.6], np.float32), "phi_i": np.zeros(1, np.float32),
+              "ndf": np.ones((2, 16), np.float32), "sigma": np.ones((2, 16), np.float32),
+              "vndf": rng.uniform(0.5, 1.0, (1, 2, 16, 16)).astype(np.float32),
+              "rgb": rng.uniform(0.0, 1.0, (1, 2, 3, 8, 8)).astype(np.float32),
+              "jacobian": np.ones(1, np.uint8), "description": np.frombuffer(b"fuzz", np.uint8)}
+    out[".bsdf"] = write_tensor_file(folder / "a.bsdf", tables).read_bytes()
+    return out
 
 
 def mutations(max_ops=4):
@@ -98,7 +116,7 @@ def _samples_are_finite(s):
         assert np.all(np.isfinite(np.asarray(a)))
 
 
-@pytest.mark.parametrize("ext", [".csv", ".brdf"])
+@pytest.mark.parametrize("ext", [".csv", ".brdf", ".astm", ".alta", ".bsdf"])
 @settings(max_examples=120 * SCALE, **SETTINGS)
 @given(ops=mutations())
 def test_mutated_measurement_files(tmp_path, seeds, ext, ops):

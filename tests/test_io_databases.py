@@ -344,3 +344,13 @@ def test_database_formats_are_read_only(tmp_path):
     for ext in (".astm", ".bsdf", ".alta"):
         with pytest.raises(ValueError, match="read only"):
             io.write(tmp_path / f"x{ext}", samples)
+
+
+@pytest.mark.parametrize("name, content", [("x.dat", b",\n"), ("x.bsdf", b","), ("x.bsdf", b""), ("x.astm", b",,\n")])
+def test_separator_only_files_are_one_line_errors(tmp_path, name, content):
+    """Found by tests/test_fuzz.py: a file of separators made the detector index an empty row."""
+    path = tmp_path / name
+    path.write_bytes(content)
+    with pytest.raises(ValueError) as err:
+        io.read(path)
+    assert str(path) in str(err.value) and "\n" not in str(err.value)

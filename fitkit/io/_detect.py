@@ -49,7 +49,7 @@ def _by_extension(path: pathlib.Path):
 def detect_format(path) -> str:
     """The format name of a file: from its first bytes, the extension deciding ties.
 
-    A file starting with the magic ``tensor_file\\0`` is an RGL ``.bsdf``; other binary content
+    A file starting with the magic ``tensor_file\\0``, or any ``.bsdf`` file, is RGL's; other binary content
     (NUL bytes or not UTF-8) is MERL. Text with a ``#DIM`` header line is ALTA's; text whose
     first lines are ``KEYWORD value`` lines naming ``VARS`` or ``NUM_POINTS`` is ASTM E1392.
     (``.alta`` text is always ALTA's, so that its reader names a missing ``#DIM``.)
@@ -67,8 +67,8 @@ def detect_format(path) -> str:
     with open(path, "rb") as fh:
         head = fh.read(_SNIFF_BYTES)
     by_ext = _by_extension(path)
-    if head.startswith(_TENSOR_MAGIC):
-        return "rgl"
+    if head.startswith(_TENSOR_MAGIC) or by_ext == "rgl":
+        return "rgl"  # a .bsdf without the magic: the RGL reader names what it found
     try:
         text = head.decode("utf-8")
         binary = "\x00" in text
@@ -76,7 +76,7 @@ def detect_format(path) -> str:
         binary = err.start < len(head) - 4  # a multi-byte character cut by the sniff window is still text
         text = head[:err.start].decode("utf-8")
     if binary:
-        return "rgl" if by_ext == "rgl" else "merl"  # the RGL reader names a wrong magic
+        return "merl"
     if path.suffix.lower() == ".alta" or any(raw.strip().upper().startswith(("#DIM", "#PARAM_IN"))
                                              for raw in text.splitlines()[:100]):
         return "alta"
@@ -87,6 +87,8 @@ def detect_format(path) -> str:
         if not body:
             continue
         cells = body.replace(",", " ").replace("\t", " ").split()
+        if not cells:  # a line of separators only
+            continue
         numeric = True
         for c in cells:
             try:
