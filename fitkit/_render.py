@@ -438,11 +438,18 @@ def _idw(feat, data, q, neighbours, log):
 
 
 def _default_radius(feat_one):
+    """Twice the median spacing between distinct configurations, clipped to [0.03, 0.35].
+
+    Configurations that coincide in the isotropic (θi, θo, |φi − φo|) embedding count once:
+    a grid symmetric in azimuth (an RGL table holds φ and −φ) would otherwise have every
+    sample a twin at distance 0, and the radius would fall to its floor for dense data.
+    """
     from scipy.spatial import cKDTree
 
-    if len(feat_one) < 2:
+    distinct = np.unique(np.round(feat_one, 6), axis=0)  # a twin differs by float32 rounding (~1e-9)
+    if len(distinct) < 2:
         return 0.35
-    d, _ = cKDTree(feat_one).query(feat_one, k=2)
+    d, _ = cKDTree(distinct).query(distinct, k=2)
     return float(np.clip(2.0 * np.median(d[:, 1]), 0.03, 0.35))
 
 

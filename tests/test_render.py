@@ -93,6 +93,20 @@ class TestReference:
         assert not ref.covered[inside & (theta > 55)].any()
         assert ref.covered[inside & (theta < 30)].mean() > 0.9  # sparse only right at the pole
 
+    def test_mirror_twins_do_not_shrink_the_coverage(self):
+        """Data symmetric in azimuth (every sample and its φ → −φ twin, as an RGL table holds them)
+        cover the same pixels as the data alone: coinciding configurations count once in the
+        default coverage radius (they made it fall to its floor, and an RGL file covered no pixel)."""
+        samples = data_synth.synthesize(_lambert(), "hemisphere:n=1500", seed=3)
+        flip = np.array([1.0, -1.0, 1.0])
+        twins = fitkit.Samples(np.concatenate([samples.wi, np.asarray(samples.wi) * flip]),
+                               np.concatenate([samples.wo, np.asarray(samples.wo) * flip]),
+                               np.concatenate([samples.values, samples.values]), channels=samples.channels)
+        alone = fitkit.render_sphere_from_samples(samples, "front", size=SIZE)
+        doubled = fitkit.render_sphere_from_samples(twins, "front", size=SIZE)
+        assert alone.covered.sum() > 0.5 * fitkit.sphere_alpha(SIZE, "front").sum()
+        np.testing.assert_array_equal(doubled.covered, alone.covered)
+
     def test_tabulated_is_reciprocal_and_zero_below_horizon(self):
         samples = data_synth.synthesize("rough_clay", "hemisphere:n=2000", seed=3)
         table = fitkit.tabulate_samples(samples)
