@@ -197,6 +197,34 @@ class TestTables:
             fitkit.read_approximation_table(tmp_path / "tab.json").write(tmp_path / "x.txt")
 
 
+def test_several_tables_are_one_transaction(tmp_path, monkeypatch):
+    """A failure while writing the second degree's tables leaves every previous file as it was."""
+    import fitkit._approx._tables as tables
+
+    old = {}
+    for K in (2, 3):
+        for ext in (".json", ".h"):
+            p = tmp_path / f"tab_deg{K}{ext}"
+            p.write_text(f"previous {K}{ext}\n")
+            old[p] = p.read_bytes()
+    real = tables.approximation_table
+
+    def second_fails(ex, K, **kw):
+        if K == 3:
+            raise KeyboardInterrupt  # as Ctrl-C would, after degree 2's tables were staged
+        return real(ex, K, **kw)
+
+    monkeypatch.setattr(tables, "approximation_table", second_fails)
+    with pytest.raises(KeyboardInterrupt):
+        fitkit.write_approximation_tables(tmp_path / "tab", exponents=(10, 100), count=2, degree=[2, 3],
+                                          formats=("json", "c"))
+    assert sorted(tmp_path.iterdir()) == sorted(old)  # nothing staged left behind
+    assert all(p.read_bytes() == b for p, b in old.items())
+    monkeypatch.setattr(tables, "approximation_table", real)
+    paths = fitkit.write_approximation_tables(tmp_path / "tab", exponents=(10, 100), count=2, degree=[2, 3],
+                                              formats=("json", "c"))
+    assert sorted(paths) == sorted(old) and all(p.read_bytes() != b for p, b in old.items())
+
 def test_charts(tmp_path):
     p = fitkit.chart_error_vs_exponent(tmp_path / "e.png", exponents=[10.0, 100.0], degrees=(3,), seed=False)
     q = fitkit.chart_speed_accuracy(tmp_path / "s.png", exponents=(100.0,), cost_key="flops", degrees=(2, 3))

@@ -36,7 +36,7 @@ import pathlib
 
 import numpy as np
 
-from .._atomic import write_text
+from .._atomic import Staged, write_text
 from ._metrics import profile_metrics
 from ._minimax import approximate
 from ._targets import as_target
@@ -481,14 +481,18 @@ def write_approximation_tables(out, exponents=(1, 1000), count: int = 64, degree
             raise ValueError(f"write_approximation_tables(formats=...): {f!r} must be one of {list(FORMATS)}")
     if single and len(degrees) > 1:
         raise ValueError(f"write_approximation_tables: {out} names one file; several degrees need a prefix")
+    # One transaction: every table is written under a temporary name beside its target and all are renamed
+    # at the end, so a failure (a degree that does not fit, a full disk, Ctrl-C) leaves every previous file.
     written = []
-    for K in degrees:
-        table = approximation_table(ex, K, **kw)
-        for f in fmts:
-            if single:
-                path = out
-            else:
-                stem = f"{out.name}_deg{K}" if len(degrees) > 1 else out.name
-                path = out.with_name(stem + _SUFFIX[f])
-            written.append(table.write(path, f))
+    with Staged() as stage:
+        for K in degrees:
+            table = approximation_table(ex, K, **kw)
+            for f in fmts:
+                if single:
+                    path = out
+                else:
+                    stem = f"{out.name}_deg{K}" if len(degrees) > 1 else out.name
+                    path = out.with_name(stem + _SUFFIX[f])
+                table.write(stage.file(path), f)
+                written.append(path)
     return written
