@@ -198,6 +198,39 @@ class TestFit:
         after = {p.relative_to(tmp_path): p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
         assert after == before
 
+    def test_sigint_during_the_report_keeps_every_previous_output(self, capsys, tmp_path, campaign):
+        """A real SIGINT sent to a ``fitkit fit`` process once its report has started writing files: exit 130,
+        every previous output byte for byte, nothing staged left."""
+        import os
+        import signal
+        import subprocess
+        import sys
+        import time
+
+        model, header, report = tmp_path / "m.json", tmp_path / "m.h", tmp_path / "rep"
+        argv = ["fit", str(campaign), "-m", "lambert+blinn", "-o", str(model), "--export", f"c:{header}",
+                "--report", str(report), "-q"]
+        assert main(argv) == 0
+        before = {p.relative_to(tmp_path): p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+        child = subprocess.Popen([sys.executable, "-c", "import sys; from fitkit_cli.main import main; "
+                                  "sys.exit(main(sys.argv[1:]))", *argv, "--loss", "cosine"],
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=os.environ.copy())
+        deadline = time.monotonic() + 240
+        try:
+            while time.monotonic() < deadline and child.poll() is None:
+                if any(p.is_file() for d in tmp_path.glob(".rep.staged-*") for p in d.iterdir()):
+                    break
+                time.sleep(0.05)
+            assert child.poll() is None, "the command ended before its report started: " + child.stderr.read()
+            child.send_signal(signal.SIGINT)
+            _, err = child.communicate(timeout=120)
+        finally:
+            if child.poll() is None:
+                child.kill()
+        assert child.returncode == 130 and "interrupted" in err, (child.returncode, err)
+        after = {p.relative_to(tmp_path): p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+        assert after == before
+
     def test_report_over_a_foreign_folder_is_refused_before_the_fit(self, capsys, tmp_path, campaign):
         folder = tmp_path / "docs"
         folder.mkdir()
