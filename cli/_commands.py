@@ -72,12 +72,13 @@ def check_specs(texts, option: str):
         try:
             fitkit.parse_spec(text)
         except ValueError as err:
-            raise ValueError(f"{option} {text!r}: {_LIBRARY_PREFIX.sub('', str(err))}") from None
+            shown = repr(text) if len(text) <= 80 else f"'{text[:60]}…' ({len(text)} characters)"
+            raise ValueError(f"{option} {shown}: {_LIBRARY_PREFIX.sub('', str(err))}") from None
 
 
 #: the formats ``fitkit.io.read`` detects (kept here as text: ``--help`` does not import JAX;
 #: tests/test_cli_databases.py checks it names every format of ``fitkit.io.FORMATS``)
-_READ_FORMATS = "CSV/TSV, Cornell .brdf, MERL .binary, RGL .bsdf, ASTM E1392 .astm, ALTA .dat"
+_READ_FORMATS = "CSV/TSV, Cornell .brdf, MERL .binary, RGL .bsdf, ASTM E1392 .astm, ALTA text (.dat, .alta)"
 _LIBRARY_PREFIX = re.compile(r"^parse_spec\(spec=.*?\): ")
 
 
@@ -162,10 +163,10 @@ def _fit_run(args, out):
     from .main import FitFailed
 
     check_specs([args.spec], "-m/--model")
-    out.info(f"fitting {args.spec} to {args.data} ...")
     summary = fitkit.fit_file(args.data, args.spec, args.output, rgb=args.rgb, loss=args.loss,
                               robust=args.robust, solver=args.solver, restarts=args.restarts, energy=args.energy,
-                              export=args.export, export_name=args.name, report=args.report)
+                              export=args.export, export_name=args.name, report=args.report,
+                              on_start=lambda: out.info(f"fitting {args.spec} to {args.data} ..."))
     from ._output import table
 
     out.info(table([[summary["spec"], summary["loss"], f"{summary['rel_rmse']:.4g}",

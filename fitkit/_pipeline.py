@@ -65,8 +65,12 @@ def read_samples(data, *, rgb: bool = False):
 
 def fit_file(data, spec: str, output, *, rgb: bool = False, loss: str = "l2", robust=None,
              solver: str = "levenberg_marquardt", restarts: int = 0, energy: str = "strict",
-             export=None, export_name: str | None = None, report=None) -> dict:
+             export=None, export_name: str | None = None, report=None, on_start=None) -> dict:
     """Fit ``spec`` to the samples in ``data``, save the model to ``output`` and optionally export and report.
+
+    ``on_start``: called with no argument once every option and output has been checked and the data read,
+    before the fit (the CLI prints its "fitting …" line there, so that a bad option or a malformed file is
+    the only line it prints).
 
     Every output is written atomically; nothing is written when reading or fitting fails, except that a
     fit which ran but did not converge is still saved (with its result code) so it can be inspected.
@@ -105,6 +109,8 @@ def fit_file(data, spec: str, output, *, rgb: bool = False, loss: str = "l2", ro
     t0 = time.perf_counter()
     samples = read_samples(data, rgb=rgb)
     t_read = time.perf_counter() - t0
+    if on_start is not None:
+        on_start()
     t0 = time.perf_counter()
     result = fit(spec, samples, loss=loss, robust=robust, solver=solver, restarts=restarts, energy=energy,
                  throw=False)

@@ -437,10 +437,11 @@ class TestDispatch:
         with pytest.raises(ValueError, match=r"empty.dat: cannot tell the file format .* csv .* cornell .* merl"):
             fio.read(q)
         r = tmp_path / "m.bsdf"
-        r.write_bytes(b"tensor_file\x00\x01\x00")
-        with pytest.raises(ValueError, match="tensor_file"):
+        r.write_bytes(b"tensor_file\x00\x01\x00")  # an RGL header cut short (tests/test_io_databases.py has more)
+        with pytest.raises(FormatError, match="m.bsdf: byte offset 12: expected the version and field count"):
             fio.read(r)
-        with pytest.raises(ValueError, match=r"format='exr'\) must be one of \['csv', 'cornell', 'merl'\]"):
+        with pytest.raises(ValueError, match=r"format='exr'\) must be one of \['csv', 'cornell', 'merl', 'rgl', "
+                                             r"'astm', 'alta'\]"):
             fio.read(q, format="exr")
         with pytest.raises(ValueError, match="from the extension '.dat'"):
             fio.write(q, _samples())

@@ -65,16 +65,25 @@ def name_from_path(path) -> str:
     import pathlib
 
     stem = re.sub(r"[^A-Za-z0-9_]", "_", pathlib.Path(path).stem)
-    stem = re.sub(r"_{2,}", "_", stem).strip("_")
+    stem = re.sub(r"_{2,}", "_", stem).strip("_")[:MAX_NAME - 5].rstrip("_")  # room for a "brdf_" prefix
     if not stem or not _IDENT.match(stem) or stem in _RESERVED or stem.startswith("gl_"):
         stem = f"brdf_{stem}".rstrip("_")
     return stem
 
 
+#: Longest symbol name: C99 guarantees 63 significant initial characters of an internal identifier
+#: (§5.2.4.1); the exported symbols append a suffix (``_eval``, ``_weights``) to the name.
+MAX_NAME = 48
+
+
 def check_name(name) -> str:
     """Validate ``name`` as an identifier valid in C99, GLSL and HLSL; returns it."""
     if not isinstance(name, str) or not _IDENT.match(name):
-        raise ValueError(f"export(name={name!r}) must be a C identifier ([A-Za-z_][A-Za-z0-9_]*)")
+        shown = name if not isinstance(name, str) or len(name) <= 60 else f"{name[:40]}…' ({len(name)} characters)"
+        raise ValueError(f"export(name={shown!r}) must be a C identifier ([A-Za-z_][A-Za-z0-9_]*)")
+    if len(name) > MAX_NAME:
+        raise ValueError(f"export(name='{name[:40]}…') is {len(name)} characters; at most {MAX_NAME} (C99 keeps 63 "
+                         "significant characters, and the exported symbols add a suffix)")
     if name in _RESERVED or name.startswith("gl_") or "__" in name:
         raise ValueError(
             f"export(name={name!r}) is reserved in C, GLSL or HLSL (keywords, 'gl_' prefix, '__')"

@@ -28,8 +28,9 @@ FORMATS = {
             "RGL (EPFL) material database tensor file: magic 'tensor_file', VNDF-warped tables (read only)"),
     "astm": (read_astm, None, (".astm",),
              "ASTM E1392 text: KEYWORD header with NUM_POINTS and VARS, comma-separated records (read only)"),
-    "alta": (read_alta, None, (".dat", ".alta"),
-             "ALTA text data: #DIM, #PARAM_IN, #PARAM_OUT header, one record per line (read only)"),
+    "alta": (read_alta, None, (".alta",),
+             "ALTA text data (.dat recognised by its #DIM header): #DIM, #PARAM_IN, #PARAM_OUT header, one record "
+             "per line (read only)"),
 }
 _SNIFF_BYTES = 4096
 
@@ -76,6 +77,8 @@ def detect_format(path) -> str:
         binary = err.start < len(head) - 4  # a multi-byte character cut by the sniff window is still text
         text = head[:err.start].decode("utf-8")
     if binary:
+        if by_ext in ("csv", "cornell", "astm", "alta"):
+            return by_ext  # a text format's reader names the first byte that is not UTF-8 (UTF-16, say)
         return "merl"
     if path.suffix.lower() == ".alta" or any(raw.strip().upper().startswith(("#DIM", "#PARAM_IN"))
                                              for raw in text.splitlines()[:100]):
@@ -148,6 +151,8 @@ def read(path, format: str | None = None, **options):
     ValueError listing the formats when the format is unknown.
     """
     path = pathlib.Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"{path}: is a folder, not a data file")
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file")
     fmt = detect_format(path) if format is None else format

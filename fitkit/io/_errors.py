@@ -32,15 +32,24 @@ class FormatError(ValueError):
 
 
 def read_text(path) -> str:
-    """A text file's content as UTF-8; a byte that is not UTF-8 is a ``FormatError`` naming its offset."""
+    """A text file's content as UTF-8; a byte that is not UTF-8 (or a NUL) is a ``FormatError`` naming its offset.
+
+    A leading UTF-8 byte-order mark (spreadsheets write one) is dropped.
+    """
     with open(path, "rb") as fh:
         data = fh.read()
+    utf16 = "a UTF-16 file: save it as UTF-8" if data[:2] in (b"\xff\xfe", b"\xfe\xff") else ""
     try:
-        return data.decode("utf-8")
+        text = data.decode("utf-8")
     except UnicodeDecodeError as err:
         line = data.count(b"\n", 0, err.start) + 1
         raise FormatError(path, f"byte offset {err.start} (line {line})", "UTF-8 text",
-                          f"byte 0x{data[err.start]:02x}") from None
+                          f"byte 0x{data[err.start]:02x}", hint=utf16) from None
+    if "\x00" in text:
+        at = text.index("\x00")
+        raise FormatError(path, f"byte offset {len(text[:at].encode())} (line {text.count(chr(10), 0, at) + 1})",
+                          "UTF-8 text", "a NUL byte", hint="UTF-16 or binary data?")
+    return text[1:] if text.startswith("\ufeff") else text
 
 
 def numeric_rows(path, rows, width: int, names) -> "np.ndarray":
