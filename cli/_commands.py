@@ -396,7 +396,8 @@ COMMANDS["bench"] = (
 def _report_args(p):
     p.add_argument("model", help="a fitted model file (.json)")
     p.add_argument("--data", required=True, help=f"the samples to compare with ({_READ_FORMATS})")
-    p.add_argument("--rgb", action="store_true", help="convert spectral data to RGB first (as 'fitkit fit --rgb')")
+    p.add_argument("--rgb", action="store_true", help="convert spectral data to RGB first (implied when the model "
+                   "is RGB, as 'fitkit fit --rgb' writes it)")
     p.add_argument("--scene", default="studio", help="scene preset (point, front, studio, sun, overcast, grazing, "
                                                      "furnace) or a scene JSON file")
     p.add_argument("--title", default=None)
@@ -407,7 +408,9 @@ def _report_args(p):
 def _report_run(args, out):
     import fitkit
 
-    page = fitkit.write_report(fitkit.load_model(args.model), fitkit.read_samples(args.data, rgb=args.rgb),
+    model = fitkit.load_model(args.model)
+    # an RGB model compared with spectral data: the data converted as the model's were (no need to repeat --rgb)
+    page = fitkit.write_report(model, fitkit.read_samples(args.data, rgb=args.rgb, like=model),
                                args.output, scene=args.scene, title=args.title, size=args.size)
     out.info(f"wrote {page}")
     out.result({"output": str(page), "numbers": str(page.with_name("report.json"))})

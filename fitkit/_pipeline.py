@@ -40,21 +40,27 @@ def parse_export_target(text: str) -> tuple[str, pathlib.Path]:
     return EXTENSIONS[path.suffix.lower()], path
 
 
-def read_samples(data, *, rgb: bool = False):
+def read_samples(data, *, rgb: bool = False, like=None):
     """Samples from a file (any format ``fitkit.io.read`` knows); ``rgb`` converts spectral data to RGB.
 
     A file that is RGB already (an RGL ``rgb`` table, an ASTM file with R, G, B columns) reads
     the same with or without ``rgb``; a file with other channels and no spectral→RGB
     conversion (one ALTA output, a CSV) is an error naming the file and its channels.
+    ``like``: a model the samples will be compared with; when its channels are ``r, g, b`` and
+    the file is spectral, the samples are converted as the model's were (``fitkit fit --rgb``
+    is remembered by the model it wrote).
     """
     import inspect
 
     from . import io
 
+    reader = io.FORMATS[io.detect_format(data)][0]
+    converts = "rgb" in inspect.signature(reader).parameters
+    if not rgb and like is not None and converts and tuple(getattr(like, "channels", ())) == ("r", "g", "b"):
+        rgb = True
     if not rgb:
         return io.read(data)
-    reader = io.FORMATS[io.detect_format(data)][0]
-    if "rgb" in inspect.signature(reader).parameters:
+    if converts:
         return io.read(data, rgb=True)
     samples = io.read(data)
     if tuple(samples.channels) != ("r", "g", "b"):

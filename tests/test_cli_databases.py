@@ -66,3 +66,19 @@ def test_fit_help_names_every_format_the_readers_detect(capsys):
     for name, (_, _, extensions, _) in fitkit.io.FORMATS.items():
         assert ("csv/tsv" if name == "csv" else extensions[0]) in commands._READ_FORMATS.lower(), name
     assert "RGL" in shown and "ALTA" in shown
+
+
+def test_an_rgb_model_remembers_the_conversion_of_spectral_data(tmp_path):
+    """``fitkit report MODEL --data SPECTRAL`` without ``--rgb``: an RGB model's data are converted as its fit's were."""
+    import data_synth
+
+    s = data_synth.synthesize("plastic", "cosine:n=40", seed=1)
+    path = fitkit.io.write_cornell(tmp_path / "a.brdf", s, wavelengths=(450.0, 550.0, 650.0))
+    rgb_model = fitkit.Model([fitkit.Lambert()], np.array([[0.2, 0.3, 0.4]]), channels=("r", "g", "b"))
+    band_model = fitkit.Model([fitkit.Lambert()], np.array([[0.2, 0.3, 0.4]]), channels=("450nm", "550nm", "650nm"))
+    converted = fitkit.read_samples(path, like=rgb_model)
+    assert converted.channels == ("r", "g", "b")
+    np.testing.assert_array_equal(np.asarray(converted.values),
+                                  np.asarray(fitkit.read_samples(path, rgb=True).values))
+    assert fitkit.read_samples(path, like=band_model).channels == ("450nm", "550nm", "650nm")
+    assert fitkit.read_samples(path).channels == ("450nm", "550nm", "650nm")
