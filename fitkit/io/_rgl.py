@@ -138,7 +138,7 @@ def read_rgl(path, *, rgb=True, negative: str = "clamp", illuminant="D65") -> Sa
     Returns
     -------
     Samples
-        One sample per valid table entry at every incidence below 90°, values in 1/sr
+        One sample per measured table entry at every incidence below 90°, values in 1/sr
         (no cosine factor), with provenance (description, counts of the entries left out).
 
     Raises
@@ -241,7 +241,7 @@ def read_rgl(path, *, rgb=True, negative: str = "clamp", illuminant="D65") -> Sa
         val_all.append(values[keep] / wo[keep, 2:3])  # Mitsuba's eval holds cos θo; samples do not
     if not wo_all or sum(len(w) for w in wo_all) == 0:
         raise FormatError(path, f"byte offset {fields['theta_i'].offset}, field 'theta_i'",
-                          "an incidence below 90° with valid table entries", f"{theta_i.tolist()}")
+                          "an incidence below 90° with measured (non-zero) table entries", f"{theta_i.tolist()}")
     values = np.concatenate(val_all)
     channels = ["r", "g", "b"] if kind == "rgb" else [f"{w:g}nm" for w in wavelengths]
     description = bytes(fields["description"].data).decode("utf-8", "replace") if "description" in fields else ""
