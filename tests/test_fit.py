@@ -301,3 +301,24 @@ def test_fit_batch_matches_single_and_survives_poison(blinn100):
         np.testing.assert_allclose(res.max_albedo[i], single.max_albedo, rtol=1e-10)
     one = res.fit_result(1)
     assert one.converged and float(one.model.lobes[1].n) == pytest.approx(100.0, rel=0.02)
+
+
+def test_optimistix_internals_are_the_tested_ones():
+    """fitkit/_fit/_result.py is the one module that touches optimistix's and equinox's internals; on a version
+    it was not written against this fails first, naming what to check (pyproject.toml pins the range)."""
+    import equinox
+    import optimistix
+
+    from fitkit._fit import _result
+
+    for package, module in (("optimistix", optimistix), ("equinox", equinox)):
+        assert module.__version__.startswith(_result.TESTED[package]), (
+            f"{package} {module.__version__} is not the tested {_result.TESTED[package]}: check the internals "
+            "fitkit/_fit/_result.py uses (Enumeration._value, _name_to_item, _index_to_message, RESULTS.promote), "
+            "then widen TESTED and the pin in pyproject.toml")
+    item = _result.RESULTS.energy_violation
+    assert int(_result.code_of(item)) > int(_result.code_of(_result.RESULTS.successful)) == 0
+    assert _result.result_name(int(_result.code_of(item))) == "energy_violation"
+    assert "max albedo above 1" in _result.result_message(int(_result.code_of(item)))
+    promoted = _result.solution_code(optimistix.RESULTS.nonlinear_max_steps_reached)
+    assert _result.result_name(int(promoted)) == "nonlinear_max_steps_reached"

@@ -55,7 +55,7 @@ from ._params import (
     raw_scales,
 )
 from ._projection import budget, loss_weights, project_scales
-from ._result import RESULTS
+from ._result import RESULTS, code_of, solution_code
 from ._solvers import solve
 from ._starts import grid_starts
 
@@ -277,11 +277,11 @@ def solve_projected(spec, opts, data, pdata, theta0, *, strict: bool):
     """Local solve over the shapes; returns (shapes, t (L, C), loss, code, steps)."""
     rtol, atol = opts.tolerances
     if spec.n_shape == 0:
-        theta, code, steps = theta0, jnp.asarray(RESULTS.successful._value), jnp.asarray(0)
+        theta, code, steps = theta0, jnp.asarray(code_of(RESULTS.successful)), jnp.asarray(0)
     else:
         sol = solve(opts.solver, lambda q, a: projected_parts(spec, opts, q, a, strict=strict)[1], theta0, pdata,
                     rtol=rtol, atol=atol, max_steps=opts.max_steps)
-        theta, code, steps = sol.value, RESULTS.promote(sol.result)._value, sol.num_steps
+        theta, code, steps = sol.value, solution_code(sol.result), sol.num_steps
     # recomputed, not the solver's aux: optimistix's Gauss–Newton family returns the aux of the
     # previous accepted step (measured: losses off by up to 1e-9 relative)
     t, r = projected_parts(spec, opts, theta, pdata, strict=strict)
@@ -301,7 +301,7 @@ def solve_joint(spec, opts, data, raw0, scale, *, strict: bool):
     sol = solve(opts.solver, residual, raw0, data, rtol=rtol, atol=atol, max_steps=opts.max_steps)
     r = residual(sol.value, data)
     loss = 0.5 * jnp.sum(r * r)
-    return sol.value, jnp.where(jnp.isfinite(loss), loss, jnp.inf), RESULTS.promote(sol.result)._value, \
+    return sol.value, jnp.where(jnp.isfinite(loss), loss, jnp.inf), solution_code(sol.result), \
         sol.num_steps
 
 
@@ -346,9 +346,9 @@ def solve_reduced(spec, opts, data, pdata: _Projected, theta0):
     if nonlinear:
         sol = solve(opts.solver, lambda q, a: projected_parts(spec, opts, full(q), a)[1], theta0[idx], pdata,
                     rtol=rtol, atol=atol, max_steps=opts.max_steps)
-        q, code, steps = sol.value, RESULTS.promote(sol.result)._value, sol.num_steps
+        q, code, steps = sol.value, solution_code(sol.result), sol.num_steps
     else:
-        q, code, steps = theta0[idx], jnp.asarray(RESULTS.successful._value), jnp.asarray(0)
+        q, code, steps = theta0[idx], jnp.asarray(code_of(RESULTS.successful)), jnp.asarray(0)
     theta = full(q)
     t, r = projected_parts(spec, opts, theta, pdata)
     loss = 0.5 * jnp.sum(r * r)
@@ -407,7 +407,7 @@ def local_solve(spec, opts, data, theta0, t0):
         better = loss2 < loss
         # the polish only improves a converged reduced solve; its own failure to settle within max_steps
         # (a crawl along the coefficients) is not the fit's failure, a non-finite end is
-        code = jnp.where(better & (code2 == RESULTS.nonfinite._value), code2, code)
+        code = jnp.where(better & (code2 == code_of(RESULTS.nonfinite)), code2, code)
         return (jnp.where(better, raw2, raw), jnp.where(better, loss2, loss), code, steps + steps2, scale)
     # cbrt, log, robust: the loss itself from both the scan start and the reduced solution, as one vmapped
     # solve; the lowest of the four points wins
@@ -417,8 +417,8 @@ def local_solve(spec, opts, data, theta0, t0):
     cand = jnp.concatenate([starts, raws])
     cand_loss = jnp.concatenate([start_losses, losses])
     best = jnp.argmin(cand_loss)
-    solved = jnp.where(best >= 2, codes[jnp.maximum(best - 2, 0)], jnp.asarray(RESULTS.successful._value))
-    code = jnp.where(solved == RESULTS.nonfinite._value, solved, code)
+    solved = jnp.where(best >= 2, codes[jnp.maximum(best - 2, 0)], jnp.asarray(code_of(RESULTS.successful)))
+    code = jnp.where(solved == code_of(RESULTS.nonfinite), solved, code)
     return cand[best], cand_loss[best], code, steps + jnp.max(steps2), scale
 
 
@@ -546,12 +546,12 @@ def diagnostics(spec, opts: FitOptions, data: FitData, raw, loss, solver_code, s
     bound = jnp.any(jnp.stack([jnp.asarray(t.at_bound(raw[sl])) & (share[k] >= VANISHED_SHARE)
                                for k, (t, sl) in enumerate(zip(spec.terms, spec.shape_slices()))]))
     nonfinite = ~jnp.all(jnp.isfinite(raw)) | ~jnp.isfinite(loss)
-    code_v = jnp.asarray(RESULTS.successful._value)
-    code_v = jnp.where(vanished, RESULTS.lobe_vanished._value, code_v)
-    code_v = jnp.where(bound, RESULTS.parameter_at_bound._value, code_v)
+    code_v = jnp.asarray(code_of(RESULTS.successful))
+    code_v = jnp.where(vanished, code_of(RESULTS.lobe_vanished), code_v)
+    code_v = jnp.where(bound, code_of(RESULTS.parameter_at_bound), code_v)
     code_v = jnp.where(solver_code != 0, solver_code, code_v)
-    code_v = jnp.where(nonfinite, RESULTS.nonfinite._value, code_v)
-    code_v = jnp.where(too_few, RESULTS.too_few_samples._value, code_v)
+    code_v = jnp.where(nonfinite, code_of(RESULTS.nonfinite), code_v)
+    code_v = jnp.where(too_few, code_of(RESULTS.too_few_samples), code_v)
     code_v = jnp.where(data.code != 0, data.code, code_v)
     return dict(params=raw, result=code_v, iterations=steps, loss=loss, rmse=rmse, rel_rmse=rel_rmse,
                 max_albedo=max_alb, energy=energy, stderr=stderr, natural=natural, condition_number=cond)

@@ -8,7 +8,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._result import RESULTS
+from ._result import RESULTS, code_of
 
 _SINGLE_INCIDENCE_RAD = math.radians(0.5)
 
@@ -81,4 +81,4 @@ def prepare(wi, wo, y, w, dtype) -> FitData:
     y = jnp.where(good[:, None], y, 0.0)
     mean_y = jnp.sum(jnp.abs(y) * w[:, None], axis=0) / jnp.maximum(jnp.sum(w), 1e-30)
     delta = 1e-3 * mean_y + jnp.finfo(dtype).tiny
-    return FitData(wi, wo, y, w, delta, dcode._value, jnp.sum(good))
+    return FitData(wi, wo, y, w, delta, code_of(dcode), jnp.sum(good))

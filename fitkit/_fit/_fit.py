@@ -24,7 +24,7 @@ from ._energy import MARGIN
 from ._options import FitOptions
 from ._params import natural_names
 from ._programs import Program, pad_samples
-from ._result import RESULTS, FitResult, result_message
+from ._result import RESULTS, FitResult, code_of, result_message
 
 _ENERGY_TOL = 1e-6
 
@@ -37,7 +37,7 @@ FREE = Program("fit-free", fit_free_core, n_arrays=4)
 STRICT = Program("fit-strict", fit_strict_core, n_arrays=5)
 DENSE_ENERGY = Program("dense-energy", lambda spec, opts, params: _dense_energy(spec, opts, params, opts[1]),
                        n_arrays=1)
-_data_code_jit = jax.jit(lambda wi, wo, y, w: data_code(wi, wo, y, w)[1]._value)
+_data_code_jit = jax.jit(lambda wi, wo, y, w: code_of(data_code(wi, wo, y, w)[1]))
 
 
 def _hash_samples(samples: Samples) -> str:
@@ -189,7 +189,7 @@ def fit(spec_or_model, samples: Samples, *, loss: str = "l2", robust: str | None
             active = True
     code = int(out["result"])
     if code == 0 and energy == "strict" and method != "reduced quadrature" and np.any(max_alb > 1.0 + _ENERGY_TOL):
-        code = int(RESULTS.energy_violation._value)
+        code = int(code_of(RESULTS.energy_violation))
     result = FitResult(
         model=model, spec=spec, params=out["params"], converged=code == 0, result=code,
         iterations=int(out["iterations"]), loss=float(out["loss"]), rmse=float(out["rmse"]),

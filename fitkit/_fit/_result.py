@@ -1,4 +1,13 @@
-"""Result codes and the FitResult / BatchFitResult containers."""
+"""Result codes and the FitResult / BatchFitResult containers.
+
+This module holds every use of optimistix's and equinox's internals: ``RESULTS`` extends
+``optimistix.RESULTS`` (an ``equinox.Enumeration``), whose integer codes live in the
+private ``_value`` of each item and whose tables are ``_name_to_item`` and
+``_index_to_message``. The rest of fitkit goes through :func:`code_of`, :func:`solution_code`,
+:func:`result_name` and :func:`result_message`; ``pyproject.toml`` pins the versions these
+were tested with, and ``tests/test_fit.py::test_optimistix_internals_are_the_tested_ones``
+fails loudly on another.
+"""
 
 from __future__ import annotations
 
@@ -30,6 +39,20 @@ class RESULTS(optx.RESULTS):  # pyright: ignore
     )
 
 
+#: the optimistix and equinox versions whose internals this module was written against (pyproject.toml pins them)
+TESTED = {"optimistix": ("0.1.",), "equinox": ("0.13.",)}
+
+
+def code_of(item):
+    """The integer code of a ``RESULTS`` item (an array inside ``jit``, where items are traced)."""
+    return item._value
+
+
+def solution_code(result):
+    """fitkit's integer code of an optimistix solution's ``result``."""
+    return RESULTS.promote(result)._value
+
+
 def result_name(code: int) -> str:
     for name, item in RESULTS._name_to_item.items():
         if int(item._value) == int(code):
@@ -48,7 +71,7 @@ POOR_REL_RMSE = 0.5
 
 def quality_warning(rel_rmse: float, code: int) -> str | None:
     """A one-line warning when a converged fit is still not a good one (converged is not the same as good)."""
-    if code == int(RESULTS.lobe_vanished._value):
+    if code == int(RESULTS.lobe_vanished._value):  # noqa: this module's own use of the internals
         return ("a specular lobe carries no energy while the data have a peak: the spec cannot follow the "
                 "highlight (try another family, or more lobes)")
     if not np.isfinite(rel_rmse) or rel_rmse >= POOR_REL_RMSE:
