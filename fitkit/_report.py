@@ -153,9 +153,11 @@ def _slices(ctx, out):
     for row, (level, tol) in enumerate(levels):
         sel = np.abs(ti_deg - level) <= tol
         t_i = float(np.mean(ti[sel])) if sel.any() else math.radians(level)
-        inplane = sel & ((pd_deg <= 5.0) | (pd_deg >= 175.0))
+        off = 5.0
+        inplane = sel & ((pd_deg <= off) | (pd_deg >= 180.0 - off))
         if inplane.sum() < 5:
-            inplane = sel & ((pd_deg <= 12.0) | (pd_deg >= 168.0))
+            off = 12.0
+            inplane = sel & ((pd_deg <= off) | (pd_deg >= 180.0 - off))
         signed = np.where(pd_deg[inplane] >= 90.0, to_deg[inplane], -to_deg[inplane])
         wi = np.broadcast_to([math.sin(t_i), 0.0, math.cos(t_i)], (len(s), 3))
         wo = np.stack([-np.sin(s), np.zeros_like(s), np.cos(s)], -1)
@@ -163,22 +165,33 @@ def _slices(ctx, out):
         for col, log in enumerate((False, True)):
             ax = axes[row, col]
             for c in range(ctx.k):
-                ax.plot(np.degrees(s), fm[:, c], color=cols[c], lw=1.2, label="model" if c == 0 else None)
-                ax.plot(signed, ctx.y[inplane, c], "o", ms=3, mfc="none", color=cols[c],
-                        label="measured" if c == 0 else None)
+                # the curve: the model in the exact plane at the slice's mean θi; the crosses: the model at each
+                # sample's own direction (off the plane and off θi by up to the slice's tolerances), the fair
+                # comparison with the circles
+                ax.plot(np.degrees(s), fm[:, c], color=cols[c], lw=1.0, alpha=0.6)
+                ax.plot(signed, ctx.y[inplane, c], "o", ms=3, mfc="none", color=cols[c])
+                ax.plot(signed, ctx.f[inplane, c], "x", ms=3, color=cols[c])
             if log:
-                pos = np.concatenate([fm[fm > 0], ctx.y[inplane][ctx.y[inplane] > 0]])
+                shown = np.concatenate([fm.ravel(), ctx.y[inplane].ravel(), ctx.f[inplane].ravel()])
+                pos = shown[shown > 0]
                 ax.set_yscale("log")
                 if pos.size:
                     ax.set_ylim(max(pos.min() * 0.5, pos.max() * 1e-5), pos.max() * 2.0)
             ax.axvline(math.degrees(t_i), color="0.7", lw=0.8, ls=":")
-            ax.set_title(f"θi = {math.degrees(t_i):.1f}°, {int(inplane.sum())} in-plane samples"
-                         + (" (log)" if log else ""), fontsize=9)
+            ax.set_title(f"θi = {math.degrees(t_i):.1f}° (samples within ±{tol:g}° of θi and {off:g}° of the plane: "
+                         f"{int(inplane.sum())})" + (" (log)" if log else ""), fontsize=8)
             ax.set_xlabel("signed θo (°): + toward the mirror direction", fontsize=8)
             ax.set_ylabel("BRDF (1/sr)", fontsize=8)
             ax.set_xlim(-90, 90)
             if row == 0 and col == 0:
-                ax.legend(fontsize=8)
+                from matplotlib.lines import Line2D
+
+                handles = [Line2D([], [], color="0.3", marker="o", mfc="none", ls="none", label="measured"),
+                           Line2D([], [], color="0.3", marker="x", ls="none", label="model at the samples' directions"),
+                           Line2D([], [], color="0.3", lw=1.0, alpha=0.6, label="model in the exact plane")]
+                if ctx.k == 3:
+                    handles += [Line2D([], [], color=cols[c], lw=3, label=name) for c, name in enumerate("rgb")]
+                ax.legend(handles=handles, fontsize=7, loc="upper left")
     _fig(out / "slices.png", fig)
     return [f"{lv:.0f}°" for lv, _ in levels]
 
