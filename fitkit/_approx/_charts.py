@@ -9,6 +9,7 @@ Blinn–Phong itself (powf) is exact and drawn at the bottom of the axis.
 
 from __future__ import annotations
 
+import math
 import pathlib
 
 import numpy as np
@@ -101,6 +102,8 @@ def chart_speed_accuracy(path, *, exponents=(10, 100, 1000), costs=None, cost_ke
     forms = ["blinn_powf", "schlick", "lyon", "seed_quadratic", "seed_cubic"] + [f"poly{k}" for k in degrees]
     forms = [f for f in forms if f in cost]
     plt = _figure()
+    from matplotlib import ticker
+
     fig, axes = plt.subplots(1, len(exponents), figsize=(5.2 * len(exponents), 4.6), sharey=True, squeeze=False)
     for ax, n in zip(axes[0], exponents):
         pts = []
@@ -110,20 +113,38 @@ def chart_speed_accuracy(path, *, exponents=(10, 100, 1000), costs=None, cost_ke
         front = _pareto(pts)
         fx = [pts[i][0] for i in front]
         fy = [pts[i][1] for i in front]
-        ax.step(fx, fy, where="post", color="0.6", lw=1.5, zorder=1, label="Pareto front")
+        ax.step(fx, fy, where="post", color="0.6", lw=1.5, zorder=1)
+        placed = []  # (log x, log y) of the labels already drawn: a label near one moves down a line
         for i, (f, (x, y)) in enumerate(zip(forms, pts)):
             on = i in front
             ax.scatter([x], [y], s=60 if on else 30, zorder=3, edgecolor="k" if on else "none",
                        color="C3" if f.startswith("poly") else "C0")
-            ax.annotate(LABELS[f] + (" (exact)" if f == "blinn_powf" else ""), (x, y), fontsize=7,
-                        xytext=(4, 3), textcoords="offset points")
+            here = (math.log10(x), math.log10(y))
+            # a label within ~a label's width (0.35 decades) and a line (0.15 decades) of one drawn moves down
+            crowd = sum(abs(here[0] - p[0]) < 0.35 and abs(here[1] - p[1]) < 0.15 for p in placed)
+            placed.append(here)
+            if f == "blinn_powf":  # the costliest form: its label to the left, inside the panel
+                ax.annotate(f"{LABELS[f]} (exact; drawn at {_EXACT_FLOOR:g})", (x, y), fontsize=7, ha="right",
+                            xytext=(-6, 6), textcoords="offset points")
+            else:
+                ax.annotate(LABELS[f], (x, y), fontsize=7, xytext=(4, 3 - 9 * crowd), textcoords="offset points")
         ax.set_xscale("log")
         ax.set_yscale("log")
+        ax.xaxis.set_major_locator(ticker.LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+        ax.xaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.xaxis.set_minor_formatter(ticker.NullFormatter())
         ax.set_title(f"n = {n:g}")
         ax.set_xlabel(xlabel, fontsize=8)
         ax.grid(True, which="both", alpha=0.3)
     axes[0][0].set_ylabel("max error relative to peak (equal energy)")
-    axes[0][0].legend(fontsize=7, loc="upper right")
+    from matplotlib.lines import Line2D
+
+    axes[0][0].legend(handles=[
+        Line2D([], [], color="0.6", lw=1.5, label="Pareto front"),
+        Line2D([], [], color="C3", marker="o", ls="none", label="fitkit PolyLobe (degree K)"),
+        Line2D([], [], color="C0", marker="o", ls="none", label="closed-form substitutes"),
+        Line2D([], [], color="C0", marker="o", mec="k", ls="none", label="on the front (black edge)")],
+        fontsize=7, loc="upper right")
     fig.suptitle("cosⁿ substitutes: cost against accuracy (fitkit.chart_speed_accuracy)", fontsize=10)
     fig.tight_layout()
     _save(fig, path)
