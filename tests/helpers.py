@@ -1,6 +1,11 @@
-"""Shared test helpers: independent (scipy) reference integrals and direction sets."""
+"""Shared test helpers: independent (scipy) reference integrals, direction sets, tensor files, report checks."""
 
+import json
 import math
+import pathlib
+import re
+import shutil
+import subprocess
 
 import numpy as np
 from scipy import integrate
@@ -144,3 +149,65 @@ def write_tensor_file(path, fields, *, magic=b"tensor_file\x00", version=(1, 0),
     with open(path, "wb") as fh:
         fh.write(bytes(out))
     return path
+
+
+# -- the HTML report: its files, and the page in a real browser -----------------------------------------------
+
+ARTIFACTS = pathlib.Path(__file__).resolve().parents[1] / "test-artifacts"
+CHROMIUM = shutil.which("chromium") or ("/usr/bin/chromium" if pathlib.Path("/usr/bin/chromium").exists() else None)
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+def check_report_files(index: pathlib.Path):
+    """Every image of a report a PNG, every link a file, no temporary left; each colour scale within its data;
+    the model named in full. Returns report.json."""
+    text = index.read_text(encoding="utf-8")
+    srcs = re.findall(r"<img src='([^']+)'", text)
+    assert len(srcs) >= 9
+    for src in srcs:
+        p = index.parent / src
+        assert p.is_file() and p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", src
+    for href in re.findall(r"href='([^']+)'", text):
+        assert (index.parent / href).is_file(), href
+    assert not list(index.parent.glob(".*")), "temporary files left behind"
+    numbers = json.loads((index.parent / "report.json").read_text())
+    # every colour scale spans its data (computed, not a screenshot): the residual scale within the residuals'
+    # range, the θh×θd scale over their 2nd–98th percentiles with most of the image above its bottom colour
+    res = numbers["scales"]["residuals"]
+    assert 0 < res["scale"] <= res["abs_max_data"] + 1e-12
+    hd = numbers["scales"]["halfdiff"]
+    lo, hi = hd["log10_range"]
+    assert lo <= hd["p2_p98"][0] and hd["p2_p98"][1] <= hi and hd["fraction_at_bottom"] < 0.5
+    if "fit" in numbers:  # the model named in full: its spec, then every lobe with its parameters
+        assert f"Model: <code>{numbers['fit']['spec']}: " in text
+    return numbers
+
+
+def open_in_chromium(index: pathlib.Path, tmp_path: pathlib.Path, screenshot: pathlib.Path):
+    """Load a report in headless Chromium: the page's own check ran, no broken image, no page or console error;
+    a screenshot is saved under test-artifacts/."""
+    import pytest
+
+    if CHROMIUM is None:
+        pytest.skip("headless Chromium not installed (Debian: apt-get install -y chromium)")
+    profile = tmp_path / "chromium-profile"
+    url = index.resolve().as_uri()
+    dom = subprocess.run([CHROMIUM, *FLAGS, f"--user-data-dir={profile}", "--enable-logging=stderr", "--v=0",
+                          "--virtual-time-budget=10000", "--dump-dom", url],
+                         capture_output=True, text=True, timeout=60)
+    assert dom.returncode == 0, dom.stderr[-2000:]
+    body = re.search(r"<body([^>]*)>", dom.stdout)
+    assert body, dom.stdout[:500]
+    attrs = dict(re.findall(r'([\w-]+)="([^"]*)"', body.group(1)))
+    assert attrs.get("data-checked") == "yes", attrs
+    assert int(attrs["data-images"]) >= 9
+    assert attrs["data-broken-images"] == "", f"broken images: {attrs['data-broken-images']}"
+    assert attrs["data-errors"] == "", f"page errors: {attrs['data-errors']}"
+    console_errors = [ln for ln in dom.stderr.splitlines() if "CONSOLE" in ln and ("Error" in ln or "Uncaught" in ln)]
+    assert not console_errors, console_errors
+    ARTIFACTS.mkdir(exist_ok=True)
+    shot = subprocess.run([CHROMIUM, *FLAGS, f"--user-data-dir={profile}", "--hide-scrollbars",
+                           f"--screenshot={screenshot}", "--window-size=1280,2000", "--virtual-time-budget=10000", url],
+                          capture_output=True, text=True, timeout=60)
+    assert shot.returncode == 0 and screenshot.is_file() and screenshot.stat().st_size > 10_000, shot.stderr[-2000:]

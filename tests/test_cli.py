@@ -6,6 +6,8 @@ import pytest
 
 from fitkit_cli.main import main
 
+from .helpers import ARTIFACTS, check_report_files, open_in_chromium
+
 
 def run(capsys, *argv):
     code = main(list(argv))
@@ -386,6 +388,10 @@ class TestDemo:
         assert set(outputs) >= {"campaign", "model", "header", "report"}
         for path in outputs.values():
             assert (tmp_path / "demo").joinpath(path).is_file() or __import__("pathlib").Path(path).is_file()
+        # the page a new user opens first, in a real browser: every image loads, no page or console error
+        index = tmp_path / "demo" / "report" / "index.html"
+        check_report_files(index)
+        open_in_chromium(index, tmp_path, ARTIFACTS / "report_demo_quick.png")
 
     def test_unwritable_output(self, capsys, tmp_path):
         blocker = tmp_path / "file"

@@ -2,9 +2,6 @@
 
 import json
 import pathlib
-import re
-import shutil
-import subprocess
 
 import numpy as np
 import pytest
@@ -14,68 +11,16 @@ import fitkit
 import fitkit.io
 from fitkit.export import read_exr_table
 
+from .helpers import ARTIFACTS, check_report_files, open_in_chromium
+
 SIZE = 32
-ARTIFACTS = pathlib.Path(__file__).resolve().parents[1] / "test-artifacts"
-CHROMIUM = shutil.which("chromium") or ("/usr/bin/chromium" if pathlib.Path("/usr/bin/chromium").exists() else None)
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
-
-
-def _check_files(index: pathlib.Path):
-    text = index.read_text(encoding="utf-8")
-    srcs = re.findall(r"<img src='([^']+)'", text)
-    assert len(srcs) >= 9
-    for src in srcs:
-        p = index.parent / src
-        assert p.is_file() and p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", src
-    for href in re.findall(r"href='([^']+)'", text):
-        assert (index.parent / href).is_file(), href
-    assert not list(index.parent.glob(".*")), "temporary files left behind"
-    numbers = json.loads((index.parent / "report.json").read_text())
-    # every colour scale spans its data (computed, not a screenshot): the residual scale within the residuals'
-    # range, the θh×θd scale over their 2nd–98th percentiles with most of the image above its bottom colour
-    res = numbers["scales"]["residuals"]
-    assert 0 < res["scale"] <= res["abs_max_data"] + 1e-12
-    hd = numbers["scales"]["halfdiff"]
-    lo, hi = hd["log10_range"]
-    assert lo <= hd["p2_p98"][0] and hd["p2_p98"][1] <= hi and hd["fraction_at_bottom"] < 0.5
-    if "fit" in numbers:  # the model named in full: its spec, then every lobe with its parameters
-        assert f"Model: <code>{numbers['fit']['spec']}: " in text
-    return numbers
-
-
-def _chromium(index: pathlib.Path, tmp_path: pathlib.Path, screenshot: pathlib.Path):
-    if CHROMIUM is None:
-        pytest.skip("headless Chromium not installed (Debian: apt-get install -y chromium)")
-    profile = tmp_path / "chromium-profile"
-    url = index.resolve().as_uri()
-    dom = subprocess.run([CHROMIUM, *FLAGS, f"--user-data-dir={profile}", "--enable-logging=stderr", "--v=0",
-                          "--virtual-time-budget=10000", "--dump-dom", url],
-                         capture_output=True, text=True, timeout=60)
-    assert dom.returncode == 0, dom.stderr[-2000:]
-    body = re.search(r"<body([^>]*)>", dom.stdout)
-    assert body, dom.stdout[:500]
-    attrs = dict(re.findall(r'([\w-]+)="([^"]*)"', body.group(1)))
-    assert attrs.get("data-checked") == "yes", attrs
-    assert int(attrs["data-images"]) >= 9
-    assert attrs["data-broken-images"] == "", f"broken images: {attrs['data-broken-images']}"
-    assert attrs["data-errors"] == "", f"page errors: {attrs['data-errors']}"
-    console_errors = [ln for ln in dom.stderr.splitlines() if "CONSOLE" in ln and ("Error" in ln or "Uncaught" in ln)]
-    assert not console_errors, console_errors
-    ARTIFACTS.mkdir(exist_ok=True)
-    shot = subprocess.run([CHROMIUM, *FLAGS, f"--user-data-dir={profile}", "--hide-scrollbars",
-                           f"--screenshot={screenshot}", "--window-size=1280,2000", "--virtual-time-budget=10000", url],
-                          capture_output=True, text=True, timeout=60)
-    assert shot.returncode == 0 and screenshot.is_file() and screenshot.stat().st_size > 10_000, shot.stderr[-2000:]
-
-
 def test_report_synthetic_fit(tmp_path):
     samples = data_synth.synthesize("plastic", "hemisphere:n=1500", seed=0)
     result = fitkit.fit("lambert+blinn", samples)
     index = fitkit.write_report(result.model, samples, tmp_path / "report", fit_result=result, size=SIZE,
                                 title="synthetic plastic")
     assert index == tmp_path / "report" / "index.html"
-    numbers = _check_files(index)
+    numbers = check_report_files(index)
     assert numbers["fit"]["spec"] == "lambert+blinn" and numbers["fit"]["rel_rmse"] < 1e-6
     assert numbers["rel_rmse"] < 1e-6
     # one energy figure, the dense maximum (the fit's own figure is the closed form here: equal)
@@ -98,7 +43,7 @@ def test_report_spectral_truth(tmp_path):
     truth = data_synth.spectral_preset("rough_clay")
     samples = data_synth.synthesize("rough_clay", "hemisphere:n=600", seed=1, spectral=True)
     index = fitkit.write_report(truth, samples, tmp_path / "spectral", scene="overcast", size=16)
-    numbers = _check_files(index)
+    numbers = check_report_files(index)
     assert len(numbers["max_albedo"]["value"]) == 31 and max(numbers["max_albedo"]["value"]) < 1.0
     assert numbers["rel_rmse"] < 1e-12 and "overcast" in numbers["renders"]
 
@@ -114,12 +59,12 @@ def test_report_errors(tmp_path):
     assert not (tmp_path / "r" / "index.html").exists()
 
 
-def test_report_cornell_in_chromium(tmp_path, cornell_dir):
+def test_report_cornell_inopen_in_chromium(tmp_path, cornell_dir):
     samples = fitkit.io.read_cornell(cornell_dir / "garnet_red.brdf", rgb=True)
     result = fitkit.fit("lambert+blinn", samples)
     index = fitkit.write_report(result, samples, tmp_path / "cornell", size=SIZE)
-    numbers = _check_files(index)
+    numbers = check_report_files(index)
     assert numbers["n_samples"] == samples.n_samples and numbers["fit"]["converged"] == result.converged
     for m in numbers["renders"].values():
         assert np.isfinite(m["ssim"]) and np.isfinite(m["delta_e_p95"]) and m["n_pixels"] > 0
-    _chromium(index, tmp_path, ARTIFACTS / "report_cornell_garnet_red.png")
+    open_in_chromium(index, tmp_path, ARTIFACTS / "report_cornell_garnet_red.png")
