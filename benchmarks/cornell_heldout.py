@@ -239,7 +239,10 @@ def table(r):
             spec, lo = min(((s, lo) for s in pool for lo in r["losses"]), key=lambda k: r["cv"][k[0], k[1], m])
             e = r["err"][spec, lo, m][0]
             chosen[label, m] = e
-            mark = "≤ peer" if e <= r["peer"][m]["err"] else "> peer"
+            # compared at the 4 digits printed: a model that is the peer's own (lambert+ggx:fresnel, cosine loss)
+            # reads "= peer", not "> peer" by a difference in the 6th digit
+            pe = r["peer"][m]["err"]
+            mark = "= peer to 4 digits" if round(e, 4) == round(pe, 4) else ("≤ peer" if e <= pe else "> peer")
             best.append(f"**{e:.4f}** `{spec}` {lo} ({mark})")
         lines.append(f"| fitkit, cross-validated choice among the {label} (chosen on the training angles) | "
                      + " | ".join(best) + " |")

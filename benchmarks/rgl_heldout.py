@@ -175,6 +175,9 @@ DOC_TAIL = """
   where the table entries weigh the highlight; both see the same reference (Mitsuba interpolates the tables).
 - The *oracle bound* row picks spec and loss on the held-out directions themselves: what the best choice
   could reach, not a result a user gets.
+- Where the peer's error is below fitkit's choice, read the energy table: the peer is unconstrained and can
+  buy error with a max albedo above 1 (a model that reflects more light than it receives); fitkit's models
+  all stay within the budget.
 """
 
 
