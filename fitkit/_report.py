@@ -525,7 +525,8 @@ def _write_into(out, model, samples, env_scene, title, fit_result, size, m_chann
         parts.append(f"<p><img src='render_{tag}_model.png' alt='model sphere' width='{size}'> "
                      f"<img src='render_{tag}_measured.png' alt='measured sphere' width='{size}'></p>")
     parts.append("<h2>In-plane slices</h2>")
-    parts.append(_img("slices.png", f"Measured (circles) and model (lines) in the incidence plane at θi ≈ "
+    parts.append(_img("slices.png", "Measured (circles), the model at the same directions (crosses) and the model "
+                                    f"in the exact plane (thin lines) near the incidence plane at θi ≈ "
                                     f"{', '.join(levels)}; linear and log scale."))
     parts.append("<h2>Residuals</h2>")
     parts.append(_img("residuals.png", "Relative residual (model − data)/data of the channel mean at each sample."))
@@ -535,7 +536,10 @@ def _write_into(out, model, samples, env_scene, title, fit_result, size, m_chann
     parts.append("<h2>θh × θd</h2>")
     parts.append(_img("halfdiff.png", "Model and data in Rusinkiewicz's half/difference angles at φd = 90° "
                                       "(grey: below the horizon or not covered)."))
-    parts.append("<p>Numbers: <a href='report.json'>report.json</a>. See docs/report.md.</p></body></html>\n")
+    from . import __version__
+
+    parts.append(f"<p>Numbers: <a href='report.json'>report.json</a>. Written by fitkit {html.escape(__version__)}; "
+                 "how each figure is made is in fitkit's <code>docs/report.md</code>.</p></body></html>\n")
     return write_text(out / "index.html", "\n".join(parts))
 
 
