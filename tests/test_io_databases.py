@@ -319,6 +319,14 @@ def test_alta_cosine_factor_output_and_confidence_intervals(tmp_path):
     samples = io.read(path)
     np.testing.assert_allclose(np.asarray(samples.values)[:, 0], [0.5, 0.5], rtol=1e-5)  # 0.25 / cos 60°
     np.testing.assert_allclose(np.asarray(samples.weights), [1 / 0.05**2, 1 / 0.1**2])
+    # #VS 2 with three outputs: one min/max pair after them (ALTA reads it as the first output's interval)
+    rows = ["#DIM 4 3", "#PARAM_IN SPHERICAL_TL_PL_TV_PV", "#PARAM_OUT RGB_COLOR", "#VS 2",
+            "0.3 0 0.5 3.14159 0.2 0.3 0.4 0.1 0.3"]
+    path.write_text("\n".join(rows) + "\n")
+    samples = io.read(path)
+    assert samples.channels == ("r", "g", "b")
+    np.testing.assert_allclose(np.asarray(samples.values)[0], [0.2, 0.3, 0.4])
+    np.testing.assert_allclose(np.asarray(samples.weights), [1 / 0.1**2])
 
 
 @pytest.mark.parametrize("text, pattern", [

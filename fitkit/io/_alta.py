@@ -5,7 +5,7 @@ Layout (see docs/formats.md)::
     #DIM 3 1                               input coordinates, output values per record
     #PARAM_IN ISOTROPIC_TL_TV_PROJ_DPHI    how the inputs encode (L, V)
     #PARAM_OUT INV_STERADIAN               what the outputs are (optional)
-    #VS 0                                  confidence-interval columns per output: 0, 1 (±dt) or 2 (min, max)
+    #VS 0                                  a confidence interval after the outputs: 0, 1 (±dt) or 2 (min, max)
     0.2617 -1.5707 0.0000 0.000731         one record per line, whitespace-separated
 
 The inputs are converted to the light direction L (fitkit's ``wi``) and the view V
@@ -120,8 +120,8 @@ def read_alta(path, *, output: str | None = None, negative: str = "clamp") -> Sa
         Policy for negative values, as for :class:`fitkit.Samples`.
 
     Records whose L or V lies below the horizon (possible in projected parametrisations)
-    are dropped and counted in the notes. With ``#VS 1`` or ``#VS 2`` the interval gives
-    the per-sample weight 1/σ² (σ = dt, or half the interval's width), averaged over outputs.
+    are dropped and counted in the notes. With ``#VS 1`` or ``#VS 2`` the record's interval (one, for the
+    first output, as ALTA reads it) gives the sample's weight 1/σ² (σ = dt, or half the interval's width).
 
     Raises
     ------
@@ -143,8 +143,9 @@ def read_alta(path, *, output: str | None = None, negative: str = "clamp") -> Sa
             continue
         if stripped.startswith("#"):
             key, _, value = stripped[1:].strip().partition(" ")
+            key = key.upper()
             if key and key not in header:
-                header[key.upper()] = (number, value.strip())
+                header[key] = (number, value.strip())
             continue
         rows.append((number, stripped.split()))
     if "DIM" not in header:
@@ -188,17 +189,18 @@ def read_alta(path, *, output: str | None = None, negative: str = "clamp") -> Sa
         vs = int(text_vs)
     if not rows:
         raise FormatError(path, "end of file", "records after the header", "none")
-    width = dim_in + dim_out * (1 + vs)
+    # as ALTA reads it (data_storage.cpp, read_confidence_interval): the interval, when there is one, follows the
+    # outputs and belongs to the first output (±dt with #VS 1, min and max with #VS 2)
+    width = dim_in + dim_out + vs
     names = list(coords) + [f"value{k}" for k in range(dim_out)]
-    names += [f"interval{k}" for k in range(dim_out * vs)]
+    names += ["dt"] if vs == 1 else (["min", "max"] if vs == 2 else [])
     table = numeric_rows(path, rows, width, names)
     light, view = convert(table[:, :dim_in])
     values = table[:, dim_in:dim_in + dim_out]
     weights = None
     if vs:
         iv = table[:, dim_in + dim_out:]
-        sigma = np.abs(iv) if vs == 1 else 0.5 * np.abs(iv[:, 1::2] - iv[:, 0::2])
-        sigma = sigma.mean(axis=1)
+        sigma = np.abs(iv[:, 0]) if vs == 1 else 0.5 * np.abs(iv[:, 1] - iv[:, 0])
         if np.any(sigma <= 0):
             r = int(np.argmax(sigma <= 0))
             raise FormatError(path, f"line {rows[r][0]}", "a confidence interval of positive width", "zero")
