@@ -179,30 +179,10 @@ class TestFit:
         assert code == 1 and says in err
         assert old.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["old.json"]
 
-    def test_interrupted_report_keeps_every_previous_output(self, capsys, tmp_path, campaign, monkeypatch):
-        """Ctrl-C while the report renders (injected: the renderer raises KeyboardInterrupt): exit 130, and the
-        model, the export and the report folder are the previous ones, byte for byte, with nothing staged left."""
-        import fitkit._report
-
-        model, header, report = tmp_path / "m.json", tmp_path / "m.h", tmp_path / "rep"
-        argv = ["fit", str(campaign), "-m", "lambert+blinn", "-o", str(model), "--export", f"c:{header}",
-                "--report", str(report), "-q"]
-        assert main(argv) == 0
-        before = {p.relative_to(tmp_path): p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
-        assert (report / "index.html").is_file()
-
-        def interrupt(*_, **__):
-            raise KeyboardInterrupt
-
-        monkeypatch.setattr(fitkit._report, "_renders", interrupt)
-        code, _, err = run(capsys, *argv, "--loss", "cosine")  # a different model: a replaced file would show
-        assert code == 130 and "interrupted" in err
-        after = {p.relative_to(tmp_path): p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
-        assert after == before
-
     def test_sigint_during_the_report_keeps_every_previous_output(self, capsys, tmp_path, campaign):
         """A real SIGINT sent to a ``fitkit fit`` process once its report has started writing files: exit 130,
-        every previous output byte for byte, nothing staged left."""
+        every previous output byte for byte (a different model: a replaced file would show), nothing staged left.
+        (It replaces a test that injected KeyboardInterrupt in-process: the signal is the real event.)"""
         import os
         import signal
         import subprocess
@@ -214,8 +194,12 @@ class TestFit:
                 "--report", str(report), "-q"]
         assert main(argv) == 0
         before = {p.relative_to(tmp_path): p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
-        child = subprocess.Popen([sys.executable, "-c", "import sys; from fitkit_cli.main import main; "
-                                  "sys.exit(main(sys.argv[1:]))", *argv, "--loss", "cosine"],
+        # Python's own SIGINT handler, as in a shell: a pytest-xdist worker ignores SIGINT, a child inherits
+        # that, and Python installs its KeyboardInterrupt handler only where SIGINT is not ignored
+        child = subprocess.Popen([sys.executable, "-c", "import signal, sys; "
+                                  "signal.signal(signal.SIGINT, signal.default_int_handler); "
+                                  "from fitkit_cli.main import main; sys.exit(main(sys.argv[1:]))",
+                                  *argv, "--loss", "cosine"],
                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=os.environ.copy())
         deadline = time.monotonic() + 240
         try:

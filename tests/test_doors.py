@@ -2,8 +2,8 @@
 resource limits: each is one line on stderr, exit 1, no output changed, within 2 s and 500 MB.
 
 The child runs every case through ``fitkit_cli.main.main`` in turn (one JAX import for all), under
-RLIMIT_CPU (a runaway is killed) and RLIMIT_FSIZE (a header growing without bound is cut at 64 MiB);
-its peak resident memory comes from ``wait4``. The full-disk and device-node cases are in
+RLIMIT_CPU (a runaway is killed) and RLIMIT_FSIZE (a header growing without bound is cut at 64 MiB),
+and reports its own peak resident memory (``VmHWM``). The full-disk and device-node cases are in
 tests/test_atomic.py, the fuzzing in tests/test_fuzz.py.
 """
 
@@ -28,7 +28,10 @@ for name, argv in json.loads(sys.argv[1]):
         except SystemExit as e:
             code = e.code
     out.append([name, code, time.perf_counter() - t, err.getvalue()])
-print(json.dumps(out))
+# this process's own peak resident memory (VmHWM restarts at exec; wait4's ru_maxrss would count the
+# pytest worker this child was forked from)
+peak = next(int(line.split()[1]) * 1024 for line in open("/proc/self/status") if line.startswith("VmHWM:"))
+print(json.dumps({"cases": out, "peak_bytes": peak}))
 """
 
 
@@ -108,10 +111,10 @@ def test_each_hostile_input_is_one_line_within_bounds(folder, tmp_path_factory):
     with open(logs / "out", "w") as out, open(logs / "err", "w") as err:
         child = subprocess.Popen([sys.executable, "-c", _CHILD, json.dumps(CASES)], cwd=folder, text=True,
                                  stdout=out, stderr=err, env=os.environ.copy())
-        _, status, usage = os.wait4(child.pid, 0)  # the exit status and the child's peak resident memory
-        child.returncode = os.waitstatus_to_exitcode(status)  # reaped here: Popen must not wait for it again
+        child.wait()
     assert child.returncode == 0, (logs / "err").read_text()[-3000:]
-    results = json.loads((logs / "out").read_text().strip().splitlines()[-1])
+    report = json.loads((logs / "out").read_text().strip().splitlines()[-1])
+    results = report["cases"]
     assert [r[0] for r in results] == [c[0] for c in CASES]
     problems = []
     for name, code, seconds, text in results:
@@ -122,4 +125,4 @@ def test_each_hostile_input_is_one_line_within_bounds(folder, tmp_path_factory):
             problems.append(f"{name}: {seconds:.2f} s")
     assert not problems, "\n".join(problems)
     assert _snapshot(folder) == before  # no output written, replaced or removed
-    assert usage.ru_maxrss * 1024 <= 500 * 2**20, f"peak resident memory {usage.ru_maxrss / 1024:.0f} MB"
+    assert report["peak_bytes"] <= 500 * 2**20, f"peak resident memory {report['peak_bytes'] / 2**20:.0f} MB"
