@@ -71,12 +71,16 @@ def split(samples):
     return samples.subset(np.isin(deg, TRAIN_DEG)), samples.subset(np.isin(deg, TEST_DEG))
 
 
-def cv_folds(train):
-    """[(fold's training Samples with the left-out incidence at zero weight, left-out mask)] per training angle."""
-    deg = np.round(np.degrees(np.arccos(np.clip(np.asarray(train.wi)[:, 2], -1, 1))))
+def cv_folds(train, group=None, levels=TRAIN_DEG):
+    """[(fold's training Samples with one group at zero weight, left-out mask)] per level of ``group``.
+
+    ``group`` (N,): each training sample's group, default its incidence in degrees rounded to an integer.
+    """
+    if group is None:
+        group = np.round(np.degrees(np.arccos(np.clip(np.asarray(train.wi)[:, 2], -1, 1))))
     out = []
-    for d in TRAIN_DEG:
-        held = deg == d
+    for d in levels:
+        held = group == d
         w = np.asarray(train.weights) * ~held
         out.append((fitkit.Samples(train.wi, train.wo, train.values, w, channels=train.channels, negative="keep"),
                     held))
@@ -161,6 +165,33 @@ def fmt_alb(a):
     return "/".join(f"{v:.3f}" for v in np.asarray(a))
 
 
+def score(fits, names, splits, folds, K, specs, losses):
+    """Held-out error, pooled CV error and dense max albedo of every fit; the loss of lowest mean CV error.
+
+    ``fits[spec, loss]`` holds, per material i, its training fit at index K·i and its folds after it.
+    """
+    err, cv, alb = {}, {}, {}
+    for (spec, loss), res in fits.items():
+        for i, m in enumerate(names):
+            train, test = splits[m]
+            model = res.model(K * i)
+            f = np.asarray(model(np.asarray(test.wi), np.asarray(test.wo)))
+            err[spec, loss, m] = (heldout_error(f, test) if np.all(np.isfinite(f)) else np.inf, int(res.result[K * i]))
+            num = den = 0.0
+            for k, (_, held) in enumerate(folds[m]):
+                wi, wo = np.asarray(train.wi)[held], np.asarray(train.wo)[held]
+                y, c2 = np.asarray(train.values)[held], wi[:, 2:3] ** 2
+                f = np.asarray(res.model(K * i + 1 + k)(wi, wo))
+                num += float(np.sum(c2 * (f - y) ** 2)) if np.all(np.isfinite(f)) else np.inf
+                den += float(np.sum(c2 * y**2))
+            cv[spec, loss, m] = math.sqrt(num / den)
+            alb[spec, loss, m] = np.asarray(fitkit.max_albedo(model).value)
+    mean_by_loss = {lo: float(np.mean([min(cv[s, lo, m], 10.0) for s in specs for m in names])) for lo in losses}
+    loss = min(mean_by_loss, key=mean_by_loss.get)
+    print("mean CV error by loss:", {k: round(v, 4) for k, v in mean_by_loss.items()}, "->", loss)
+    return err, cv, alb, mean_by_loss, loss
+
+
 def run(data_dir, specs, losses, restarts):
     data_dir = pathlib.Path(data_dir)
     names = [m for m in MATERIALS if (data_dir / f"{m}.brdf").exists()]
@@ -189,30 +220,7 @@ def run(data_dir, specs, losses, restarts):
     trains = [x for m in names for x in [splits[m][0]] + [fs for fs, _ in folds[m]]]
     fits = fitkit_fits(trains, specs, losses, restarts)
     t_fit = time.perf_counter() - t0
-    err, cv = {}, {}
-    for (spec, loss), res in fits.items():
-        for i, m in enumerate(names):
-            test = splits[m][1]
-            model = res.model(K * i)
-            f = np.asarray(model(np.asarray(test.wi), np.asarray(test.wo)))
-            err[spec, loss, m] = (heldout_error(f, test) if np.all(np.isfinite(f)) else np.inf, int(res.result[K * i]))
-            num = den = 0.0
-            train = splits[m][0]
-            for k, (_, held) in enumerate(folds[m]):
-                wi, wo = np.asarray(train.wi)[held], np.asarray(train.wo)[held]
-                y, c2 = np.asarray(train.values)[held], wi[:, 2:3] ** 2
-                f = np.asarray(res.model(K * i + 1 + k)(wi, wo))
-                num += float(np.sum(c2 * (f - y) ** 2)) if np.all(np.isfinite(f)) else np.inf
-                den += float(np.sum(c2 * y**2))
-            cv[spec, loss, m] = math.sqrt(num / den)
-    mean_by_loss = {loss: float(np.mean([min(cv[s, loss, m], 10.0) for s in specs for m in names]))
-                    for loss in losses}
-    loss = min(mean_by_loss, key=mean_by_loss.get)
-    print("mean CV error by loss:", {k: round(v, 4) for k, v in mean_by_loss.items()}, "->", loss)
-    alb = {}
-    for (spec, lo), res in fits.items():
-        for i, m in enumerate(names):
-            alb[spec, lo, m] = np.asarray(fitkit.max_albedo(res.model(K * i)).value)
+    err, cv, alb, mean_by_loss, loss = score(fits, names, splits, folds, K, specs, losses)
     return dict(names=names, specs=specs, losses=losses, loss=loss, mean_by_loss=mean_by_loss, err=err, cv=cv,
                 alb=alb, peer=peer, t_peer=t_peer, t_fit=t_fit, restarts=restarts,
                 n_train={m: splits[m][0].n_samples for m in names}, n_test={m: splits[m][1].n_samples for m in names})
@@ -320,6 +328,13 @@ DOC_TAIL = """
 """
 
 
+def publish(text, path, head, tail):
+    """Print the study's tables; with ``--write``, the document (head, tables, tail) written atomically."""
+    print(text)
+    if path:
+        write_text(path, head + text + tail)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("data_dir", nargs="?", default=str(DEFAULT_DIR))
@@ -339,9 +354,7 @@ def main(argv=None):
             f"{r['t_fit']:.1f} s ({len(r['specs'])} specs × {len(r['losses'])} losses × 5 materials × (1 + 4 CV folds), "
             "including compilation), "
             f"total {wall:.0f} s on a shared 2-core CPU.\n")
-    print(text + tail)
-    if args.write:
-        write_text(args.write, DOC_HEAD.replace("RESTARTS", str(args.restarts)) + text + tail + DOC_TAIL)
+    publish(text + tail, args.write, DOC_HEAD.replace("RESTARTS", str(args.restarts)), DOC_TAIL)
     return r
 
 

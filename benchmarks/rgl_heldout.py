@@ -40,11 +40,10 @@ import numpy as np  # noqa: E402
 
 import fitkit  # noqa: E402
 import fitkit.io  # noqa: E402
-from fitkit._atomic import write_text  # noqa: E402
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from cornell_heldout import (  # noqa: E402
-    SPECS, LOSSES, fitkit_fits, fmt_alb, heldout_error, peer_as_fitkit, peer_eval, peer_fit, table,
+    SPECS, LOSSES, cv_folds, fitkit_fits, fmt_alb, heldout_error, peer_as_fitkit, peer_eval, peer_fit, publish, score, table,
 )
 
 MATERIALS = ("acrylic_felt_green_rgb", "cc_ibiza_sunset_rgb", "paper_white_rgb", "satin_rosaline_rgb")
@@ -97,13 +96,7 @@ def run(data_dir, specs, losses, restarts, directions):
         train = s.subset(np.isin(idx, TRAIN))
         test = mitsuba_reference(data_dir / f"{m}.bsdf", levels[list(TEST)], directions, seed=k)
         splits[m] = (train, test)
-        tidx = idx[np.isin(idx, TRAIN)]
-        folds[m] = []
-        for t in TRAIN:
-            held = tidx == t
-            w = np.asarray(train.weights) * ~held
-            folds[m].append((fitkit.Samples(train.wi, train.wo, train.values, w, channels=train.channels,
-                                            negative="keep"), held))
+        folds[m] = cv_folds(train, group=idx[np.isin(idx, TRAIN)], levels=TRAIN)
         print(f"{m}: {train.n_samples} training samples at θi {np.degrees(levels[list(TRAIN)]).round(1).tolist()}°, "
               f"{test.n_samples} held-out directions at {np.degrees(levels[list(TEST)]).round(1).tolist()}°",
               flush=True)
@@ -127,24 +120,7 @@ def run(data_dir, specs, losses, restarts, directions):
     # at these sample counts), five otherwise
     fits = fitkit_fits(trains, specs, losses, restarts, chunk_size=lambda spec: 1 if "ndfpoly" in spec else 5)
     t_fit = time.perf_counter() - t0
-    err, cv, alb = {}, {}, {}
-    for (spec, loss), res in fits.items():
-        for i, m in enumerate(names):
-            train, test = splits[m]
-            model = res.model(K * i)
-            f = np.asarray(model(np.asarray(test.wi), np.asarray(test.wo)))
-            err[spec, loss, m] = (heldout_error(f, test) if np.all(np.isfinite(f)) else np.inf, int(res.result[K * i]))
-            num = den = 0.0
-            for k, (_, held) in enumerate(folds[m]):
-                wi, wo = np.asarray(train.wi)[held], np.asarray(train.wo)[held]
-                y, c2 = np.asarray(train.values)[held], wi[:, 2:3] ** 2
-                f = np.asarray(res.model(K * i + 1 + k)(wi, wo))
-                num += float(np.sum(c2 * (f - y) ** 2)) if np.all(np.isfinite(f)) else np.inf
-                den += float(np.sum(c2 * y**2))
-            cv[spec, loss, m] = math.sqrt(num / den)
-            alb[spec, loss, m] = np.asarray(fitkit.max_albedo(model).value)
-    mean_by_loss = {lo: float(np.mean([min(cv[s, lo, m], 10.0) for s in specs for m in names])) for lo in losses}
-    loss = min(mean_by_loss, key=mean_by_loss.get)
+    err, cv, alb, mean_by_loss, loss = score(fits, names, splits, folds, K, specs, losses)
     return dict(names=names, specs=specs, losses=losses, loss=loss, mean_by_loss=mean_by_loss, err=err, cv=cv,
                 alb=alb, peer=peer, t_peer=t_peer, t_fit=t_fit, restarts=restarts,
                 n_train={m: splits[m][0].n_samples for m in names}, n_test={m: splits[m][1].n_samples for m in names})
@@ -201,9 +177,7 @@ def main(argv=None):
             + f". Wall time: peer {r['t_peer']:.1f} s, fitkit fit_batch {r['t_fit']:.1f} s ({len(r['specs'])} specs × "
             f"{len(r['losses'])} losses × {len(r['names'])} materials × (1 + 4 CV folds), including compilation), "
             f"total {wall:.0f} s on a shared 2-core CPU.\n")
-    print(text + tail)
-    if args.write:
-        write_text(args.write, DOC_HEAD.replace("DIRECTIONS", str(args.directions)) + text + tail + DOC_TAIL)
+    publish(text + tail, args.write, DOC_HEAD.replace("DIRECTIONS", str(args.directions)), DOC_TAIL)
     return r
 
 

@@ -54,17 +54,15 @@ def read_samples(data, *, rgb: bool = False, like=None):
 
     from . import io
 
-    reader = io.FORMATS[io.detect_format(data)][0]
-    converts = "rgb" in inspect.signature(reader).parameters
+    fmt = io.detect_format(data)  # once: the file's head is read one time
+    converts = "rgb" in inspect.signature(io.FORMATS[fmt][0]).parameters
     if not rgb and like is not None and converts and tuple(getattr(like, "channels", ())) == ("r", "g", "b"):
         rgb = True
-    if not rgb:
-        return io.read(data)
-    if converts:
-        return io.read(data, rgb=True)
-    samples = io.read(data)
-    if tuple(samples.channels) != ("r", "g", "b"):
-        raise ValueError(f"{data}: --rgb converts spectral data to RGB; this {io.detect_format(data)} file holds "
+    if rgb and converts:
+        return io.read(data, format=fmt, rgb=True)
+    samples = io.read(data, format=fmt)
+    if rgb and tuple(samples.channels) != ("r", "g", "b"):
+        raise ValueError(f"{data}: --rgb converts spectral data to RGB; this {fmt} file holds "
                          f"channels {list(samples.channels)}, which are not wavelengths (leave out --rgb)")
     return samples
 
