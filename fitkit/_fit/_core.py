@@ -41,7 +41,7 @@ from .._lobes import BlinnPhong
 from .._lobes.fresnel import schlick_fresnel
 from .._model import Model
 from ._data import FitData, prepare
-from ._energy import albedo_bound, albedo_estimate
+from ._energy import albedo_bound, albedo_estimate_and_bound
 from ._linear import solve_linear
 from ._losses import get_loss, get_robust, robustify
 from ._options import FitOptions
@@ -151,16 +151,21 @@ class LinearLayout:
         return jnp.stack(rows)
 
     def theta_with(self, coeffs):
-        parts, j = [], 0
-        for term, sl in zip(self.spec.terms, self.spec.shape_slices()):
-            raw = self.theta[sl]
-            if term.family.linear:
-                n_base = term.n_base
-                base = term.family.coefficients_to_raw(coeffs[j], raw[:n_base], term.degree)
-                raw = jnp.concatenate([base, raw[n_base:]])
-                j += 1
-            parts.append(raw)
-        return jnp.concatenate(parts) if parts else self.theta
+        return theta_with(self.spec, self.theta, coeffs)
+
+
+def theta_with(spec, theta, coeffs):
+    """The shape vector θ with each polynomial lobe's coefficient raws set from ``coeffs`` (one per such lobe)."""
+    parts, j = [], 0
+    for term, sl in zip(spec.terms, spec.shape_slices()):
+        raw = theta[sl]
+        if term.family.linear:
+            n_base = term.n_base
+            base = term.family.coefficients_to_raw(coeffs[j], raw[:n_base], term.degree)
+            raw = jnp.concatenate([base, raw[n_base:]])
+            j += 1
+        parts.append(raw)
+    return jnp.concatenate(parts) if parts else theta
 
 
 def linearised(loss, f, data: FitData):
@@ -201,12 +206,20 @@ def scan(spec, opts: FitOptions, data: FitData, candidates):
         layout = LinearLayout(spec, theta, data, geometry)
         coeffs, t, obj = solve_linear(layout, y, W, None)
         if gauss_newton:
-            for _ in range(SCAN_GN_ROUNDS):
-                theta = layout.theta_with(coeffs)
+            # one traced round in a loop (an unrolled Python loop repeated the whole linear solve in the
+            # compiled program once per round); the carry is the layout's θ and the solved values
+            def round_(_, carry):
+                layout_theta, coeffs, t = carry
+                theta = theta_with(spec, layout_theta, coeffs)
                 layout = LinearLayout(spec, theta, data, geometry)
                 f = _combine(t, layout.psi(layout.coeffs0))
                 target, Wk = linearised(opts.loss, f, data)
                 coeffs, t, _ = solve_linear(layout, target, Wk, None)
+                return theta, tuple(coeffs), t
+
+            theta, coeffs, t = jax.lax.fori_loop(0, SCAN_GN_ROUNDS, round_, (theta, tuple(coeffs), t))
+            coeffs = list(coeffs)
+            layout = LinearLayout(spec, theta, data, geometry)
             f = _combine(t, layout.psi(coeffs))
             r = get_loss(opts.loss)(f.T, data.y, data.wi[:, 2], data.delta) * jnp.sqrt(data.w)[:, None]
             obj = 0.5 * jnp.sum(r * r)
@@ -278,13 +291,19 @@ def solve_projected(spec, opts, data, pdata, theta0, *, strict: bool):
     rtol, atol = opts.tolerances
     if spec.n_shape == 0:
         theta, code, steps = theta0, jnp.asarray(code_of(RESULTS.successful)), jnp.asarray(0)
+        t, r = projected_parts(spec, opts, theta, pdata, strict=strict)
     else:
-        sol = solve(opts.solver, lambda q, a: projected_parts(spec, opts, q, a, strict=strict)[1], theta0, pdata,
-                    rtol=rtol, atol=atol, max_steps=opts.max_steps)
+        def residual(q, a):
+            t, r = projected_parts(spec, opts, q, a, strict=strict)
+            return r, t
+
+        sol = solve(opts.solver, residual, theta0, pdata, rtol=rtol, atol=atol, max_steps=opts.max_steps,
+                    has_aux=True)
         theta, code, steps = sol.value, solution_code(sol.result), sol.num_steps
-    # recomputed, not the solver's aux: optimistix's Gauss–Newton family returns the aux of the
-    # previous accepted step (measured: losses off by up to 1e-9 relative)
-    t, r = projected_parts(spec, opts, theta, pdata, strict=strict)
+        # the solver's own residual and scales at its solution where it keeps them (fitkit's LM); else
+        # recomputed: optimistix's Gauss–Newton family returns the aux of the previous accepted step
+        t, r = (sol.aux, sol.residual) if sol.aux is not None else projected_parts(spec, opts, theta, pdata,
+                                                                                  strict=strict)
     loss = 0.5 * jnp.sum(r * r)
     return theta, t, jnp.where(jnp.isfinite(loss), loss, jnp.inf), code, steps
 
@@ -298,8 +317,9 @@ def solve_joint(spec, opts, data, raw0, scale, *, strict: bool):
     def residual(raw, d):
         return _loss_residual(opts, _model_values(spec, raw, d, C, strict), d, ratio, scale).reshape(-1)
 
-    sol = solve(opts.solver, residual, raw0, data, rtol=rtol, atol=atol, max_steps=opts.max_steps)
-    r = residual(sol.value, data)
+    sol = solve(opts.solver, lambda q, d: (residual(q, d), None), raw0, data, rtol=rtol, atol=atol,
+                max_steps=opts.max_steps, has_aux=True)
+    r = sol.residual if sol.residual is not None else residual(sol.value, data)
     loss = 0.5 * jnp.sum(r * r)
     return sol.value, jnp.where(jnp.isfinite(loss), loss, jnp.inf), solution_code(sol.result), \
         sol.num_steps
@@ -344,13 +364,23 @@ def solve_reduced(spec, opts, data, pdata: _Projected, theta0):
         return solved.at[idx].set(q) if nonlinear else solved
 
     if nonlinear:
-        sol = solve(opts.solver, lambda q, a: projected_parts(spec, opts, full(q), a)[1], theta0[idx], pdata,
-                    rtol=rtol, atol=atol, max_steps=opts.max_steps)
-        q, code, steps = sol.value, solution_code(sol.result), sol.num_steps
+        def residual(q, a):
+            theta = full(q)
+            t, r = projected_parts(spec, opts, theta, a)
+            return r, (theta, t)
+
+        sol = solve(opts.solver, residual, theta0[idx], pdata, rtol=rtol, atol=atol, max_steps=opts.max_steps,
+                    has_aux=True)
+        code, steps = solution_code(sol.result), sol.num_steps
+        if sol.aux is not None:  # the solver's own values at its solution (see solve_projected)
+            (theta, t), r = sol.aux, sol.residual
+        else:
+            theta = full(sol.value)
+            t, r = projected_parts(spec, opts, theta, pdata)
     else:
-        q, code, steps = theta0[idx], jnp.asarray(code_of(RESULTS.successful)), jnp.asarray(0)
-    theta = full(q)
-    t, r = projected_parts(spec, opts, theta, pdata)
+        code, steps = jnp.asarray(code_of(RESULTS.successful)), jnp.asarray(0)
+        theta = full(theta0[idx])
+        t, r = projected_parts(spec, opts, theta, pdata)
     loss = 0.5 * jnp.sum(r * r)
     return theta, t, jnp.where(jnp.isfinite(loss), loss, jnp.inf), code, steps
 
@@ -533,8 +563,9 @@ def diagnostics(spec, opts: FitOptions, data: FitData, raw, loss, solver_code, s
     inv = jnp.where(keep, 1.0 / jnp.where(keep, ev, 1.0), 0.0)
     cov = sigma2 * (V * inv[None]) @ V.T
     stderr = jnp.sqrt(jnp.maximum(jnp.diag(G @ cov @ G.T), 0.0))
-    estimates = jnp.stack([albedo_estimate(t, lobe, dtype, nat) for t, lobe, nat in zip(spec.terms, lobes, naturals)])
-    bounds = jnp.stack([albedo_bound(t, lobe, dtype, nat) for t, lobe, nat in zip(spec.terms, lobes, naturals)])
+    pairs = [albedo_estimate_and_bound(t, lobe, dtype, nat) for t, lobe, nat in zip(spec.terms, lobes, naturals)]
+    estimates = jnp.stack([e for e, _ in pairs])
+    bounds = jnp.stack([b for _, b in pairs])
     max_alb = jnp.sum(estimates[:, None] * weights, axis=0)
     energy = jnp.sum(bounds[:, None] * weights, axis=0)  # ≤ 1 per channel: the strict constraint holds
     vanished = _vanished(spec, opts, data, f, weights, estimates) if spec.n_specular else jnp.asarray(False)

@@ -88,25 +88,29 @@ def _fresnel_free_bound(term, nat, dtype):
     return jnp.ones((), dtype)
 
 
+def albedo_estimate_and_bound(term, lobe, dtype, nat=None):
+    """(estimate, A_l) of one term (traceable): the lobe's maximum albedo — exact (closed form), the unit
+    bound, or the reduced quadrature — and the bound the energy constraint uses (the quadrature
+    inflated by ``MARGIN``). One quadrature serves both."""
+    if term.closed_form_max:
+        value = jnp.asarray(lobe.normal_albedo(), dtype)
+        return value, value
+    if term.unit_bound:
+        one = jnp.ones((), dtype)
+        return one, one
+    value = quadrature_max_albedo(lobe, dtype)
+    bound = MARGIN * value
+    if nat is not None:
+        free = _fresnel_free_bound(term, nat, dtype)
+        value, bound = jnp.minimum(value, free), jnp.minimum(bound, free)
+    return value, bound
+
+
 def albedo_bound(term, lobe, dtype, nat=None):
     """A_l for one spec term and its lobe (traceable); ``nat`` its natural parameters (for Fresnel terms)."""
-    if term.closed_form_max:
-        return jnp.asarray(lobe.normal_albedo(), dtype)
-    if term.unit_bound:
-        return jnp.ones((), dtype)
-    bound = MARGIN * quadrature_max_albedo(lobe, dtype)
-    if nat is not None:
-        bound = jnp.minimum(bound, _fresnel_free_bound(term, nat, dtype))
-    return bound
+    return albedo_estimate_and_bound(term, lobe, dtype, nat)[1]
 
 
 def albedo_estimate(term, lobe, dtype, nat=None):
     """The lobe's maximum albedo: exact (closed form), the unit bound, or the reduced quadrature (traceable)."""
-    if term.closed_form_max:
-        return jnp.asarray(lobe.normal_albedo(), dtype)
-    if term.unit_bound:
-        return jnp.ones((), dtype)
-    value = quadrature_max_albedo(lobe, dtype)
-    if nat is not None:
-        value = jnp.minimum(value, _fresnel_free_bound(term, nat, dtype))
-    return value
+    return albedo_estimate_and_bound(term, lobe, dtype, nat)[0]

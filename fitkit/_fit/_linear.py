@@ -28,6 +28,8 @@ iteration stops at a block-wise minimum. tests/test_linear.py compares it with a
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 
@@ -35,6 +37,31 @@ from ._projection import project_scales
 
 
 def nnls(G, g, *, max_iter: int | None = None):
+    """argmin_{x ≥ 0} ½ xᵀ G x − gᵀ x for a symmetric positive semi-definite G (P, P) (traceable).
+
+    Differentiable: the derivative is that of the final passive-set solve (:func:`_nnls_jvp`), not
+    of the active-set iterations.
+    """
+    P = G.shape[-1]
+    return _nnls(3 * P if max_iter is None else max_iter, G, g)
+
+
+def _regularised(G):
+    P = G.shape[-1]
+    dtype = G.dtype
+    scale = jnp.maximum(jnp.max(jnp.abs(jnp.diagonal(G))), jnp.finfo(dtype).tiny)
+    return G + (1e-12 * scale + jnp.finfo(dtype).tiny) * jnp.eye(P, dtype=dtype)
+
+
+def _passive_system(G, mask):
+    """G on the passive set ``mask``, the identity on the fixed coordinates (static shapes)."""
+    P = G.shape[-1]
+    eye = jnp.eye(P, dtype=bool)
+    return jnp.where(mask[:, None] & mask[None, :], G, jnp.where(eye, 1.0, 0.0).astype(G.dtype))
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _nnls(max_iter, G, g):
     """argmin_{x ≥ 0} ½ xᵀ G x − gᵀ x for a symmetric positive semi-definite G (P, P) (traceable).
 
     Lawson & Hanson's active-set method (1974, ch. 23, algorithm NNLS) on the normal equations:
@@ -47,15 +74,11 @@ def nnls(G, g, *, max_iter: int | None = None):
     """
     P = G.shape[-1]
     dtype = G.dtype
-    max_iter = 3 * P if max_iter is None else max_iter
-    scale = jnp.maximum(jnp.max(jnp.abs(jnp.diagonal(G))), jnp.finfo(dtype).tiny)
-    G = G + (1e-12 * scale + jnp.finfo(dtype).tiny) * jnp.eye(P, dtype=dtype)
+    G = _regularised(G)
     tol = 1e-12 * jnp.maximum(jnp.max(jnp.abs(g)), jnp.finfo(dtype).tiny) * P
-    eye = jnp.eye(P, dtype=bool)
 
     def passive_solution(mask):
-        A = jnp.where(mask[:, None] & mask[None, :], G, jnp.where(eye, 1.0, 0.0).astype(dtype))
-        z = jnp.linalg.solve(A, jnp.where(mask, g, 0.0))
+        z = jnp.linalg.solve(_passive_system(G, mask), jnp.where(mask, g, 0.0))
         return jnp.where(mask, z, 0.0)
 
     def inner(state):
@@ -85,6 +108,21 @@ def nnls(G, g, *, max_iter: int | None = None):
     state = (x0, jnp.zeros((P,), bool), jnp.asarray(False), jnp.asarray(0))
     x, _, _, _ = jax.lax.while_loop(lambda s: ~s[2] & (s[3] < max_iter), outer, state)
     return x
+
+
+@_nnls.defjvp
+def _nnls_jvp(max_iter, primals, tangents):
+    """The tangent of the passive-set solve the iterations end in: x_S = G_SS⁻¹ g_S on the passive set
+    S = {x > 0}, so dx_S = G_SS⁻¹ (dg − dG x)_S and dx = 0 off S — what differentiating through the
+    loops gives at their last step (up to the 1e-12 ridge's own derivative), without carrying tangents
+    through the active-set iterations (those made most of a fit's compiled program)."""
+    G, g = primals
+    dG, dg = tangents
+    x = _nnls(max_iter, G, g)
+    mask = x > 0
+    rhs = jnp.where(mask, dg - dG @ x, 0.0)
+    dx = jnp.linalg.solve(_passive_system(_regularised(G), mask), rhs)
+    return x, jnp.where(mask, dx, 0.0)
 
 
 def _objective(t, psi, y, W):

@@ -46,44 +46,68 @@ class LMState(NamedTuple):
     steps: jax.Array
     done: jax.Array
     converged: jax.Array
+    aux: object
 
 
-def levenberg_marquardt(residual_fn, x0, args, *, rtol, atol, max_steps: int):
+def levenberg_marquardt(residual_fn, x0, args, *, rtol, atol, max_steps: int, has_aux: bool = False):
     """Minimise ½‖residual_fn(x, args)‖² from ``x0``; returns (x, converged, steps).
 
     ``converged`` is False when ``max_steps`` ran out or the residual is not finite at the start.
+    With ``has_aux``, ``residual_fn`` returns (residual, aux) and the result is
+    (x, converged, steps, residual, aux), the last two at the returned x: a caller need not evaluate
+    its residual (and whatever it solved inside it) once more after the solve.
     """
     dtype = x0.dtype
     eps = jnp.finfo(dtype).eps
     tiny = jnp.finfo(dtype).tiny
 
-    def linearise(x):
-        J, r = jax.jacfwd(lambda q: (residual_fn(q, args),) * 2, has_aux=True)(x)
-        return r, J
+    def with_aux(q):
+        out = residual_fn(q, args)
+        return out if has_aux else (out, None)
 
-    r0, J0 = linearise(x0)
-    loss0 = 0.5 * jnp.sum(r0 * r0)
-    D0 = jnp.sqrt(jnp.sum(J0 * J0, axis=0))
-    D0 = jnp.where(D0 > 0, D0, 1.0)
-    A0 = J0.T @ J0
-    lam0 = TAU * jnp.max(jnp.diagonal(A0) / (D0 * D0))
-    finite0 = jnp.isfinite(loss0) & jnp.all(jnp.isfinite(J0))
-    state = LMState(x0, r0, J0, loss0, D0, jnp.where(finite0 & (lam0 > 0), lam0, 1.0), jnp.asarray(2.0, dtype),
-                    jnp.asarray(0), ~finite0, jnp.asarray(False))
+    def linearise(x):
+        def both(q):
+            r, aux = with_aux(q)
+            return r, (r, aux)
+
+        J, (r, aux) = jax.jacfwd(both, has_aux=True)(x)
+        return r, J, aux
+
+    # The residual and its Jacobian are traced once, inside the loop: the first pass evaluates x0
+    # (``steps`` = −1, accepted unconditionally, sets D₀ and λ₀), every later pass a trial step. Tracing
+    # ``linearise`` outside the loop as well doubled the compiled program (the Jacobian of a fit's
+    # residual runs through its exact linear solves) for the same arithmetic.
+    P = x0.shape[0]
+    r_shape, aux_shape = jax.eval_shape(with_aux, x0)
+    zero_r = jnp.zeros(r_shape.shape, dtype)
+    zero_aux = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), aux_shape)
+    state = LMState(x0, zero_r, jnp.zeros(zero_r.shape + (P,), dtype), jnp.asarray(jnp.inf, dtype),
+                    jnp.ones((P,), dtype), jnp.asarray(1.0, dtype), jnp.asarray(2.0, dtype),
+                    jnp.asarray(-1), jnp.asarray(False), jnp.asarray(False), zero_aux)
 
     def step(s: LMState) -> LMState:
+        first = s.steps < 0
         A = s.J.T @ s.J
         g = s.J.T @ s.r
         D2 = s.D * s.D
         M = A + s.lam * jnp.diag(D2)
         chol = jnp.linalg.cholesky(M)
         delta = -jax.scipy.linalg.cho_solve((chol, True), g)
-        ok = jnp.all(jnp.isfinite(delta))
-        delta = jnp.where(ok, delta, 0.0)
+        ok = jnp.all(jnp.isfinite(delta)) | first
+        delta = jnp.where(ok & ~first, delta, 0.0)
         x_new = s.x + delta
-        r_new, J_new = linearise(x_new)
+        r_new, J_new, aux_new = linearise(x_new)
         loss_new = 0.5 * jnp.sum(r_new * r_new)
-        loss_new = jnp.where(ok & jnp.isfinite(loss_new) & jnp.all(jnp.isfinite(J_new)), loss_new, jnp.inf)
+        finite_new = jnp.isfinite(loss_new) & jnp.all(jnp.isfinite(J_new))
+        loss_new = jnp.where(ok & finite_new, loss_new, jnp.inf)
+        # the start: D₀ = J's column norms (1 where zero), λ₀ = τ · max(JᵀJ / D²); a start whose residual
+        # or Jacobian is not finite ends the solve there, not converged
+        D0 = jnp.sqrt(jnp.sum(J_new * J_new, axis=0))
+        D0 = jnp.where(D0 > 0, D0, 1.0)
+        lam0 = TAU * jnp.max(jnp.diagonal(J_new.T @ J_new) / (D0 * D0))
+        start = LMState(x0, r_new, J_new, 0.5 * jnp.sum(r_new * r_new), D0,
+                        jnp.where(finite_new & (lam0 > 0), lam0, 1.0), jnp.asarray(2.0, dtype), jnp.asarray(0),
+                        ~finite_new, jnp.asarray(False), aux_new)
         predicted = -(g @ delta + 0.5 * delta @ (A @ delta))
         actual = s.loss - loss_new
         rho = actual / jnp.where(predicted > 0, predicted, tiny)
@@ -97,6 +121,7 @@ def levenberg_marquardt(residual_fn, x0, args, *, rtol, atol, max_steps: int):
         r = jnp.where(accept, r_new, s.r)
         J = jnp.where(accept, J_new, s.J)
         loss = jnp.where(accept, loss_new, s.loss)
+        aux = jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), aux_new, s.aux)
         D = jnp.where(accept, jnp.maximum(s.D, jnp.sqrt(jnp.sum(J_new * J_new, axis=0))), s.D)
         # MINPACK's convergence tests (Moré, Garbow & Hillstrom 1980, §2)
         ftol = accept & (jnp.abs(actual) <= rtol * s.loss) & (predicted <= rtol * s.loss)
@@ -104,10 +129,13 @@ def levenberg_marquardt(residual_fn, x0, args, *, rtol, atol, max_steps: int):
         gtol = jnp.max(jnp.abs(g) / s.D) <= atol * jnp.maximum(jnp.sqrt(2.0 * s.loss), 1.0)
         stuck = ~jnp.isfinite(lam) | (lam > jnp.sqrt(jnp.finfo(dtype).max))
         converged = ftol | xtol | gtol | (loss <= tiny)
-        return LMState(x, r, J, loss, D, lam, nu, s.steps + 1, converged | stuck, converged)
+        later = LMState(x, r, J, loss, D, lam, nu, s.steps + 1, converged | stuck, converged, aux)
+        return jax.tree_util.tree_map(lambda a, b: jnp.where(first, a, b), start, later)
 
     def cond(s: LMState):
         return ~s.done & (s.steps < max_steps)
 
     out = jax.lax.while_loop(cond, step, state)
+    if has_aux:
+        return out.x, out.converged, out.steps, out.r, out.aux
     return out.x, out.converged, out.steps

@@ -31,23 +31,40 @@ def check_solver(name):
 
 
 class Solved(NamedTuple):
-    """The outcome of :func:`solve`: the solution, an optimistix result code and the number of steps."""
+    """The outcome of :func:`solve`: the solution, an optimistix result code and the number of steps.
+
+    With ``has_aux``: ``residual`` and ``aux`` at ``value`` where the solver keeps them (fitkit's
+    Levenberg–Marquardt), else None — optimistix's Gauss–Newton family returns the aux of the
+    previous accepted step (measured: losses off by up to 1e-9 relative), so the caller evaluates
+    the residual at ``value`` itself.
+    """
 
     value: jax.Array
     result: optx.RESULTS
     num_steps: jax.Array
+    residual: jax.Array | None = None
+    aux: object = None
 
 
-def solve(name, residual_fn, y0, args, *, rtol, atol, max_steps) -> Solved:
-    """Minimise ½‖residual_fn(y, args)‖² from ``y0`` with solver ``name`` (never raises inside jit)."""
+def solve(name, residual_fn, y0, args, *, rtol, atol, max_steps, has_aux: bool = False) -> Solved:
+    """Minimise ½‖residual_fn(y, args)‖² from ``y0`` with solver ``name`` (never raises inside jit).
+
+    With ``has_aux``, ``residual_fn`` returns (residual, aux) (see :class:`Solved`).
+    """
     check_solver(name)
     cls, kind = SOLVER_METHODS[name]
     if y0.shape[0] == 0:
         return Solved(y0, optx.RESULTS.successful, jnp.asarray(0))
     if cls is None:
-        x, converged, steps = levenberg_marquardt(residual_fn, y0, args, rtol=rtol, atol=atol, max_steps=max_steps)
+        out = levenberg_marquardt(residual_fn, y0, args, rtol=rtol, atol=atol, max_steps=max_steps, has_aux=has_aux)
+        x, converged, steps = out[:3]
         result = optx.RESULTS.where(converged, optx.RESULTS.successful, optx.RESULTS.nonlinear_max_steps_reached)
-        return Solved(x, result, steps)
+        return Solved(x, result, steps, *out[3:])
+    if has_aux:
+        plain = residual_fn
+
+        def residual_fn(y, a):
+            return plain(y, a)[0]
     solver = cls(rtol=rtol, atol=atol)
     if kind == "least_squares":
         sol = optx.least_squares(residual_fn, solver, y0, args, max_steps=max_steps, throw=False)

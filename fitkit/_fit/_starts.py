@@ -23,6 +23,7 @@ from __future__ import annotations
 import itertools
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -137,13 +138,16 @@ def grid_starts(spec, data, dtype):
         data_n = n if data_n is None else data_n
         rows.append(shapes_from_exponents(spec, n, default_f0, dtype))
     widths, f0 = grid_table(spec)
-    for w, f in zip(widths, f0):
-        if spec.n_specular and w[0] < 0:
-            n = data_n * jnp.asarray(-w[0], dtype)
-        else:
-            n = jnp.asarray(w if spec.n_specular else [1.0], dtype)
-        rows.append(shapes_from_exponents(spec, n, jnp.asarray(f, dtype), dtype))
-    return jnp.stack(rows)
+    if spec.n_specular:
+        w = jnp.asarray(widths, dtype)
+        relative = w[:, :1] < 0  # a data-relative row: every lobe at the data's exponents × the factor
+        n = jnp.where(relative, data_n[None] * -w[:, :1], w)
+    else:
+        n = jnp.ones((widths.shape[0], 1), dtype)
+    # one traced row, vmapped over the grid (a Python loop traced every row into the program: up to 160
+    # copies of each term's init_raw)
+    grid = jax.vmap(lambda n_row, f_row: shapes_from_exponents(spec, n_row, f_row, dtype))(n, jnp.asarray(f0, dtype))
+    return jnp.concatenate([jnp.stack(rows), grid])
 
 
 def n_data_starts(spec) -> int:
