@@ -64,3 +64,18 @@ def cornell_dir():
     if not (CORNELL / "cayman.brdf").is_file():
         pytest.skip(f"Cornell data not found at {CORNELL} (set FITKIT_SHARED_DATA to the shared/data folder)")
     return CORNELL
+
+
+#: The test files that take longest (compilation, mostly), run first: under ``--dist loadfile`` a
+#: worker takes one whole file at a time in collection order, and the slowest files last in
+#: alphabetical order (test_select_cornell, test_select) left one worker running them alone at the
+#: end. Longest first keeps both workers busy to the end (measured per-file totals, 2-core machine).
+_LONGEST_FIRST = (
+    "test_select_cornell.py", "test_select.py", "test_fit.py", "test_fit_optimum.py", "test_cli.py",
+    "test_fit_ndf.py", "test_properties.py", "test_albedo.py", "test_projection.py", "test_masking.py",
+)
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: i for i, name in enumerate(_LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: file order kept otherwise
