@@ -61,7 +61,7 @@ SPECS = ("lambert+blinn", "lambert+poly4", "lambert+blinn:fresnel", "lambert+ndf
          "lambert+ggx:fresnel", "lambert+ggx:fresnel+ggx")
 LOSSES = ("cosine", "log")
 #: the pools of the cross-validated choice rows (issue 14: the best polynomial spec against the best GGX spec)
-POOLS = (("all specs", None), ("polynomial specs", ("poly", "ndfpoly")), ("GGX specs", ("ggx",)))
+POOLS = (("all specs", None), ("the polynomial specs", ("poly", "ndfpoly")), ("the GGX specs", ("ggx",)))
 DEFAULT_DIR = pathlib.Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "cornell"
 
 
@@ -252,7 +252,7 @@ def table(r):
             pe = r["peer"][m]["err"]
             mark = "= peer to 4 digits" if round(e, 4) == round(pe, 4) else ("≤ peer" if e <= pe else "> peer")
             best.append(f"**{e:.4f}** `{spec}` {lo} ({mark})")
-        lines.append(f"| fitkit, cross-validated choice among the {label} (chosen on the training angles) | "
+        lines.append(f"| fitkit, cross-validated choice among {label} (chosen on the training angles) | "
                      + " | ".join(best) + " |")
     best = []
     for m in names:

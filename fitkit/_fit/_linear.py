@@ -62,7 +62,7 @@ def _passive_system(G, mask):
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
 def _nnls(max_iter, G, g):
-    """argmin_{x ≥ 0} ½ xᵀ G x − gᵀ x for a symmetric positive semi-definite G (P, P) (traceable).
+    """The iterations of :func:`nnls`.
 
     Lawson & Hanson's active-set method (1974, ch. 23, algorithm NNLS) on the normal equations:
     the passive set grows by the coordinate of steepest descent; a passive solution with a
