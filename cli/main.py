@@ -104,6 +104,17 @@ def _timings(path):
     return listen
 
 
+def _from_interrupt(err: BaseException) -> bool:
+    """True when ``err`` was raised while handling, or directly from, a KeyboardInterrupt."""
+    seen = set()
+    while err is not None and id(err) not in seen:
+        if isinstance(err, KeyboardInterrupt):
+            return True
+        seen.add(id(err))
+        err = err.__cause__ or err.__context__
+    return False
+
+
 def main(argv=None) -> int:
     import os
 
@@ -120,13 +131,20 @@ def main(argv=None) -> int:
             listen()
         _commands.configure_jax()
     try:
-        with warnings.catch_warnings():
-            # a warning is one line on stderr, named like the errors (not Python's two-line file:line form),
-            # each time it happens
-            warnings.simplefilter("always", UserWarning)
-            warnings.showwarning = lambda message, *_, **__: print(f"fitkit {args.command}: warning: {message}",
-                                                                    file=sys.stderr)
-            return run(args, out) or EXIT_OK
+        try:
+            with warnings.catch_warnings():
+                # a warning is one line on stderr, named like the errors (not Python's two-line file:line form),
+                # each time it happens
+                warnings.simplefilter("always", UserWarning)
+                warnings.showwarning = lambda message, *_, **__: print(f"fitkit {args.command}: warning: {message}",
+                                                                        file=sys.stderr)
+                return run(args, out) or EXIT_OK
+        except Exception as err:
+            # Ctrl-C inside an import or a C extension's initialisation surfaces as another exception raised
+            # from the KeyboardInterrupt (matplotlib's Agg backend: "ImportError: initialization failed")
+            if _from_interrupt(err):
+                raise KeyboardInterrupt from err
+            raise
     except FitFailed as err:
         print(f"fitkit {args.command}: {err}", file=sys.stderr)
         return EXIT_FIT

@@ -179,6 +179,23 @@ class TestFit:
         assert code == 1 and says in err
         assert old.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["old.json"]
 
+    def test_interrupt_inside_an_import_exits_130(self, capsys, monkeypatch):
+        """Ctrl-C while a C extension initialises reaches the CLI as an ImportError raised from the
+        KeyboardInterrupt (seen: matplotlib's Agg backend, "initialization failed"): still exit 130."""
+        from fitkit_cli import _commands
+
+        def run(args, out):
+            try:
+                raise KeyboardInterrupt
+            except KeyboardInterrupt as err:
+                raise ImportError("initialization failed") from err
+
+        help_, example, add_args, _ = _commands.COMMANDS["albedo"]
+        monkeypatch.setitem(_commands.COMMANDS, "albedo", (help_, example, add_args, run))
+        assert main(["albedo", "lambert"]) == 130
+        err = capsys.readouterr().err
+        assert err.strip() == "fitkit albedo: interrupted"
+
     def test_sigint_during_the_report_keeps_every_previous_output(self, capsys, tmp_path, campaign):
         """A real SIGINT sent to a ``fitkit fit`` process once its report has started writing files: exit 130,
         every previous output byte for byte (a different model: a replaced file would show), nothing staged left.
