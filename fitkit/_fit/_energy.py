@@ -21,7 +21,8 @@ an upper bound of the lobe's maximum directional albedo over incidence.
   differentiable in the lobe parameters. ``fitkit.fit`` re-checks the final model with the dense
   ``fitkit.max_albedo``.
 
-:func:`albedo_estimate` is the same without ``MARGIN``: the value ``fit_batch`` reports.
+:func:`albedo_estimate_and_bound` also returns the same figure without ``MARGIN``: the value ``fit_batch``
+reports.
 """
 
 from __future__ import annotations
@@ -109,8 +110,3 @@ def albedo_estimate_and_bound(term, lobe, dtype, nat=None):
 def albedo_bound(term, lobe, dtype, nat=None):
     """A_l for one spec term and its lobe (traceable); ``nat`` its natural parameters (for Fresnel terms)."""
     return albedo_estimate_and_bound(term, lobe, dtype, nat)[1]
-
-
-def albedo_estimate(term, lobe, dtype, nat=None):
-    """The lobe's maximum albedo: exact (closed form), the unit bound, or the reduced quadrature (traceable)."""
-    return albedo_estimate_and_bound(term, lobe, dtype, nat)[0]

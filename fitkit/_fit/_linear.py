@@ -115,7 +115,7 @@ def _nnls_jvp(max_iter, primals, tangents):
     """The tangent of the passive-set solve the iterations end in: x_S = G_SS⁻¹ g_S on the passive set
     S = {x > 0}, so dx_S = G_SS⁻¹ (dg − dG x)_S and dx = 0 off S — what differentiating through the
     loops gives at their last step (up to the 1e-12 ridge's own derivative), without carrying tangents
-    through the active-set iterations (those made most of a fit's compiled program)."""
+    through the active-set iterations."""
     G, g = primals
     dG, dg = tangents
     x = _nnls(max_iter, G, g)
