@@ -181,7 +181,7 @@ def study_basins(out, spec="lambert+ndfpoly4:fresnel+ndfpoly2:fresnel", alpha=0.
     from fitkit._fit._core import local_solve, scan
     from fitkit._fit._data import prepare
     from fitkit._fit._options import FitOptions
-    from fitkit._fit._params import lobes_and_scales
+    from fitkit._params import lobes_and_scales
     from fitkit._fit._starts import shapes_from_exponents
 
     rng = np.random.default_rng(int(alpha * 100))  # the polynomial study's draw of this truth

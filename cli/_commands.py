@@ -1,6 +1,10 @@
 """Subcommands. Each: (summary, example, add_arguments(parser), run(args, out) -> exit code).
 
 No maths here: every run() parses its arguments, calls one library function and prints.
+
+Lazy imports, for start-up time: ``fitkit`` (and with it JAX, ~1.5 s) and ``data_synth`` are imported
+inside the run() functions, so that ``fitkit --help``, ``--version`` and the JAX-free commands start in
+a fraction of a second.
 """
 
 from __future__ import annotations
@@ -8,7 +12,6 @@ from __future__ import annotations
 import math
 import os
 import re
-
 
 #: commands that never import JAX (``cache warm`` imports it itself)
 NO_JAX = frozenset({"bench", "cache"})
@@ -20,8 +23,6 @@ def configure_jax() -> None:
 
     jax.config.update("jax_enable_x64", True)
     # A second run of the same command does not recompile (FITKIT_CACHE_DIR or ~/.cache/fitkit/jax).
-    import os
-
     if os.environ.get("FITKIT_NO_CACHE") != "1":
         from fitkit import enable_compilation_cache
 
@@ -160,8 +161,6 @@ def _fit_args(p):
 def _fit_run(args, out):
     import fitkit
 
-    from .main import FitFailed
-
     check_specs([args.spec], "-m/--model")
     summary = fitkit.fit_file(args.data, args.spec, args.output, rgb=args.rgb, loss=args.loss,
                               robust=args.robust, solver=args.solver, restarts=args.restarts, energy=args.energy,
@@ -206,7 +205,6 @@ def _synth_args(p):
 
 def _synth_run(args, out):
     import data_synth
-
     import fitkit
 
     material = fitkit.load_model(args.material) if args.material.endswith(".json") else args.material

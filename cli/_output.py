@@ -8,6 +8,10 @@ import sys
 import numpy as np
 
 
+class FitFailed(Exception):
+    """Raised by a subcommand when a fit did not converge or broke a constraint (exit code 2)."""
+
+
 class Output:
     def __init__(self, *, json_mode: bool, quiet: bool, verbose: bool):
         self.json_mode = json_mode

@@ -13,13 +13,9 @@ import traceback
 import warnings
 
 from . import _commands
-from ._output import Output
+from ._output import FitFailed, Output
 
 EXIT_OK, EXIT_INPUT, EXIT_FIT, EXIT_INTERRUPT = 0, 1, 2, 130
-
-
-class FitFailed(Exception):
-    """Raised by a subcommand when a fit did not converge or broke a constraint (exit code 2)."""
 
 
 class _Parser(argparse.ArgumentParser):

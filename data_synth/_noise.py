@@ -39,6 +39,8 @@ import zlib
 
 import numpy as np
 
+from ._geometry import _MIN_COS, _from_angles, _unit
+
 __all__ = ["Campaign", "NOISES", "NoiseTerm", "apply_noise", "format_noise", "parse_noise", "term_rng"]
 
 
@@ -105,8 +107,6 @@ def _angles(w):
 
 
 def _jitter_dirs(w, rng, s_t, s_p):
-    from ._geometry import _MIN_COS, _from_angles, _unit
-
     t, p = _angles(w)
     t = t + s_t * rng.standard_normal(t.shape)
     p = p + s_p * rng.standard_normal(p.shape)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 import fitkit
+from fitkit.io import spectral_to_rgb_matrix
 
 __all__ = ["ILLUMINANT", "OBSERVER", "rgb_matrix", "to_rgb", "wavelengths_of"]
 
@@ -19,8 +20,6 @@ OBSERVER = "CIE 1931 2 Degree Standard Observer"
 
 def rgb_matrix(wavelengths) -> np.ndarray:
     """The (n_wavelengths, 3) matrix T with rgb = spectral @ T (D65, CIE 1931 2°, linear sRGB)."""
-    from fitkit.io import spectral_to_rgb_matrix
-
     return spectral_to_rgb_matrix(wavelengths, illuminant=ILLUMINANT, observer=OBSERVER, colourspace="sRGB")
 
 

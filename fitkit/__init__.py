@@ -4,8 +4,6 @@ The public surface is what this module re-exports; modules whose names start wit
 underscore are private.
 """
 
-import importlib.metadata
-
 from ._albedo import (
     MaxAlbedo as MaxAlbedo,
     albedo as albedo,
@@ -89,8 +87,4 @@ from ._select import (
     spec_cost as spec_cost,
 )
 from ._report import write_report as write_report
-
-try:
-    __version__ = importlib.metadata.version("fitkit")
-except importlib.metadata.PackageNotFoundError:  # running from a source tree
-    __version__ = "0.0.0+unknown"
+from ._version import __version__ as __version__

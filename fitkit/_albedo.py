@@ -33,6 +33,7 @@ import numpy as np
 from ._geometry import dot
 from ._lobes import AbstractLobe, Scaled
 from ._model import Model
+from ._pretty import readable
 
 HALF_PI = 0.5 * math.pi
 _THETA_MAX = math.radians(89.9)
@@ -195,8 +196,6 @@ class MaxAlbedo(eqx.Module):
     theta_i: jax.Array
 
     def __repr__(self) -> str:
-        from ._pretty import readable
-
         return readable(self)
 
 

@@ -7,15 +7,18 @@ import pathlib
 import numpy as np
 
 from ._albedo import albedo, max_albedo
+from ._atomic import write_text
+from ._cachedir import cache_folder
 from ._lobe_string import lobe_from_string
+from ._lobes import AbstractLobe
+from ._model import Model
+from ._model_file import load_model, model_to_dict, spec_of_model
 
 
 def load_brdf(text_or_path):
     """A lobe or model from a lobe string (``"blinn(100)"``) or a fitted model file (``*.json``)."""
     text = str(text_or_path)
     if text.endswith(".json") or pathlib.Path(text).is_file():
-        from ._model_file import load_model
-
         return load_model(text)
     return lobe_from_string(text)
 
@@ -66,9 +69,6 @@ def physical_violation(brdf) -> str | None:
     """
     import jax
 
-    from ._lobes import AbstractLobe
-    from ._model import Model
-
     model = Model([brdf], np.ones((1, 1))) if isinstance(brdf, AbstractLobe) else brdf
     leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(model)
               if isinstance(x, (int, float)) or hasattr(x, "dtype")]
@@ -83,8 +83,6 @@ def physical_violation(brdf) -> str | None:
             return f"lobe {k} ({type(base).__name__}) is negative on its support ({float(base.min_on_support()):.6g})"
     value = None
     try:
-        from ._model_file import spec_of_model
-
         terms = spec_of_model(model).terms
     except ValueError:  # lobes without a spec name: measured
         terms = None
@@ -115,8 +113,6 @@ def _content_key(model) -> str:
     import hashlib
     import json
 
-    from ._model_file import model_to_dict
-
     d = model_to_dict(model)
     for k in ("diagnostics", "source", "source_hash", "fitkit_version", "spec"):
         d.pop(k, None)
@@ -124,8 +120,6 @@ def _content_key(model) -> str:
 
 
 def _dense_path(model):
-    from ._cachedir import cache_folder
-
     folder = cache_folder()
     return None if folder is None else folder / "physics" / f"{_content_key(model)}.json"
 
@@ -153,8 +147,6 @@ def record_dense(model, value) -> None:
     """Remember a dense max albedo measured for ``model`` (a fit's energy check, an export's physics check), so
     that a later ``fitkit export`` of the same model skips the quadrature."""
     import json
-
-    from ._atomic import write_text
 
     try:
         path = _dense_path(model)

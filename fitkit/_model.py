@@ -9,6 +9,7 @@ import numpy as np
 from ._custom_types import ChannelValues
 from ._lobes import AbstractLobe
 from ._lobes._base import is_concrete
+from ._pretty import readable
 
 
 class Model(eqx.Module):
@@ -28,10 +29,7 @@ class Model(eqx.Module):
     """
 
     def __repr__(self) -> str:
-        from ._pretty import readable
-
         return readable(self)
-
 
     lobes: tuple
     weights: object

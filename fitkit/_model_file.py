@@ -32,10 +32,22 @@ import numpy as np
 
 from ._atomic import write_text
 from ._lobes import (
-    GGX, BlinnPhong, CosCubic, CosQuadratic, Lambert, Lyon, Phong, PolyLobe, PolyNDF, Scaled, Schlick,
+    GGX,
+    BlinnPhong,
+    CosCubic,
+    CosQuadratic,
+    Lambert,
+    Lyon,
+    Phong,
+    PolyLobe,
+    PolyNDF,
+    Scaled,
+    Schlick,
     SchlickFresnel,
 )
 from ._model import Model
+from ._spec import parse_spec
+from ._version import __version__
 
 SCHEMA = "fitkit.model"
 VERSION = 1
@@ -147,8 +159,6 @@ def _lobe_from_dict(d, where, field, depth=0):
 
 def spec_of_model(model: Model):
     """The ModelSpec a Model's lobes correspond to (ValueError when there is none)."""
-    from ._spec import parse_spec
-
     terms = []
     for k, lobe in enumerate(model.lobes):
         fresnel = isinstance(lobe, SchlickFresnel)
@@ -177,26 +187,34 @@ def _number(value) -> float | None:
     return value if np.isfinite(value) else None
 
 
-def model_to_dict(model_or_result, *, diagnostics=None) -> dict:
-    """The JSON-ready dict of a Model or FitResult (schema in the module docstring)."""
-    from . import __version__
-    from ._fit._result import FitResult
+def _json_numbers(value):
+    """Diagnostics as JSON: non-finite numbers become ``null`` (JSON has no infinity), tuples lists."""
+    if isinstance(value, dict):
+        return {k: _json_numbers(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_numbers(v) for v in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, str) or value is None:
+        return value
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    return _number(value)
 
-    spec, source, source_hash = None, "<memory>", ""
-    if isinstance(model_or_result, FitResult):
-        r = model_or_result
-        model, spec, source, source_hash = r.model, str(r.spec), r.source, r.source_hash
-        diagnostics = {
-            "converged": r.converged, "result": r.result_name, "message": r.message, "iterations": r.iterations,
-            "loss": _number(r.loss), "loss_name": r.loss_name, "rmse": _number(r.rmse), "rel_rmse": _number(r.rel_rmse),
-            "max_albedo": [_number(v) for v in np.asarray(r.max_albedo)],
-            "condition_number": _number(r.condition_number),
-            "energy": r.energy, "natural_names": list(r.natural_names),
-            "natural": [_number(v) for v in r.natural], "stderr": [_number(v) for v in r.stderr],
-            "wall_time": r.wall_time, **(diagnostics or {}),
-        }
+
+def model_to_dict(model_or_result, *, diagnostics=None) -> dict:
+    """The JSON-ready dict of a Model or FitResult (schema in the module docstring).
+
+    A FitResult (or any object with a ``model_file_record()`` method returning ``model``, ``spec``,
+    ``source``, ``source_hash`` and ``diagnostics``) is written with its fit diagnostics.
+    """
+    record = getattr(model_or_result, "model_file_record", None)
+    if callable(record):
+        r = record()
+        model, spec, source, source_hash = r["model"], r["spec"], r["source"], r["source_hash"]
+        diagnostics = _json_numbers({**r["diagnostics"], **(diagnostics or {})})
     elif isinstance(model_or_result, Model):
-        model = model_or_result
+        model, source, source_hash = model_or_result, "<memory>", ""
         try:
             spec = str(spec_of_model(model))
         except ValueError:
@@ -245,8 +263,6 @@ def model_from_dict(d, *, where: str = "<dict>") -> Model:
                 raise _fail(where, f"weights[{k}][{c}]", "a number ≥ 0", repr(v))
     spec = d.get("spec")
     if spec is not None:
-        from ._spec import parse_spec
-
         if not isinstance(spec, str):
             raise _fail(where, "spec", "a spec string or null", repr(spec))
         try:

@@ -8,6 +8,16 @@ import time
 
 import numpy as np
 
+from . import io
+from ._atomic import OutputError, Staged, check_target
+from ._energy_report import record_dense
+from ._fit import fit
+from ._model_file import save_model
+from ._report import is_report_folder, stage_report
+from ._spec import parse_spec
+from .export import EXTENSIONS, FORMATS, write
+from .export._codegen import check_name, name_from_path
+
 
 def _summary(result) -> dict:
     return {
@@ -28,8 +38,6 @@ def _summary(result) -> dict:
 
 def parse_export_target(text: str) -> tuple[str, pathlib.Path]:
     """``"c:paint.h"`` → ("c", Path("paint.h")); a bare path takes its format from the extension."""
-    from .export import EXTENSIONS, FORMATS
-
     fmt, sep, path = text.partition(":")
     if sep and fmt in {*FORMATS, "exr", "json"}:
         return fmt, pathlib.Path(path)
@@ -51,8 +59,6 @@ def read_samples(data, *, rgb: bool = False, like=None):
     is remembered by the model it wrote).
     """
     import inspect
-
-    from . import io
 
     fmt = io.detect_format(data)  # once: the file's head is read one time
     converts = "rgb" in inspect.signature(io.FORMATS[fmt][0]).parameters
@@ -80,18 +86,12 @@ def fit_file(data, spec: str, output, *, rgb: bool = False, loss: str = "l2", ro
     fit which ran but did not converge is still saved (with its result code) so it can be inspected.
     Returns the summary dict that ``fitkit fit --json`` prints, with ``outputs`` (paths written).
     """
-    from ._fit import fit
-    from ._model_file import save_model
-
-    from ._spec import parse_spec
-
     parse_spec(spec)  # a bad spec fails before any work
     targets = [parse_export_target(t) for t in (export or [])]
     output = pathlib.Path(output)
     # every output checked before the fit: a bad one must not cost the fit nor replace the model file
     if not output.parent.is_dir():
         raise FileNotFoundError(f"{output}: output folder '{output.parent}' does not exist")
-    from .export._codegen import check_name, name_from_path
 
     for fmt, path in targets:
         if not path.parent.is_dir():
@@ -100,8 +100,6 @@ def fit_file(data, spec: str, output, *, rgb: bool = False, loss: str = "l2", ro
             check_name(name_from_path(path) if export_name is None else export_name)
     if report is not None and not pathlib.Path(report).resolve().parent.is_dir():
         raise FileNotFoundError(f"{report}: --report parent folder '{pathlib.Path(report).parent}' does not exist")
-    from ._atomic import OutputError, check_target
-    from ._report import is_report_folder
 
     for path in [output] + [p for _, p in targets]:
         check_target(path)  # not a device, FIFO, folder or link
@@ -121,12 +119,8 @@ def fit_file(data, spec: str, output, *, rgb: bool = False, loss: str = "l2", ro
     t_fit = time.perf_counter() - t0
     t0 = time.perf_counter()
     if result.max_albedo_method == "dense quadrature":  # measured: a later export of this model need not redo it
-        from ._energy_report import record_dense
 
         record_dense(result.model, result.max_albedo)
-    from ._atomic import Staged
-    from ._report import stage_report
-    from .export import write
 
     # every output of the command as one transaction: staged beside its target, renamed into place together
     # at the end; an error or Ctrl-C (during the report, say) leaves every previous output as it was

@@ -45,6 +45,7 @@ import numpy as np
 
 from ._lobes import AbstractLobe
 from ._scene import Scene, environment_radiance, load_scene
+from .io import spectral_to_rgb_matrix
 
 __all__ = ["render_sphere", "render_sphere_from_samples", "sphere_alpha", "sphere_normals", "TabulatedBRDF",
            "tabulate_samples", "ReferenceRender", "rgb_view", "TABULATION_METHODS",
@@ -84,7 +85,6 @@ def rgb_matrix_for(channels, *, owner: str = "render_sphere"):
             raise ValueError(f"{owner}: {len(channels)} channels {channels[:4]}...; expected 1 (grey), 3 (RGB) or "
                              f"wavelength channels named like '400nm' (got {name!r})")
         wl.append(float(m.group(1)))
-    from .io import spectral_to_rgb_matrix
 
     return np.asarray(spectral_to_rgb_matrix(np.array(wl)), dtype=float)
 

@@ -30,11 +30,17 @@ import re
 
 import numpy as np
 
+from ._albedo import albedo, max_albedo
 from ._atomic import Staged, atomic_path, write_text
+from ._fit import FitResult
 from ._imagemetrics import delta_e_map, image_difference, to_srgb8
 from ._lobes import AbstractLobe
-from ._render import render_sphere, render_sphere_from_samples, rgb_matrix_for, sphere_alpha, tabulate_samples
+from ._model_file import spec_of_model
+from ._pretty import readable
+from ._render import render_sphere, render_sphere_from_samples, rgb_matrix_for, rgb_view, sphere_alpha, tabulate_samples
 from ._scene import load_scene
+from ._version import __version__
+from .export import write_exr_table
 
 __all__ = ["write_report"]
 
@@ -80,8 +86,6 @@ def _png(path, rgba):
 
 
 def _exr(path, image, alpha):
-    from .export import write_exr_table
-
     cols = {"R": image[..., 0].astype(np.float32), "G": image[..., 1].astype(np.float32),
             "B": image[..., 2].astype(np.float32), "A": np.asarray(alpha, np.float32)}
     return write_exr_table(path, cols, attributes={"fitkit.content": "linear sRGB radiance, orthographic unit sphere"})
@@ -234,8 +238,6 @@ def _residuals(ctx, out):
 
 
 def _albedo(ctx, out):
-    from ._albedo import albedo
-
     theta = np.radians(np.linspace(0.0, 89.0, 46))
     a = np.asarray(albedo(ctx.model, theta))
     if a.ndim == 1:
@@ -262,7 +264,6 @@ def _albedo(ctx, out):
     ax.set_title("directional albedo of the model per channel (fitkit.albedo)", fontsize=9)
     # one energy figure, computed one way: the dense maximum over incidence (grid bracket, golden-section
     # refinement, up to 89.9°), the same measure as the fit's energy check
-    from ._albedo import max_albedo
 
     m = max_albedo(ctx.model)
     value = np.atleast_1d(np.asarray(m.value, float))
@@ -405,8 +406,6 @@ def stage_report(stage, model, samples, out_dir, *, scene="studio", title: str |
     pathlib.Path
         ``out_dir / "index.html"``.
     """
-    from ._fit import FitResult
-
     if isinstance(model, FitResult):
         fit_result = model if fit_result is None else fit_result
         model = model.model
@@ -438,8 +437,6 @@ def is_report_folder(path) -> bool:
 
 def _write_into(out, model, samples, env_scene, title, fit_result, size, m_channels, truth=None):
     """Every file of the report into the (staged) folder ``out``; index.html last."""
-
-    from ._render import rgb_view
 
     matrix = rgb_matrix_for(m_channels, owner="write_report")
     rgbm = rgb_view(model)
@@ -536,8 +533,6 @@ def _write_into(out, model, samples, env_scene, title, fit_result, size, m_chann
     parts.append("<h2>θh × θd</h2>")
     parts.append(_img("halfdiff.png", "Model and data in Rusinkiewicz's half/difference angles at φd = 90° "
                                       "(grey: below the horizon or not covered)."))
-    from . import __version__
-
     parts.append(f"<p>Numbers: <a href='report.json'>report.json</a>. Written by fitkit {html.escape(__version__)}; "
                  "how each figure is made is in fitkit's <code>docs/report.md</code>.</p></body></html>\n")
     return write_text(out / "index.html", "\n".join(parts))
@@ -563,9 +558,6 @@ def _cell(v):
 
 def _model_text(model):
     """The model named in full: its spec (``lambert+ggx:fresnel``) and every lobe with its parameters."""
-    from ._model_file import spec_of_model
-    from ._pretty import readable
-
     lobes = [model] if isinstance(model, AbstractLobe) else list(model.lobes)
     try:
         spec = str(spec_of_model(model)) if not isinstance(model, AbstractLobe) else None

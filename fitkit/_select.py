@@ -41,10 +41,19 @@ from typing import Any
 
 import numpy as np
 
+from ._atomic import write_text
+from ._cachedir import cache_folder
+from ._fit import fit
+from ._fit._losses import LOSS_METHODS
+from ._imagemetrics import image_difference
+from ._model import Model
+from ._model_file import save_model
+from ._render import render_sphere, render_sphere_from_samples, rgb_matrix_for, tabulate_samples
 from ._samples import Samples
 from ._scene import load_scene
-from ._model import Model
 from ._spec import ModelSpec, parse_spec
+from ._version import __version__
+from .export import instruction_count
 
 __all__ = ["DEFAULT_LADDER", "DEFAULT_TOLERANCE", "METRICS", "Selection", "canonical_model", "estimate_cost",
            "information_criteria", "select_model", "spec_cost"]
@@ -166,8 +175,6 @@ def canonical_model(spec):
     """
     import jax.numpy as jnp
 
-    from ._model import Model
-
     spec = parse_spec(spec)
     lobes = []
     for t in spec.terms:
@@ -198,8 +205,6 @@ def spec_cost(spec, *, source: str = "callgrind") -> int:
     if key not in _COST_CACHE:
         stored = _stored_cost(key)
         if stored is None:
-            from .export import instruction_count
-
             count = instruction_count(canonical_model(spec))
             if count is None:
                 raise RuntimeError("spec_cost: gcc or valgrind not found on PATH")
@@ -214,14 +219,10 @@ def _cost_path(key: str):
     the fitkit version and the compiler's and valgrind's version lines, which decide the count."""
     import hashlib
 
-    from ._cachedir import cache_folder
-
     folder = cache_folder()
     tools = _tool_versions()
     if folder is None or tools is None:
         return None, None
-    from . import __version__
-
     ident = json.dumps([key, __version__, tools])
     return folder / "cost" / (hashlib.sha256(ident.encode()).hexdigest()[:32] + ".json"), ident
 
@@ -255,8 +256,6 @@ def _store_cost(key: str, count: int):
     if path is None:
         return
     try:
-        from ._atomic import write_text
-
         path.parent.mkdir(parents=True, exist_ok=True)
         write_text(path, json.dumps({"key": ident, "count": count}))
     except OSError:  # a read-only cache folder: measure again next time
@@ -418,9 +417,6 @@ def reference_trend(samples: Samples, spec, *, loss=None, **fit_options):
     (the best trend) and, when ``loss`` is given, ``"trend:LOSS"`` per loss
     (:func:`trend_loss` names the best).
     """
-    from ._fit import fit
-    from ._render import rgb_matrix_for, tabulate_samples
-
     losses = _losses(loss, "reference_trend")
     test = _holdout(samples.n_samples)
     if test.sum() < 5 or (~test).sum() < 5:
@@ -469,8 +465,6 @@ def trend_loss(errors: dict):
 
 def _losses(loss, owner="select_model"):
     """A loss name, a sequence of names, or None (fitkit.fit's default) as a tuple; errors name ``owner``."""
-    from ._fit._losses import LOSS_METHODS
-
     if loss is None:
         return (None,)
     losses = (loss,) if isinstance(loss, str) else tuple(loss)
@@ -534,11 +528,6 @@ def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT
     once; each candidate is fitted and rendered once per loss. Ties in cost keep ladder order.
     A candidate whose render is not finite gets error = inf. ``candidates`` are listed in ladder order.
     """
-    from ._fit import fit
-    from ._imagemetrics import image_difference
-    from ._model_file import save_model
-    from ._render import render_sphere, render_sphere_from_samples, tabulate_samples
-
     t0 = time.perf_counter()
     if not isinstance(samples, Samples):
         raise TypeError(f"select_model(samples=...) must be a fitkit.Samples, got {type(samples).__name__}")

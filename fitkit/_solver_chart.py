@@ -7,6 +7,10 @@ import time
 
 import numpy as np
 
+from ._atomic import atomic_path
+from ._fit import fit
+from ._fit._solvers import SOLVER_METHODS
+
 
 def solver_timings(samples, spec: str = "lambert+blinn", *, solvers=None, repeats: int = 3, **fit_options) -> list:
     """Fit ``spec`` with each solver; the warm (compiled) median time and the final error of each.
@@ -15,9 +19,6 @@ def solver_timings(samples, spec: str = "lambert+blinn", *, solvers=None, repeat
     dicts: ``solver``, ``time`` (median seconds, warm), ``first_time`` (with compilation), ``rel_rmse``,
     ``loss``, ``converged``, ``result``.
     """
-    from ._fit import fit
-    from ._fit._solvers import SOLVER_METHODS
-
     rows = []
     for name in solvers or tuple(SOLVER_METHODS):
         t0 = time.perf_counter()
@@ -40,8 +41,6 @@ def chart_solvers(path, samples, spec: str = "lambert+blinn", *, solvers=None, r
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from ._atomic import atomic_path
 
     rows = solver_timings(samples, spec, solvers=solvers, repeats=repeats)
     fig, ax = plt.subplots(figsize=(6, 4), dpi=120)

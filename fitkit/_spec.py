@@ -34,7 +34,7 @@ its record (``fitkit._families``):
 - the cutoff u0 = 1 − 10^(−4σ(θ)) ∈ (0, 0.9999), uniform in log(1 − u0) (0.9999 ≈ a Blinn exponent of 7·10⁴);
 - f0 = σ(θ) ∈ (0, 1); GGX α = exp(log 1e-3 + (log 2 − log 1e-3)·σ(θ)) ∈ (1e-3, 2).
 
-The per-channel scales are not part of a lobe's shape block; ``fitkit._fit._params``
+The per-channel scales are not part of a lobe's shape block; ``fitkit._params``
 lays them out after all the shape blocks.
 """
 
@@ -56,6 +56,7 @@ from ._families import (
     logit,
 )
 from ._lobes import SchlickFresnel
+from ._params import model_from_params
 
 _FIXED_NAMES = tuple(name for name, fam in FAMILIES.items() if not fam.has_degree)
 VALID_NAMES = _FIXED_NAMES + tuple(f"{name}N" for name, fam in FAMILIES.items() if fam.has_degree)
@@ -200,9 +201,7 @@ class ModelSpec:
         return tuple(out)
 
     def model(self, params, n_channels: int, *, channels=None):
-        """The :class:`fitkit.Model` for a flat parameter vector (layout: ``fitkit._fit._params``)."""
-        from ._fit._params import model_from_params  # the parameter layout lives with the fitter
-
+        """The :class:`fitkit.Model` for a flat parameter vector (layout: ``fitkit._params``)."""
         return model_from_params(self, jnp.asarray(params), n_channels, channels=channels)
 
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import fitkit
-from fitkit._fit._params import model_from_params
+from fitkit._params import model_from_params
 
 
 @pytest.mark.parametrize("text", ["lambert", "lambert+blinn", "lambert+poly4+poly2", "lambert+ndfpoly4:fresnel",

@@ -14,17 +14,17 @@ import pathlib
 
 import numpy as np
 
+from .._atomic import atomic_path
+from .._lobes import Lyon, Schlick
 from ._cost import LABELS, POLY_DEGREES, load_costs
+from ._metrics import lobe_metrics
+from ._minimax import approximate
 
 _EXACT_FLOOR = 1e-4
 
 
 def form_error(form: str, n: float, tables: dict | None = None) -> float:
     """Max error relative to the peak of ``form`` standing in for normalized (N·H)ⁿ."""
-    from .._lobes import Lyon, Schlick
-    from ._metrics import lobe_metrics
-    from ._minimax import approximate
-
     if form == "blinn_powf":
         return 0.0
     if form == "schlick":
@@ -69,8 +69,6 @@ def _figure():
 
 
 def _save(fig, path):
-    from .._atomic import atomic_path
-
     path = pathlib.Path(path)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png")

@@ -25,7 +25,9 @@ import math
 
 import numpy as np
 
-from ._targets import INV_SQRT2, Target
+from .._albedo import max_albedo as _max_albedo
+from .._lobes import Scaled
+from ._targets import INV_SQRT2, Target, as_target
 
 _UNIFORM = 20001
 _SUPPORT = 4097
@@ -101,8 +103,6 @@ def profile_metrics(target: Target, approx_profile, approx_albedo: float, *, cut
     if max_albedo:
         if lobe is None:
             raise ValueError("profile_metrics(max_albedo=True) needs lobe=...")
-        from .._albedo import max_albedo as _max_albedo
-        from .._lobes import Scaled
 
         res = _max_albedo(Scaled(lobe, 1.0 / target.albedo))
         ma, mt = float(res.value), float(res.theta_i)
@@ -124,9 +124,6 @@ def lobe_metrics(target, lobe, *, max_albedo: bool = False) -> Metrics:
     The lobe is first scaled by A_target / A_lobe (its normalizing factor, as a
     renderer would use it), then measured with :func:`profile_metrics`.
     """
-    from .._lobes import Scaled
-    from ._targets import as_target
-
     target = as_target(target)
     own = as_target(lobe)
     scale = target.albedo / own.albedo

@@ -40,7 +40,8 @@ import math
 
 import numpy as np
 
-from .._lobes import CosCubic, CosQuadratic, PolyLobe
+from .._albedo import normal_albedo
+from .._lobes import CosCubic, CosQuadratic, PolyLobe, Scaled
 from ._metrics import Metrics, profile_metrics
 from ._targets import INV_SQRT2, Target, as_target
 
@@ -254,8 +255,6 @@ class Approximation:
 
     def normalized(self):
         """``Scaled(lobe, normalization)``: unit normal albedo."""
-        from .._lobes import Scaled
-
         return Scaled(self.lobe, self.normalization)
 
 
@@ -350,8 +349,6 @@ def approximate(target, degree: int | None = None, *, form: str = "poly", c1: bo
             coeffs = _solve_nonnegative(fit_t, degree, 0.0, samples, 0, match_energy)
             if coeffs is None:
                 raise RuntimeError(f"approximate: the linear program is infeasible for {tgt.label}, form {form}")
-
-    from .._albedo import normal_albedo
 
     coeffs = np.asarray(coeffs, float)
     if match_energy:

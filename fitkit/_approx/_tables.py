@@ -37,6 +37,9 @@ import pathlib
 import numpy as np
 
 from .._atomic import Staged, write_text
+from .._lobes import PolyLobe, Scaled
+from .._version import __version__
+from ..export import read_exr_table, write_exr_table
 from ._metrics import profile_metrics
 from ._minimax import approximate
 from ._targets import as_target
@@ -112,8 +115,6 @@ class Table:
 
     def lobe(self, n):
         """``Scaled(PolyLobe(coeffs, u0), normalization)`` at n (interpolated): unit normal albedo."""
-        from .._lobes import PolyLobe, Scaled
-
         c, u0, norm = self.interpolate(n)
         return Scaled(PolyLobe(c, u0), norm)
 
@@ -164,7 +165,6 @@ def _interp_check(table_rows, target_kind: str, **kw) -> dict:
         c, u0, nm = interpolate_rows(ex, lu, norm, coeffs, n)
         # renderer scale: nm·p approximates g / A_g; compare at the target's scale.
         scale = nm * tgt.albedo
-        from .._lobes import PolyLobe
 
         a_p = float(PolyLobe(c, u0).normal_albedo())
 
@@ -224,15 +224,13 @@ def approximation_table(exponents, degree: int, *, target: str = "blinn", c1: bo
     coeffs = np.stack([f.coeffs for f in fits])
     err = np.array([f.metrics.max_error for f in fits])
     een = np.array([f.metrics.energy_error for f in fits])
-    import fitkit
-
     meta = {
         "target": target, "degree": int(degree), "c1": bool(c1), "form": "poly",
         "variable": "s = (u - u0)/(1 - u0), u = N.H; coefficients ascending in s",
         "evaluation": EVALUATION, "interpolation_rule": INTERPOLATION_RULE,
         "error_metric": "max |f - g| / max g over u in [0, 1] at equal energy (fitkit._approx._metrics)",
         "fit": "energy-exact minimax (fitkit.approximate: LP + cutoff search)",
-        "fitkit_version": fitkit.__version__,
+        "fitkit_version": __version__,
         "max_row_error": float(err.max()), "max_row_energy_error": float(een.max()),
     }
     if check_interpolation:
@@ -364,8 +362,6 @@ def _writer(lang):
 
 
 def _write_exr(table, path, name):
-    from ..export import write_exr_table
-
     cols = {k: np.asarray(v, np.float32) for k, v in table.columns().items()}
     attrs = {"fitkit.approx.magic": MAGIC, "fitkit.approx.version": str(VERSION),
              "fitkit.approx.metadata": json.dumps(table.metadata, allow_nan=False)}
@@ -411,8 +407,6 @@ def read_approximation_table(path) -> Table:
     """
     path = pathlib.Path(path)
     if path.suffix.lower() == ".exr":
-        from ..export import read_exr_table
-
         cols, attrs = read_exr_table(path)
         if attrs.get("fitkit.approx.magic") != MAGIC:
             raise ValueError(f"{path}: not a fitkit approximation table (header 'fitkit.approx.magic' missing)")

@@ -25,6 +25,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from .._albedo import albedo
 from .._lobes import GGX, BlinnPhong, Lyon, Phong, Schlick
 
 INV_SQRT2 = 1.0 / math.sqrt(2.0)
@@ -112,8 +113,6 @@ def ggx_normal_profile(u, alpha: float):
 
 
 def _ggx(alpha: float) -> Target:
-    from .._albedo import albedo
-
     lobe = GGX(alpha)
     a = float(albedo(lobe, np.float64(0.0), radial_order=16, azimuth_order=48))
     return Target("ggx", alpha, lambda u: ggx_normal_profile(u, alpha), INV_SQRT2, a,

@@ -16,11 +16,11 @@ import time
 
 import numpy as np
 
+from .._params import natural_names
 from .._samples import Samples
 from ._core import fit_free_core, fit_strict_core
 from ._fit import free_options, run_program, spec_of
 from ._options import FitOptions
-from ._params import natural_names
 from ._programs import Program
 from ._result import BatchFitResult
 

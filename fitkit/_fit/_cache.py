@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import pathlib
 
+from .._cachedir import default_cache_folder
+
 
 def enable_compilation_cache(path=None) -> pathlib.Path:
     """Turn on JAX's persistent compilation cache at ``path``.
@@ -13,8 +15,6 @@ def enable_compilation_cache(path=None) -> pathlib.Path:
     (``jax_persistent_cache_min_compile_time_secs = 0``). Returns the folder.
     """
     import jax
-
-    from .._cachedir import default_cache_folder
 
     folder = pathlib.Path(path) if path else default_cache_folder()
     folder.mkdir(parents=True, exist_ok=True)

@@ -40,12 +40,7 @@ from .._geometry import dot, halfway
 from .._lobes import BlinnPhong
 from .._lobes.fresnel import schlick_fresnel
 from .._model import Model
-from ._data import FitData, prepare
-from ._energy import albedo_bound, albedo_estimate_and_bound
-from ._linear import solve_linear
-from ._losses import get_loss, get_robust, robustify
-from ._options import FitOptions
-from ._params import (
+from .._params import (
     budget_fractions,
     budget_raw,
     lobes_and_scales,
@@ -54,6 +49,11 @@ from ._params import (
     normalizers,
     raw_scales,
 )
+from ._data import FitData, prepare
+from ._energy import albedo_bound, albedo_estimate_and_bound
+from ._linear import solve_linear
+from ._losses import get_loss, get_robust, robustify
+from ._options import FitOptions
 from ._projection import budget, loss_weights, project_scales
 from ._result import RESULTS, code_of, solution_code
 from ._solvers import solve

@@ -16,13 +16,14 @@ import numpy as np
 
 from .._albedo import max_albedo as dense_max_albedo
 from .._model import Model
+from .._model_file import spec_of_model
+from .._params import natural_names
 from .._samples import Samples
 from .._spec import ModelSpec, parse_spec
 from ._core import fit_free_core, fit_strict_core
 from ._data import data_code
 from ._energy import MARGIN
 from ._options import FitOptions
-from ._params import natural_names
 from ._programs import Program, pad_samples
 from ._result import RESULTS, FitResult, code_of, result_message
 
@@ -51,8 +52,6 @@ def spec_of(spec_or_model, owner: str = "fit") -> ModelSpec:
     if isinstance(spec_or_model, (str, ModelSpec)):
         return parse_spec(spec_or_model)
     if isinstance(spec_or_model, Model):
-        from .._model_file import spec_of_model  # the model file owns the lobe-type table
-
         return spec_of_model(spec_or_model)
     raise TypeError(f"{owner}(spec_or_model=...) must be a spec string, a ModelSpec or a fitkit.Model, "
                     f"got {type(spec_or_model).__name__}")

@@ -6,8 +6,8 @@ import dataclasses
 
 import jax.numpy as jnp
 
+from .._params import check_energy
 from ._losses import get_loss, get_robust
-from ._params import check_energy
 from ._projection import MAX_PROJECTED_LOBES, PROJECTABLE_LOSSES
 from ._solvers import check_solver
 

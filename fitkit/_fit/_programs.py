@@ -29,6 +29,7 @@ import threading
 import jax
 import numpy as np
 
+from .._atomic import write_bytes
 from .._cachedir import cache_folder
 
 _BUCKET_BASE = 64
@@ -121,8 +122,6 @@ class Program:
             # for one) cannot be exported: such a program is traced in every process
             return jax.jit(self._target(spec, opts))
         try:
-            from .._atomic import write_bytes
-
             path.parent.mkdir(parents=True, exist_ok=True)
             write_bytes(path, bytes(blob))
         except OSError:  # a read-only cache folder: work without writing

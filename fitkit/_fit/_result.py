@@ -17,6 +17,8 @@ from typing import Any
 import numpy as np
 import optimistix as optx
 
+from .._model_file import save_model
+
 
 class RESULTS(optx.RESULTS):  # pyright: ignore
     """optimistix's result codes plus fitkit's data and parameter checks."""
@@ -162,10 +164,22 @@ class FitResult:
         """Per-lobe, per-channel scales (L, C)."""
         return np.asarray(self.model.weights)
 
+    def model_file_record(self) -> dict:
+        """What the model file stores of this fit: the model, its spec and source, and the diagnostics."""
+        return {
+            "model": self.model, "spec": str(self.spec), "source": self.source, "source_hash": self.source_hash,
+            "diagnostics": {
+                "converged": self.converged, "result": self.result_name, "message": self.message,
+                "iterations": self.iterations, "loss": self.loss, "loss_name": self.loss_name, "rmse": self.rmse,
+                "rel_rmse": self.rel_rmse, "max_albedo": [float(v) for v in np.asarray(self.max_albedo)],
+                "condition_number": self.condition_number, "energy": self.energy,
+                "natural_names": list(self.natural_names), "natural": [float(v) for v in self.natural],
+                "stderr": [float(v) for v in self.stderr], "wall_time": self.wall_time,
+            },
+        }
+
     def save(self, path) -> None:
         """Write the versioned JSON model file (``fitkit.load_model`` reads it back)."""
-        from .._model_file import save_model
-
         save_model(self, path)
 
     def __repr__(self) -> str:

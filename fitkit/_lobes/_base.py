@@ -13,6 +13,7 @@ import numpy as np
 
 from .._custom_types import Direction, Scalar, Values
 from .._geometry import above_horizon
+from .._pretty import readable
 
 
 def is_concrete(x) -> bool:
@@ -102,10 +103,7 @@ class AbstractLobe(eqx.Module):
     """
 
     def __repr__(self) -> str:
-        from .._pretty import readable
-
         return readable(self)
-
 
     reciprocal: ClassVar[bool] = True
 

@@ -19,6 +19,8 @@ import pathlib
 import warnings
 
 from .._atomic import write_text
+from .._energy_report import physical_violation
+from .._model_file import save_model
 from ._c import export_c as export_c
 from ._codegen import as_model, check_name, name_from_path
 from ._cost import instruction_count as instruction_count
@@ -88,8 +90,6 @@ def write(model, path, format: str | None = None, *, name: str | None = None,
     field in the model file, a ``fitkit.unphysical`` attribute in the EXR table. ``shown_path``: the path
     messages name (default ``path``; a staged write names its final target).
     """
-    from .._energy_report import physical_violation
-
     path = pathlib.Path(path)
     name = name_from_path(path) if name is None else name
     check_name(name)
@@ -110,7 +110,6 @@ def write(model, path, format: str | None = None, *, name: str | None = None,
     if format == "exr":
         return write_model_exr(model, path, unphysical=reason)
     if format == "json":  # the versioned fitkit model file (fitkit.save_model)
-        from .._model_file import save_model
 
         save_model(as_model(model), path, unphysical=reason)
         return path

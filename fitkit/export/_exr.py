@@ -28,6 +28,7 @@ import numpy as np
 
 from .._atomic import OutputError, atomic_path
 from .._lobes import AbstractLobe
+from ._codegen import as_model
 
 _MAGIC = b"\x76\x2f\x31\x01"
 _MAX_PIXELS = 1 << 28  # per file, all channels: refuse absurd headers before allocating
@@ -225,8 +226,6 @@ def write_model_exr(model, path, *, pixel_type: str = "float32", unphysical: str
     true lengths are in the ``fitkit.model`` attribute (JSON: lobe structure, channel
     names, lengths). :func:`read_model_exr` trims them back.
     """
-    from ._codegen import as_model
-
     model = as_model(model)
     columns: dict = {}
     weights = np.asarray(model.weights, dtype=np.float64)

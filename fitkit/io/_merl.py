@@ -23,6 +23,8 @@ import pathlib
 import numpy as np
 
 from .._atomic import write_bytes
+from .._lobes import AbstractLobe
+from .._model import Model
 from .._samples import Samples
 from ._errors import FormatError
 
@@ -245,9 +247,6 @@ def read_merl(path, *, subsample=None, seed: int = 0) -> Samples:
 def _evaluate(brdf, wi, wo, chunk=1 << 17):
     import jax
     import jax.numpy as jnp
-
-    from .._lobes import AbstractLobe
-    from .._model import Model
 
     if isinstance(brdf, (Model, AbstractLobe)):  # one-sample functions: batch with vmap
         brdf = jax.jit(jax.vmap(brdf))

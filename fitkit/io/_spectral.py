@@ -24,6 +24,7 @@ import json
 
 import numpy as np
 
+from .._atomic import write_text
 from .._cachedir import cache_folder
 
 __all__ = ["spectral_to_rgb", "spectral_to_rgb_matrix"]
@@ -102,8 +103,6 @@ def _cached_matrix(wl, names):
         pass
     matrix = _matrix(wl, *names)
     try:
-        from .._atomic import write_text
-
         path.parent.mkdir(parents=True, exist_ok=True)
         write_text(path, json.dumps({"key": key, "matrix": matrix.tolist()}))
     except OSError:  # a read-only cache folder: work without writing

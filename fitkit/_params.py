@@ -23,7 +23,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .._model import Model
+from ._model import Model
 
 ENERGY_MODES = ("strict", "none")
 
