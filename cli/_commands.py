@@ -13,6 +13,25 @@ import math
 import os
 import re
 
+#: The names of fitkit's method families, for the help texts (the CLI does not import fitkit, and with it JAX,
+#: to print its help); tests/test_cli.py::test_help_choices_are_the_library_mappings checks each against its
+#: mapping (``fitkit._fit._losses.LOSS_METHODS`` …).
+CHOICES = {
+    "loss": ("l2", "cosine", "cbrt", "log", "relative"),
+    "robust": ("huber", "cauchy"),
+    "solver": ("levenberg_marquardt", "dogleg", "gauss_newton", "bfgs"),
+    "energy": ("strict", "none"),
+    "metric": ("delta_e_mean", "delta_e_p95", "delta_e_max", "dssim"),
+    "target": ("blinn", "phong"),
+    "scene": ("point", "front", "studio", "sun", "overcast", "grazing", "furnace"),
+    "export": ("c", "glsl", "hlsl", "json", "exr"),
+}
+
+
+def _names(family: str) -> str:
+    return " | ".join(CHOICES[family])
+
+
 #: commands that never import JAX (``cache warm`` imports it itself)
 NO_JAX = frozenset({"bench", "cache"})
 
@@ -106,7 +125,7 @@ COMMANDS = {
 
 def _export_args(p):
     p.add_argument("model", help="a fitted model file (.json), or a lobe string such as 'blinn(100)'")
-    p.add_argument("--format", choices=["c", "glsl", "hlsl", "json", "exr"], default=None,
+    p.add_argument("--format", choices=CHOICES["export"], default=None,
                    help="output format (default: from the output file's extension)")
     p.add_argument("--name", default=None,
                    help="prefix of the generated symbols, a C identifier (default: the output file's stem)")
@@ -146,11 +165,11 @@ def _fit_args(p):
     p.add_argument("-m", "--model", dest="spec", required=True, help="model spec, e.g. 'lambert+poly4' "
                    "or 'lambert+ndfpoly4:fresnel' (grammar: docs/fitting.md)")
     p.add_argument("-o", "--output", required=True, help="fitted model file (.json)")
-    p.add_argument("--loss", default="l2", help="l2 | cosine | cbrt | log | relative")
-    p.add_argument("--robust", default=None, help="huber | cauchy (outlier weighting)")
-    p.add_argument("--solver", default="levenberg_marquardt", help="levenberg_marquardt | dogleg | gauss_newton | bfgs")
+    p.add_argument("--loss", default="l2", help=_names("loss"))
+    p.add_argument("--robust", default=None, help=f"{_names('robust')} (outlier weighting)")
+    p.add_argument("--solver", default="levenberg_marquardt", help=_names("solver"))
     p.add_argument("--restarts", type=int, default=0, help="extra starting points (multi-start)")
-    p.add_argument("--energy", default="strict", help="strict (max albedo ≤ 1 per channel) | none")
+    p.add_argument("--energy", default="strict", help=f"{_names('energy')} (strict: max albedo ≤ 1 per channel)")
     p.add_argument("--rgb", action="store_true", help="convert spectral data to RGB (colour-science, D65) first")
     p.add_argument("--export", action="append", metavar="FORMAT:PATH",
                    help="also export, e.g. c:paint.h or glsl:paint.glsl (repeatable)")
@@ -271,7 +290,7 @@ def _approx_args(p):
     p.add_argument("--exponents", default="1:1000", help="LO:HI, log-spaced (default 1:1000)")
     p.add_argument("--count", type=int, default=64, help="rows (exponents) in the table")
     p.add_argument("--degree", default="3", help="polynomial degree, or a comma-separated list (2,3,4)")
-    p.add_argument("--target", default="blinn", help="blinn | phong")
+    p.add_argument("--target", default="blinn", help=_names("target"))
     p.add_argument("--c1", action="store_true", help="C¹ continuity at the cutoff (default: C⁰)")
     p.add_argument("--formats", default="json,c,glsl,hlsl,exr", help="formats when -o is a prefix")
     p.add_argument("-o", "--output", required=True,
@@ -396,8 +415,8 @@ def _report_args(p):
     p.add_argument("--data", required=True, help=f"the samples to compare with ({_READ_FORMATS})")
     p.add_argument("--rgb", action="store_true", help="convert spectral data to RGB first (implied when the model "
                    "is RGB, as 'fitkit fit --rgb' writes it)")
-    p.add_argument("--scene", default="studio", help="scene preset (point, front, studio, sun, overcast, grazing, "
-                                                     "furnace) or a scene JSON file")
+    p.add_argument("--scene", default="studio", help=f"scene preset ({', '.join(CHOICES['scene'])}) or a scene "
+                                                     "JSON file")
     p.add_argument("--title", default=None)
     p.add_argument("--size", type=int, default=128, help="sphere render size in pixels")
     p.add_argument("-o", "--output", required=True, help="output folder (created; its parent must exist)")
@@ -428,7 +447,7 @@ def _select_args(p):
     p.add_argument("--rgb", action="store_true", help="convert spectral data to RGB first")
     p.add_argument("--scene", default="studio", help="scene preset or scene JSON file (docs/report.md)")
     p.add_argument("--tolerance", type=float, default=2.0, help="largest acceptable scene error (default 2 ΔE2000)")
-    p.add_argument("--metric", default="delta_e_mean", help="delta_e_mean | delta_e_p95 | delta_e_max | dssim")
+    p.add_argument("--metric", default="delta_e_mean", help=_names("metric"))
     p.add_argument("--ladder", default=None, help="comma-separated candidate specs, cheapest first (default: docs/select.md)")
     p.add_argument("--loss", default=None,
                    help="loss of every fit, or comma-separated losses (each candidate keeps its best; default cosine,cbrt)")

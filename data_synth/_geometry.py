@@ -31,6 +31,8 @@ import math
 
 import numpy as np
 
+from fitkit._validate import validate_method
+
 __all__ = [
     "GEOMETRIES",
     "apply_limits",
@@ -394,8 +396,7 @@ def geometry(name: str, **params):
         raise TypeError(f"geometry(name=...) must be a string, got {type(name).__name__}")
     base, parsed = parse_geometry(name)
     parsed.update(params)
-    if base not in GEOMETRIES:
-        raise ValueError(f"geometry(name={base!r}) must be one of {sorted(GEOMETRIES)}")
+    validate_method(base, GEOMETRIES, "geometry", "name")
     try:
         wi, wo = GEOMETRIES[base](**parsed)
     except TypeError as err:  # unknown keyword

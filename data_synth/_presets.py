@@ -29,6 +29,7 @@ import functools
 import numpy as np
 
 import fitkit
+from fitkit._validate import validate_method
 
 __all__ = ["PRESETS", "SPECTRAL_PRESETS", "WAVELENGTHS", "preset", "spectral_preset"]
 
@@ -138,9 +139,7 @@ def _lobes(spec: PresetSpec):
 
 
 def _spec(name: str, table) -> PresetSpec:
-    if not isinstance(name, str) or name not in table:
-        raise ValueError(f"preset(name={name!r}) must be one of {sorted(table)}")
-    return table[name]
+    return table[validate_method(name, table, "preset", "name")]
 
 
 @functools.lru_cache(maxsize=None)

@@ -52,6 +52,7 @@ from ._fit import (
     RESULTS as RESULTS,
     BatchFitResult as BatchFitResult,
     enable_compilation_cache as enable_compilation_cache,
+    FitOptions as FitOptions,
     FitResult as FitResult,
     fit as fit,
     fit_batch as fit_batch,

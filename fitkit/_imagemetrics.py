@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._validate import validate_method
+
 __all__ = ["TONEMAPS", "tonemap", "to_srgb8", "image_difference", "delta_e_map"]
 
 _WHITE = 4.0  # extended Reinhard white point: radiance × exposure of 4 maps to display 1
@@ -45,8 +47,7 @@ TONEMAPS = {"clip": tonemap_clip, "reinhard": tonemap_reinhard2002}
 
 def tonemap(image, exposure: float = 1.0, method: str = "reinhard") -> np.ndarray:
     """Display-linear RGB in [0, 1]: ``method(exposure × image)``."""
-    if method not in TONEMAPS:
-        raise ValueError(f"tonemap(method={method!r}) must be one of {sorted(TONEMAPS)}")
+    validate_method(method, TONEMAPS, "tonemap", "method")
     if not np.isfinite(exposure) or exposure <= 0:
         raise ValueError(f"tonemap(exposure={exposure!r}) must be a positive number")
     return TONEMAPS[method](np.asarray(image, dtype=float) * exposure)

@@ -24,13 +24,13 @@ import jax
 import jax.numpy as jnp
 
 from ._model import Model
+from ._validate import validate_method
 
 ENERGY_MODES = ("strict", "none")
 
 
-def check_energy(energy):
-    if energy not in ENERGY_MODES:
-        raise ValueError(f"fit(energy={energy!r}) must be one of {ENERGY_MODES}")
+def check_energy(energy, owner: str = "fit"):
+    validate_method(energy, ENERGY_MODES, owner, "energy")
 
 
 def split(spec, raw, n_channels):

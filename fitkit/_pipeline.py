@@ -11,7 +11,8 @@ import numpy as np
 from . import io
 from ._atomic import OutputError, Staged, check_target
 from ._energy_report import record_dense
-from ._fit import fit
+from ._fit import FitOptions, fit
+from ._fit._options import fit_options
 from ._model_file import save_model
 from ._report import is_report_folder, stage_report
 from ._spec import parse_spec
@@ -73,10 +74,12 @@ def read_samples(data, *, rgb: bool = False, like=None):
     return samples
 
 
-def fit_file(data, spec: str, output, *, rgb: bool = False, loss: str = "l2", robust=None,
-             solver: str = "levenberg_marquardt", restarts: int = 0, energy: str = "strict",
-             export=None, export_name: str | None = None, report=None, on_start=None) -> dict:
+def fit_file(data, spec: str, output, *, options: FitOptions | None = None, rgb: bool = False, export=None,
+             export_name: str | None = None, report=None, on_start=None, **keywords) -> dict:
     """Fit ``spec`` to the samples in ``data``, save the model to ``output`` and optionally export and report.
+
+    ``options`` and ``keywords``: the fit's options (:class:`fitkit.FitOptions`, as for :func:`fitkit.fit`),
+    checked before anything is read.
 
     ``on_start``: called with no argument once every option and output has been checked and the data read,
     before the fit (the CLI prints its "fitting …" line there, so that a bad option or a malformed file is
@@ -87,12 +90,12 @@ def fit_file(data, spec: str, output, *, rgb: bool = False, loss: str = "l2", ro
     Returns the summary dict that ``fitkit fit --json`` prints, with ``outputs`` (paths written).
     """
     parse_spec(spec)  # a bad spec fails before any work
+    opts = fit_options("fit_file", options, keywords)
     targets = [parse_export_target(t) for t in (export or [])]
     output = pathlib.Path(output)
     # every output checked before the fit: a bad one must not cost the fit nor replace the model file
     if not output.parent.is_dir():
         raise FileNotFoundError(f"{output}: output folder '{output.parent}' does not exist")
-
     for fmt, path in targets:
         if not path.parent.is_dir():
             raise FileNotFoundError(f"{path}: --export folder '{path.parent}' does not exist")
@@ -100,7 +103,6 @@ def fit_file(data, spec: str, output, *, rgb: bool = False, loss: str = "l2", ro
             check_name(name_from_path(path) if export_name is None else export_name)
     if report is not None and not pathlib.Path(report).resolve().parent.is_dir():
         raise FileNotFoundError(f"{report}: --report parent folder '{pathlib.Path(report).parent}' does not exist")
-
     for path in [output] + [p for _, p in targets]:
         check_target(path)  # not a device, FIFO, folder or link
     if report is not None and os.path.lexists(report):
@@ -114,12 +116,10 @@ def fit_file(data, spec: str, output, *, rgb: bool = False, loss: str = "l2", ro
     if on_start is not None:
         on_start()
     t0 = time.perf_counter()
-    result = fit(spec, samples, loss=loss, robust=robust, solver=solver, restarts=restarts, energy=energy,
-                 throw=False)
+    result = fit(spec, samples, options=opts, throw=False)
     t_fit = time.perf_counter() - t0
     t0 = time.perf_counter()
     if result.max_albedo_method == "dense quadrature":  # measured: a later export of this model need not redo it
-
         record_dense(result.model, result.max_albedo)
 
     # every output of the command as one transaction: staged beside its target, renamed into place together
@@ -130,7 +130,7 @@ def fit_file(data, spec: str, output, *, rgb: bool = False, loss: str = "l2", ro
         for fmt, path in targets:
             # energy="none" asked for an unconstrained model: its exports are written, marked, with a warning
             write(result.model, stage.file(path), fmt, name=export_name or name_from_path(path),
-                  allow_unphysical=energy != "strict", shown_path=path)
+                  allow_unphysical=opts.energy != "strict", shown_path=path)
             outputs[f"export:{fmt}"] = str(path)
         if report is not None:
             outputs["report"] = str(stage_report(stage, result.model, samples, report, fit_result=result))

@@ -45,6 +45,7 @@ import numpy as np
 
 from ._lobes import AbstractLobe
 from ._scene import Scene, environment_radiance, load_scene
+from ._validate import validate_method
 from .io import spectral_to_rgb_matrix
 
 __all__ = ["render_sphere", "render_sphere_from_samples", "sphere_alpha", "sphere_normals", "TabulatedBRDF",
@@ -547,8 +548,7 @@ def tabulate_samples(samples, *, resolution=(46, 61), neighbours: int = 8, radiu
         shape instead of averaging the peak into its neighbours. docs/select.md measures it.
     """
     method = DEFAULT_TABULATION if method is None else method
-    if method not in TABULATION_METHODS:
-        raise ValueError(f"tabulate_samples(method={method!r}) must be one of: {', '.join(TABULATION_METHODS)}")
+    validate_method(method, TABULATION_METHODS, "tabulate_samples", "method")
     T, P = (int(r) for r in resolution)
     if T < 2 or P < 2:
         raise ValueError(f"tabulate_samples(resolution={resolution!r}) needs at least 2 nodes per axis")

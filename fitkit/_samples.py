@@ -10,6 +10,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ._validate import validate_method
+
 
 @dataclasses.dataclass(frozen=True)
 class Provenance:
@@ -98,14 +100,8 @@ class Samples(eqx.Module):
         notes: tuple[str, ...] = (),
         dtype=None,
     ):
-        if negative not in _NEGATIVE_POLICIES:
-            raise ValueError(
-                f"Samples(negative={negative!r}) must be one of {_NEGATIVE_POLICIES}"
-            )
-        if invalid not in _INVALID_POLICIES:
-            raise ValueError(
-                f"Samples(invalid={invalid!r}) must be one of {_INVALID_POLICIES}"
-            )
+        validate_method(negative, _NEGATIVE_POLICIES, "Samples", "negative")
+        validate_method(invalid, _INVALID_POLICIES, "Samples", "invalid")
         wi = np.asarray(wi, dtype=np.float64)
         wo = np.asarray(wo, dtype=np.float64)
         values = np.asarray(values, dtype=np.float64)

@@ -37,6 +37,8 @@ import pathlib
 
 import numpy as np
 
+from ._validate import validate_method
+
 __all__ = ["SCENES", "ENVIRONMENTS", "Light", "Environment", "SoftBox", "Scene", "load_scene", "scene_to_dict"]
 
 _LIGHT_TYPES = ("directional", "point")
@@ -199,8 +201,7 @@ def environment_radiance(env: Environment, w):
     """RGB radiance of ``env`` towards directions ``w`` (..., 3) (JAX, jit-safe)."""
     import jax.numpy as jnp
 
-    if env.type not in ENVIRONMENTS:
-        raise ValueError(f"Environment(type={env.type!r}) must be one of {sorted(ENVIRONMENTS)}")
+    validate_method(env.type, ENVIRONMENTS, "Environment", "type")
     return ENVIRONMENTS[env.type](env, w, jnp)
 
 

@@ -43,8 +43,9 @@ import numpy as np
 
 from ._atomic import write_text
 from ._cachedir import cache_folder
-from ._fit import fit
+from ._fit import FitOptions, fit
 from ._fit._losses import LOSS_METHODS
+from ._fit._options import fit_options
 from ._imagemetrics import image_difference
 from ._model import Model
 from ._model_file import save_model
@@ -52,6 +53,7 @@ from ._render import render_sphere, render_sphere_from_samples, rgb_matrix_for, 
 from ._samples import Samples
 from ._scene import load_scene
 from ._spec import ModelSpec, parse_spec
+from ._validate import validate_method
 from ._version import __version__
 from .export import instruction_count
 
@@ -107,8 +109,7 @@ METRICS = {
 
 
 def _metric_function(metric: str):
-    if metric not in METRICS:
-        raise ValueError(f"select_model(metric={metric!r}) must be one of: {', '.join(METRICS)}")
+    validate_method(metric, METRICS, "select_model", "metric")
     return METRICS[metric]
 
 
@@ -199,8 +200,7 @@ def spec_cost(spec, *, source: str = "callgrind") -> int:
     spec = parse_spec(spec)
     if source == "estimate":
         return estimate_cost(spec)
-    if source != "callgrind":
-        raise ValueError(f"spec_cost(source={source!r}) must be one of: callgrind, estimate")
+    validate_method(source, ("callgrind", "estimate"), "spec_cost", "source")
     key = str(spec)
     if key not in _COST_CACHE:
         stored = _stored_cost(key)
@@ -403,7 +403,7 @@ def _holdout(n: int) -> np.ndarray:
     return (np.arange(n) % 5) == 2
 
 
-def reference_trend(samples: Samples, spec, *, loss=None, **fit_options):
+def reference_trend(samples: Samples, spec, *, loss=None, options: FitOptions | None = None, **keywords):
     """(trend model or None, its spec or None, {name: held-out error}) for the scene reference.
 
     The trend is fitted to four fifths of the samples, once per loss in ``loss`` (a name or a
@@ -415,9 +415,11 @@ def reference_trend(samples: Samples, spec, *, loss=None, **fit_options):
     final reference interpolates the residuals of all samples from this trend (fitted to the
     four fifths; it is not refitted). The errors are keyed ``"interpolation"``, ``"trend"``
     (the best trend) and, when ``loss`` is given, ``"trend:LOSS"`` per loss
-    (:func:`trend_loss` names the best).
+    (:func:`trend_loss` names the best). ``options``/``keywords``: the fit's other options, as for
+    :func:`fitkit.fit`.
     """
     losses = _losses(loss, "reference_trend")
+    opts = fit_options("reference_trend", options, keywords)
     test = _holdout(samples.n_samples)
     if test.sum() < 5 or (~test).sum() < 5:
         return None, None, {}
@@ -434,8 +436,7 @@ def reference_trend(samples: Samples, spec, *, loss=None, **fit_options):
     errors = {"interpolation": held_out(None)}
     best_model, best_error = None, math.inf
     for name in losses:
-        options = dict(fit_options) if name is None else dict(fit_options, loss=name)
-        model = fit(spec, train, throw=False, **options).model
+        model = fit(spec, train, options=opts, throw=False, **({} if name is None else {"loss": name})).model
         e = held_out(model)
         errors["trend" if name is None else f"trend:{name}"] = e
         if e < best_error:
@@ -472,15 +473,14 @@ def _losses(loss, owner="select_model"):
         raise ValueError(f"{owner}(loss={loss!r}) must be a loss name or a non-empty sequence of "
                          "distinct loss names")
     for x in losses:
-        if x not in LOSS_METHODS:
-            raise ValueError(f"{owner}(loss={loss!r}): {x!r} is not one of {', '.join(LOSS_METHODS)}")
+        validate_method(x, LOSS_METHODS, owner, "loss")
     return losses
 
 
 def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT_TOLERANCE,
                  metric: str = "delta_e_mean", ladder=None, size: int = 64, output=None,
                  cost: str = "auto", trend=DEFAULT_TREND, loss=DEFAULT_SELECT_LOSSES, stop_early: bool = True,
-                 progress=None, **fit_options) -> Selection:
+                 progress=None, options: FitOptions | None = None, **keywords) -> Selection:
     """Fit a ladder of specs and pick the cheapest whose scene error is within ``tolerance``.
 
     Parameters
@@ -514,9 +514,10 @@ def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT
         Each candidate is fitted with each loss and the fit with the lowest scene error is
         kept (its ``loss`` is recorded); the trend is fitted with each too and the best on
         the held-out check kept. Default :data:`DEFAULT_SELECT_LOSSES` (cosine, cbrt).
-    **fit_options
-        Passed to :func:`fitkit.fit` (``solver``, ``restarts``, …); ``throw`` is
-        forced to False: a candidate whose fit fails is kept with ``converged=False``.
+    options : fitkit.FitOptions, optional; **keywords
+        The fits' other options, as for :func:`fitkit.fit` (``solver``, ``restarts``, …; the loss is
+        ``loss`` above); ``throw`` is forced to False: a candidate whose fit fails is kept with
+        ``converged=False``.
 
     Returns
     -------
@@ -533,12 +534,12 @@ def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT
         raise TypeError(f"select_model(samples=...) must be a fitkit.Samples, got {type(samples).__name__}")
     tolerance = _check_tolerance(tolerance)
     error_of = _metric_function(metric)
-    if cost not in ("auto", "callgrind", "estimate"):
-        raise ValueError(f"select_model(cost={cost!r}) must be one of: auto, callgrind, estimate")
+    validate_method(cost, ("auto", "callgrind", "estimate"), "select_model", "cost")
     if not isinstance(size, int) or size < 8:
         raise ValueError(f"select_model(size={size!r}) must be an integer ≥ 8")
-    if "throw" in fit_options:
+    if "throw" in keywords:
         raise TypeError("select_model: 'throw' is not a fit option here (failed candidates are kept and flagged)")
+    opts = fit_options("select_model", options, keywords)
     ladder = DEFAULT_LADDER if ladder is None else ladder
     if isinstance(ladder, str) or len(ladder) == 0:
         raise ValueError(f"select_model(ladder={ladder!r}) must be a non-empty sequence of spec strings")
@@ -554,7 +555,7 @@ def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT
     sc = load_scene(scene)
     trend_model, trend_name, reference_check = None, None, {}
     if isinstance(trend, (str, ModelSpec)):
-        trend_model, trend_name, reference_check = reference_trend(samples, trend, loss=losses, **fit_options)
+        trend_model, trend_name, reference_check = reference_trend(samples, trend, loss=losses, options=opts)
     elif trend is not None:
         if not isinstance(trend, Model):
             raise TypeError(f"select_model(trend=...) must be a spec string or a fitkit.Model, "
@@ -586,8 +587,7 @@ def select_model(samples: Samples, *, scene="studio", tolerance: float = DEFAULT
         t1 = time.perf_counter()
         best = None
         for name_loss in losses:
-            options = dict(fit_options) if name_loss is None else dict(fit_options, loss=name_loss)
-            r = fit(spec, samples, throw=False, **options)
+            r = fit(spec, samples, options=opts, throw=False, **({} if name_loss is None else {"loss": name_loss}))
             err, m = scene_error(r)
             if best is None or err < best[0]:
                 best = (err, m, r, name_loss)

@@ -30,6 +30,26 @@ class TestGlobal:
         for cmd in ("albedo", "export"):
             assert cmd in out
 
+    def test_help_choices_are_the_library_mappings(self, capsys):
+        """The help texts name exactly the methods each library mapping holds (the CLI cannot import them)."""
+        import fitkit
+        from fitkit._fit._losses import LOSS_METHODS, ROBUST_METHODS
+        from fitkit._fit._solvers import SOLVER_METHODS
+        from fitkit._params import ENERGY_MODES
+        from fitkit._approx._tables import TARGET_LOBES
+        from fitkit._select import METRICS
+        from fitkit_cli._commands import CHOICES
+
+        library = {"loss": LOSS_METHODS, "robust": [m for m in ROBUST_METHODS if m is not None],
+                   "solver": SOLVER_METHODS, "energy": ENERGY_MODES, "metric": METRICS, "target": TARGET_LOBES,
+                   "scene": fitkit.SCENES, "export": [*fitkit.export.FORMATS, "exr", "json"]}
+        for family, names in CHOICES.items():
+            assert sorted(names) == sorted(library[family]), family
+        with pytest.raises(SystemExit):
+            main(["fit", "--help"])
+        text = " ".join(capsys.readouterr().out.split())
+        assert " | ".join(CHOICES["loss"]) in text and " | ".join(CHOICES["solver"]) in text
+
     @pytest.mark.parametrize("cmd", ["albedo", "export"])
     def test_subcommand_help_has_example(self, capsys, cmd):
         with pytest.raises(SystemExit):

@@ -212,6 +212,39 @@ def test_restarts_and_names(blinn100, reference):
         fitkit.fit("lambert+blinn", blinn100, energy="clip")
 
 
+def test_fit_options_object_and_keywords_are_one_fit(blinn100, reference):
+    """``options=FitOptions(...)`` is the same fit as the keywords, and a keyword overrides the object."""
+    cosine = fitkit.fit("lambert+blinn", blinn100, loss="cosine")
+    by_object = fitkit.fit("lambert+blinn", blinn100, options=fitkit.FitOptions(loss="cosine"))
+    overridden = fitkit.fit("lambert+blinn", blinn100, options=fitkit.FitOptions(loss="cosine"), loss="l2")
+    assert by_object.loss_name == "cosine" and by_object.loss == cosine.loss
+    np.testing.assert_array_equal(by_object.params, cosine.params)
+    assert overridden.loss_name == "l2" and overridden.loss == reference.loss
+    batch = fitkit.fit_batch("lambert+blinn", [blinn100], options=fitkit.FitOptions(loss="cosine"))
+    assert batch.loss_name == "cosine" and batch.loss[0] == pytest.approx(cosine.loss, rel=1e-6)
+
+
+@pytest.mark.parametrize("owner", ["fit", "fit_batch", "fit_file", "select_model", "reference_trend"])
+def test_option_errors_name_the_function_called(blinn100, tmp_path, owner):
+    """One message form for a bad option, naming the function the user called (not the one below it)."""
+    call = {
+        "fit": lambda **kw: fitkit.fit("lambert", blinn100, **kw),
+        "fit_batch": lambda **kw: fitkit.fit_batch("lambert", [blinn100], **kw),
+        "fit_file": lambda **kw: fitkit.fit_file(tmp_path / "absent.csv", "lambert", tmp_path / "m.json", **kw),
+        "select_model": lambda **kw: fitkit.select_model(blinn100, **kw),
+        "reference_trend": lambda **kw: fitkit.reference_trend(blinn100, "lambert", **kw),
+    }[owner]
+    with pytest.raises(ValueError, match=rf"^{owner}\(solver='newton'\) must be one of: levenberg_marquardt, dogleg"):
+        call(solver="newton")
+    with pytest.raises(ValueError, match=rf"^{owner}\(restarts=-1\) must be an integer in 0 … 64$"):
+        call(options=fitkit.FitOptions(), restarts=-1)
+    with pytest.raises(TypeError, match=rf"^{owner}\(\) got an unexpected keyword argument 'step_limit'"):
+        call(step_limit=3)
+    with pytest.raises(TypeError, match=rf"^{owner}\(options=...\) must be a fitkit.FitOptions"):
+        call(options={"loss": "l2"})
+    assert not (tmp_path / "m.json").exists()
+
+
 def test_float32(blinn100):
     s32 = fitkit.Samples(blinn100.wi, blinn100.wo, blinn100.values, dtype=jnp.float32)
     r = fitkit.fit("lambert+blinn", s32, precision="float32")

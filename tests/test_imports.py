@@ -3,7 +3,7 @@ importable alone.
 
 The graph is read from the source with ``ast``: an edge for every ``import`` and ``from … import`` of a
 project module, wherever it stands (module level or inside a function), plus an edge to each subpackage
-whose ``__init__`` Python runs first (``from .._fit._params import x`` runs ``fitkit/_fit/__init__.py``).
+whose ``__init__`` Python runs first (``from .._fit._losses import x`` runs ``fitkit/_fit/__init__.py``).
 The root packages' own ``__init__`` (the public surfaces) are not counted as imported by their submodules:
 every submodule runs them first by construction, and they only re-export.
 """

@@ -90,3 +90,15 @@ def test_quadrature_bound_covers_a_fresnel_peak_between_grid_angles():
     assert reduced == pytest.approx(dense, rel=0.01)
     assert MARGIN * reduced >= dense
     assert float(quadrature_max_albedo(lobe, jnp.float64, refine=0)) < dense / MARGIN  # what the grid alone gives
+
+
+def test_validate_method_one_message_for_every_family():
+    from fitkit._validate import validate_method
+
+    assert validate_method("cosine", {"l2": 1, "cosine": 2}, "fit", "loss") == "cosine"
+    assert validate_method(None, {None: 0, "huber": 1}, "fit", "robust") is None
+    for bad in ("l3", ["l2"], {"l2": 1}, 1.5):  # unknown, unhashable, a number
+        with pytest.raises(ValueError, match=r"^fit\(loss=.*\) must be one of: l2, cosine$"):
+            validate_method(bad, {"l2": 1, "cosine": 2}, "fit", "loss")
+    with pytest.raises(ValueError, match=r"^f\(degree=True\) must be one of: 1, 2$"):  # True == 1, not a degree
+        validate_method(True, (1, 2), "f", "degree")

@@ -13,6 +13,8 @@ from __future__ import annotations
 import json
 import pathlib
 
+from .._validate import validate_method
+
 POLY_DEGREES = (2, 3, 4, 5, 6)
 
 #: Display labels of the forms.
@@ -74,8 +76,7 @@ def flop_count(form: str) -> int:
 
 def c_function(form: str, name: str = "lobe") -> str:
     """The C99 function of ``form``: ``float name(float u, const float *p)``."""
-    if form not in C_BODIES:
-        raise ValueError(f"c_function(form={form!r}) must be one of {sorted(C_BODIES)}")
+    validate_method(form, C_BODIES, "c_function", "form")
     return f"float {name}(float u, const float *p)\n{{\n{C_BODIES[form]}\n}}\n"
 
 
@@ -93,8 +94,7 @@ def load_costs(path=None, key: str = "callgrind") -> tuple[dict, str]:
     labels = {"callgrind": "x86-64 instructions per evaluation (gcc -O2, callgrind)",
               "sass": "SASS instructions (nvcc sm_90, cuobjdump)",
               "flops": "arithmetic operations by formula"}
-    if key not in labels:
-        raise ValueError(f"load_costs(key={key!r}) must be one of {sorted(labels)}")
+    validate_method(key, labels, "load_costs", "key")
     if key != "flops":
         p = pathlib.Path(path) if path is not None else default_cost_file()
         if p.is_file():

@@ -42,6 +42,7 @@ import numpy as np
 
 from .._albedo import normal_albedo
 from .._lobes import CosCubic, CosQuadratic, PolyLobe, Scaled
+from .._validate import validate_method
 from ._metrics import Metrics, profile_metrics
 from ._targets import INV_SQRT2, Target, as_target
 
@@ -308,12 +309,9 @@ def approximate(target, degree: int | None = None, *, form: str = "poly", c1: bo
     >>> a.metrics.max_error < 0.02                                 # doctest: +SKIP
     True
     """
-    if form not in FORMS:
-        raise ValueError(f"approximate(form={form!r}) must be one of {sorted(FORMS)}")
-    if method not in METHODS:
-        raise ValueError(f"approximate(method={method!r}) must be one of {list(METHODS)}")
-    if domain not in ("hemisphere", "normal"):
-        raise ValueError(f"approximate(domain={domain!r}) must be one of ['hemisphere', 'normal']")
+    validate_method(form, FORMS, "approximate", "form")
+    validate_method(method, METHODS, "approximate", "method")
+    validate_method(domain, ("hemisphere", "normal"), "approximate", "domain")
     tgt = as_target(target)
     implied = FORMS[form]
     if implied is not None:

@@ -38,12 +38,15 @@ import numpy as np
 
 from .._atomic import Staged, write_text
 from .._lobes import PolyLobe, Scaled
+from .._validate import validate_method
 from .._version import __version__
 from ..export import read_exr_table, write_exr_table
 from ._metrics import profile_metrics
 from ._minimax import approximate
 from ._targets import as_target
 
+#: the lobes an approximation table can tabulate (``approximation_table(target=…)``)
+TARGET_LOBES = ("blinn", "phong")
 MAGIC = "fitkit.approximation_table"
 VERSION = 1
 INTERPOLATION_RULE = (
@@ -145,8 +148,7 @@ class Table:
             if format is None:
                 raise ValueError(f"{path}: cannot infer the table format from extension {path.suffix!r}; "
                                  f"use one of {sorted(EXTENSIONS)} or pass format= (one of {list(FORMATS)})")
-        if format not in WRITERS:
-            raise ValueError(f"Table.write(format={format!r}) must be one of {list(FORMATS)}")
+        validate_method(format, WRITERS, "Table.write", "format")
         name = name or f"fitkit_approx_deg{self.degree}"
         if not name.isidentifier() or not name.isascii():
             raise ValueError(f"Table.write(name={name!r}) must be a C identifier")
@@ -211,8 +213,7 @@ def approximation_table(exponents, degree: int, *, target: str = "blinn", c1: bo
         raise ValueError("approximation_table(exponents=...) must be a non-empty 1-D array of positive numbers")
     if ex.size > 1 and np.any(np.diff(ex) <= 0):
         raise ValueError("approximation_table(exponents=...) must be strictly increasing")
-    if target not in ("blinn", "phong"):
-        raise ValueError(f"approximation_table(target={target!r}) must be one of ['blinn', 'phong']")
+    validate_method(target, TARGET_LOBES, "approximation_table", "target")
     fits = []
     for k, n in enumerate(ex):
         fits.append(approximate((target, float(n)), degree, c1=c1, **kw))
@@ -471,8 +472,7 @@ def write_approximation_tables(out, exponents=(1, 1000), count: int = 64, degree
     single = EXTENSIONS.get(out.suffix.lower())
     fmts = [single] if single else list(formats)
     for f in fmts:
-        if f not in FORMATS:
-            raise ValueError(f"write_approximation_tables(formats=...): {f!r} must be one of {list(FORMATS)}")
+        validate_method(f, FORMATS, "write_approximation_tables", "formats")
     if single and len(degrees) > 1:
         raise ValueError(f"write_approximation_tables: {out} names one file; several degrees need a prefix")
     # One transaction: every table is written under a temporary name beside its target and all are renamed

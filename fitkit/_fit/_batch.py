@@ -20,7 +20,7 @@ from .._params import natural_names
 from .._samples import Samples
 from ._core import fit_free_core, fit_strict_core
 from ._fit import free_options, run_program, spec_of
-from ._options import FitOptions
+from ._options import FitOptions, fit_options
 from ._programs import Program
 from ._result import BatchFitResult
 
@@ -53,10 +53,8 @@ def _chunked(program, spec, opts, arrays, index, chunk):
     return {k: np.concatenate([o[k] for o in outs]) for k in outs[0]}
 
 
-def fit_batch(spec, batch, *, chunk_size: int = 32, loss: str = "l2", robust: str | None = None,
-              robust_scale: float | None = None, solver: str = "levenberg_marquardt", energy: str = "strict",
-              restarts: int = 0, precision: str = "float64", max_steps: int = 256, rtol: float | None = None,
-              atol: float | None = None, scales: str = "auto") -> BatchFitResult:
+def fit_batch(spec, batch, *, options: FitOptions | None = None, chunk_size: int = 32,
+              **keywords) -> BatchFitResult:
     """Fit the same spec to B materials; one result code per element (never raises for one element).
 
     Parameters
@@ -67,7 +65,8 @@ def fit_batch(spec, batch, *, chunk_size: int = 32, loss: str = "l2", robust: st
     chunk_size : int
         Elements per device call (memory ∝ chunk_size × N × parameters). The default 32 was the
         fastest measured on a 2-core CPU (docs/fitting.md); a GPU wants thousands.
-    Other keywords as for :func:`fitkit.fit` (``throw`` is always False here). Whether the strict
+    options : fitkit.FitOptions, optional; **keywords
+        As for :func:`fitkit.fit` (``throw`` is always False here). Whether the strict
     phase runs is decided by the in-program energy bound (``BatchFitResult.max_albedo`` is the
     closed form, the unit bound or the reduced quadrature), not by the dense check of ``fit``.
 
@@ -77,9 +76,7 @@ def fit_batch(spec, batch, *, chunk_size: int = 32, loss: str = "l2", robust: st
     """
     t0 = time.perf_counter()
     spec = spec_of(spec, "fit_batch")
-    opts = FitOptions(loss=loss, robust=robust, robust_scale=robust_scale, solver=solver, energy=energy,
-                      restarts=restarts, precision=precision, max_steps=max_steps, rtol=rtol, atol=atol,
-                      scales=scales)
+    opts = fit_options("fit_batch", options, keywords)
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
         raise ValueError(f"fit_batch(chunk_size={chunk_size!r}) must be an integer ≥ 1")
     wi, wo, y, w, channels = _as_arrays(batch)
@@ -90,7 +87,7 @@ def fit_batch(spec, batch, *, chunk_size: int = 32, loss: str = "l2", robust: st
     arrays = (wi, wo, y, w)
     out = _chunked(_free_vmapped, spec, free_options(opts), arrays, np.arange(B), chunk)
     active = np.zeros(B, bool)
-    if energy == "strict":
+    if opts.energy == "strict":
         finite = np.all(np.isfinite(out["params"]), axis=1)
         redo = np.flatnonzero(finite & np.any(out["energy"] > 1.0, axis=1))
         if redo.size:
@@ -105,5 +102,5 @@ def fit_batch(spec, batch, *, chunk_size: int = 32, loss: str = "l2", robust: st
         iterations=out["iterations"], loss=out["loss"], rmse=out["rmse"], rel_rmse=out["rel_rmse"],
         max_albedo=out["max_albedo"], stderr=out["stderr"], natural=out["natural"],
         natural_names=natural_names(spec, C), condition_number=out["condition_number"],
-        wall_time=time.perf_counter() - t0, energy=energy, loss_name=loss, constraint_active=active,
+        wall_time=time.perf_counter() - t0, energy=opts.energy, loss_name=opts.loss, constraint_active=active,
     )

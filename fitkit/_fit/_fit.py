@@ -23,7 +23,7 @@ from .._spec import ModelSpec, parse_spec
 from ._core import fit_free_core, fit_strict_core
 from ._data import data_code
 from ._energy import MARGIN
-from ._options import FitOptions
+from ._options import FitOptions, fit_options
 from ._programs import Program, pad_samples
 from ._result import RESULTS, FitResult, code_of, result_message
 
@@ -87,11 +87,8 @@ def closed_form(spec) -> bool:
     return all(t.closed_form_max for t in spec.terms)
 
 
-def fit(spec_or_model, samples: Samples, *, loss: str = "l2", robust: str | None = None,
-        robust_scale: float | None = None, solver: str = "levenberg_marquardt", energy: str = "strict",
-        restarts: int = 0, precision: str = "float64", max_steps: int = 256, rtol: float | None = None,
-        atol: float | None = None, scales: str = "auto", throw: bool = True,
-        check_energy="auto") -> FitResult:
+def fit(spec_or_model, samples: Samples, *, options: FitOptions | None = None, throw: bool = True,
+        check_energy="auto", **keywords) -> FitResult:
     """Fit a sum of lobes to BRDF samples under the energy constraint.
 
     Parameters
@@ -100,25 +97,15 @@ def fit(spec_or_model, samples: Samples, *, loss: str = "l2", robust: str | None
         ``"lambert+blinn"`` etc. (grammar in docs/fitting.md); a Model whose lobe types
         map to a spec (its values are not used as a start: the start is data-driven).
     samples : fitkit.Samples
-    loss : {"l2", "cosine", "cbrt", "log", "relative"}
-    robust : {None, "huber", "cauchy"}, robust_scale : float, optional
-    solver : {"levenberg_marquardt", "dogleg", "gauss_newton", "bfgs"}
-    energy : {"strict", "none"}
-        ``"strict"``: max albedo over incidence ≤ 1 per channel. The free optimum is returned
-        when it conserves energy (it is then the constrained optimum); otherwise the fit is
-        solved again under the constraint from it, and ``constraint_active`` is True.
-    restarts : int
-        Extra local solves from the next-best starts of the scan over lobe widths (the lowest
-        loss wins).
-    precision : {"float64", "float32"}
-        Needs ``jax_enable_x64`` for float64 (the library never flips it).
-    max_steps : int
-    scales : {"auto", "projected", "joint"}
-        ``"projected"``: variable projection (Golub & Pereyra 1973): the solver moves the
-        shape parameters only and the per-channel scales are the exact constrained
-        least-squares optimum at every step (``fitkit/_fit/_projection.py``); needs a loss
-        linear in the scales (l2, cosine, relative) and no robust weighting. ``"joint"``:
-        scales and shapes optimised together. ``"auto"`` (default): projected where allowed.
+    options : fitkit.FitOptions, optional
+        Loss, robust weighting, solver, energy mode, restarts, precision, step limits and how the
+        scales are solved (:class:`fitkit.FitOptions`, defaults: l2 loss, ``energy="strict"``).
+        ``energy="strict"`` returns the free optimum when it conserves energy (it is then the
+        constrained optimum); otherwise the fit is solved again under the constraint from it, and
+        ``constraint_active`` is True.
+    **keywords
+        Any field of :class:`fitkit.FitOptions` (``loss="cosine"``, ``energy="none"``, …), overriding
+        ``options``.
     throw : bool
         Raise ``ValueError`` for bad data and ``RuntimeError`` for a failed fit; with
         ``throw=False`` the result carries the code and ``converged=False``.
@@ -144,15 +131,13 @@ def fit(spec_or_model, samples: Samples, *, loss: str = "l2", robust: str | None
     """
     t0 = time.perf_counter()
     spec = spec_of(spec_or_model)
-    opts = FitOptions(loss=loss, robust=robust, robust_scale=robust_scale, solver=solver, energy=energy,
-                      restarts=restarts, precision=precision, max_steps=max_steps, rtol=rtol, atol=atol,
-                      scales=scales)
+    opts = fit_options("fit", options, keywords)
     if not isinstance(samples, Samples):
         raise TypeError(f"fit(samples=...) must be a fitkit.Samples, got {type(samples).__name__}")
     if samples.values.ndim != 2:
         raise ValueError(f"fit(samples=...): expected one material (values of shape (N, C)), got shape "
                          f"{samples.values.shape}; use fitkit.fit_batch for a batch")
-    if precision == "float64" and not jax.config.jax_enable_x64:
+    if opts.precision == "float64" and not jax.config.jax_enable_x64:
         raise ValueError("fit(precision='float64') needs jax.config.update('jax_enable_x64', True); "
                          "or pass precision='float32'")
     src = samples.provenance.source
@@ -180,21 +165,21 @@ def fit(spec_or_model, samples: Samples, *, loss: str = "l2", robust: str | None
 
     model, max_alb, method, decisive = measured(out)
     active = False
-    if energy == "strict" and np.all(np.isfinite(out["params"])):
+    if opts.energy == "strict" and np.all(np.isfinite(out["params"])):
         infeasible = np.any(max_alb > 1.0) if decisive else np.any(out["energy"] > 1.0)
         if infeasible:
             out = run_program(STRICT, spec, opts, arrays, out["params"])
             model, max_alb, method, _ = measured(out)
             active = True
     code = int(out["result"])
-    if code == 0 and energy == "strict" and method != "reduced quadrature" and np.any(max_alb > 1.0 + _ENERGY_TOL):
+    if code == 0 and opts.energy == "strict" and method != "reduced quadrature" and np.any(max_alb > 1.0 + _ENERGY_TOL):
         code = int(code_of(RESULTS.energy_violation))
     result = FitResult(
         model=model, spec=spec, params=out["params"], converged=code == 0, result=code,
         iterations=int(out["iterations"]), loss=float(out["loss"]), rmse=float(out["rmse"]),
         rel_rmse=float(out["rel_rmse"]), max_albedo=max_alb, stderr=out["stderr"], natural=out["natural"],
         natural_names=natural_names(spec, C), condition_number=float(out["condition_number"]),
-        wall_time=time.perf_counter() - t0, energy=energy, loss_name=loss, source=src,
+        wall_time=time.perf_counter() - t0, energy=opts.energy, loss_name=opts.loss, source=src,
         source_hash=_hash_samples(samples), constraint_active=active, max_albedo_method=method,
     )
     if throw and code != 0:

@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from .._validate import validate_method
+
 
 def residual_l2(f, y, cos_i, delta):
     return f - y
@@ -67,16 +69,15 @@ def _cauchy_ratio(z):
 ROBUST_METHODS = {None: None, "huber": _huber_ratio, "cauchy": _cauchy_ratio}
 
 
-def get_loss(name):
+def get_loss(name, owner: str = "fit"):
     """The residual function of a loss name (dispatcher; lists valid names on error)."""
-    if name not in LOSS_METHODS:
-        raise ValueError(f"fit(loss={name!r}) must be one of {tuple(LOSS_METHODS)}")
+    validate_method(name, LOSS_METHODS, owner, "loss")
     return LOSS_METHODS[name]
 
 
-def get_robust(name):
-    if name not in ROBUST_METHODS:
-        raise ValueError(f"fit(robust={name!r}) must be one of {tuple(ROBUST_METHODS)}")
+def get_robust(name, owner: str = "fit"):
+    """The weight ratio ρ(z)/z of a robust weighting name (None: unweighted)."""
+    validate_method(name, ROBUST_METHODS, owner, "robust")
     return ROBUST_METHODS[name]
 
 

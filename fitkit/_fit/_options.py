@@ -7,6 +7,7 @@ import dataclasses
 import jax.numpy as jnp
 
 from .._params import check_energy
+from .._validate import validate_method
 from ._losses import get_loss, get_robust
 from ._projection import MAX_PROJECTED_LOBES, PROJECTABLE_LOSSES
 from ._solvers import check_solver
@@ -20,9 +21,34 @@ _TOL = {"float64": (1e-8, 1e-10), "float32": (1e-5, 1e-7)}
 
 @dataclasses.dataclass(frozen=True)
 class FitOptions:
-    """Static (hashable) options of a fit; validated once at the boundary.
+    """The options of a fit, shared by :func:`fitkit.fit`, :func:`fitkit.fit_batch`, :func:`fitkit.fit_file`
+    and :func:`fitkit.select_model` (``options=``); each keyword of those functions that names a field here
+    overrides it (``fit(spec, samples, options=opts, loss="cosine")``).
 
-    ``restarts``: extra local solves, from the next-best starts of the scan (``fitkit._fit._core``).
+    Static and hashable: one compiled program serves every fit with equal options.
+
+    Attributes
+    ----------
+    loss : {"l2", "cosine", "cbrt", "log", "relative"}
+        The residual (``fitkit._fit._losses``, docs/fitting.md).
+    robust : {None, "huber", "cauchy"}; robust_scale : float, optional
+        Outlier weighting of the residuals, at scale ``robust_scale`` (default: from the residuals).
+    solver : {"levenberg_marquardt", "dogleg", "gauss_newton", "bfgs"}
+    energy : {"strict", "none"}
+        ``"strict"``: max albedo over incidence ≤ 1 per channel. The free optimum is returned when it
+        conserves energy (it is then the constrained optimum); otherwise the fit is solved again under the
+        constraint from it.
+    restarts : int, 0 … 64
+        Extra local solves from the next-best starts of the scan over lobe widths (the lowest loss wins).
+    precision : {"float64", "float32"}
+        float64 needs ``jax_enable_x64`` (the library never flips it).
+    max_steps : int, 1 … 100 000; rtol, atol : float, optional (default by precision)
+    scales : {"auto", "projected", "joint"}
+        ``"projected"``: variable projection (Golub & Pereyra 1973): the solver moves the shape parameters
+        only and the per-channel scales are the exact constrained least-squares optimum at every step
+        (``fitkit/_fit/_projection.py``); needs a loss linear in the scales (l2, cosine, relative) and no
+        robust weighting. ``"joint"``: scales and shapes optimised together. ``"auto"``: projected where
+        allowed.
     """
 
     loss: str = "l2"
@@ -38,24 +64,7 @@ class FitOptions:
     scales: str = "auto"
 
     def __post_init__(self):
-        get_loss(self.loss)
-        get_robust(self.robust)
-        check_solver(self.solver)
-        check_energy(self.energy)
-        if self.precision not in PRECISIONS:
-            raise ValueError(f"fit(precision={self.precision!r}) must be one of {tuple(PRECISIONS)}")
-        if isinstance(self.restarts, bool) or not isinstance(self.restarts, int) or not 0 <= self.restarts <= 64:
-            raise ValueError(f"fit(restarts={self.restarts!r}) must be an integer in 0 … 64")
-        if isinstance(self.max_steps, bool) or not isinstance(self.max_steps, int) or not 1 <= self.max_steps <= 100_000:
-            raise ValueError(f"fit(max_steps={self.max_steps!r}) must be an integer in 1 … 100000")
-        if self.robust_scale is not None and not self.robust_scale > 0:
-            raise ValueError(f"fit(robust_scale={self.robust_scale!r}) must be positive")
-        if self.scales not in SCALE_METHODS:
-            raise ValueError(f"fit(scales={self.scales!r}) must be one of {SCALE_METHODS}")
-        if self.scales == "projected" and not self.projectable:
-            raise ValueError(f"fit(scales='projected') needs a loss linear in the scales "
-                             f"({', '.join(PROJECTABLE_LOSSES)}) and robust=None; got loss={self.loss!r}, "
-                             f"robust={self.robust!r}; use scales='joint' or 'auto'")
+        check_fields(dataclasses.asdict(self), "FitOptions")
 
     @property
     def projectable(self) -> bool:
@@ -80,3 +89,48 @@ class FitOptions:
     def tolerances(self):
         rtol, atol = _TOL[self.precision]
         return (self.rtol or rtol, self.atol or atol)
+
+
+FIELDS = tuple(f.name for f in dataclasses.fields(FitOptions))
+
+
+def _integer(value, lo, hi, owner, argument):
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise ValueError(f"{owner}({argument}={value!r}) must be an integer in {lo} … {hi}")
+
+
+def check_fields(fields: dict, owner: str) -> None:
+    """Every option of ``fields`` checked, errors in the caller's name (``fit_batch(loss='l3') …``)."""
+    get_loss(fields["loss"], owner)
+    get_robust(fields["robust"], owner)
+    check_solver(fields["solver"], owner)
+    check_energy(fields["energy"], owner)
+    validate_method(fields["precision"], PRECISIONS, owner, "precision")
+    _integer(fields["restarts"], 0, 64, owner, "restarts")
+    _integer(fields["max_steps"], 1, 100_000, owner, "max_steps")
+    for name in ("robust_scale", "rtol", "atol"):
+        value = fields[name]
+        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
+                                  or not 0 < value < float("inf")):
+            raise ValueError(f"{owner}({name}={value!r}) must be a positive number or None")
+    validate_method(fields["scales"], SCALE_METHODS, owner, "scales")
+    if fields["scales"] == "projected" and not (fields["loss"] in PROJECTABLE_LOSSES and fields["robust"] is None):
+        raise ValueError(f"{owner}(scales='projected') needs a loss linear in the scales "
+                         f"({', '.join(PROJECTABLE_LOSSES)}) and robust=None; got loss={fields['loss']!r}, "
+                         f"robust={fields['robust']!r}; use scales='joint' or 'auto'")
+
+
+def fit_options(owner: str, options: FitOptions | None = None, keywords: dict | None = None) -> FitOptions:
+    """``options`` (default ``FitOptions()``) with ``keywords`` applied; every field checked in ``owner``'s name."""
+    if options is None:
+        options = FitOptions()
+    elif not isinstance(options, FitOptions):
+        raise TypeError(f"{owner}(options=...) must be a fitkit.FitOptions or None, got {type(options).__name__}")
+    keywords = dict(keywords or {})
+    unknown = sorted(set(keywords) - set(FIELDS))
+    if unknown:
+        raise TypeError(f"{owner}() got an unexpected keyword argument {unknown[0]!r}; the fit options are "
+                        f"{', '.join(FIELDS)} (fitkit.FitOptions)")
+    fields = {**dataclasses.asdict(options), **keywords}
+    check_fields(fields, owner)
+    return FitOptions(**fields)

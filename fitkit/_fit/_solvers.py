@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import optimistix as optx
 
+from .._validate import validate_method
 from ._lm import levenberg_marquardt
 
 #: solver name → (optimistix class or None for fitkit's own, problem kind)
@@ -25,9 +26,8 @@ SOLVER_METHODS = {
 }
 
 
-def check_solver(name):
-    if name not in SOLVER_METHODS:
-        raise ValueError(f"fit(solver={name!r}) must be one of {tuple(SOLVER_METHODS)}")
+def check_solver(name, owner: str = "fit"):
+    validate_method(name, SOLVER_METHODS, owner, "solver")
 
 
 class Solved(NamedTuple):

@@ -6,6 +6,7 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from .._geometry import cos_theta, halfway
+from .._validate import validate_method
 from ._base import AbstractLobe, QuadratureHint, as_float, check_scalar
 from ._microfacet import microfacet, vcavity_masking
 
@@ -50,8 +51,7 @@ class GGX(AbstractLobe):
 
     def __init__(self, alpha, masking: str = "correlated"):
         check_scalar("GGX", "alpha", alpha, lower=0.0, lower_open=True)
-        if masking not in GGX_MASKINGS:
-            raise ValueError(f"GGX(masking={masking!r}) must be one of {GGX_MASKINGS}")
+        validate_method(masking, GGX_MASKINGS, "GGX", "masking")
         self.alpha = as_float(alpha)
         self.masking = masking
 

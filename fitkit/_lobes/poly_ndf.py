@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._geometry import cos_theta, halfway
+from .._validate import validate_method
 from ._abstract_polynomial import check_coeffs
 from ._base import AbstractLobe, QuadratureHint, as_float, check_scalar
 from ._microfacet import microfacet, vcavity_masking
@@ -96,8 +97,7 @@ class PolyNDF(AbstractLobe):
     def __init__(self, coeffs, cutoff=0.0, masking: str = "correlated"):
         check_coeffs("PolyNDF", "coeffs", coeffs)
         check_scalar("PolyNDF", "cutoff", cutoff, lower=0.0, upper=1.0, upper_open=True)
-        if masking not in POLY_NDF_MASKINGS:
-            raise ValueError(f"PolyNDF(masking={masking!r}) must be one of {POLY_NDF_MASKINGS}")
+        validate_method(masking, POLY_NDF_MASKINGS, "PolyNDF", "masking")
         self.coeffs = as_float(coeffs)
         self.cutoff = as_float(cutoff).astype(self.coeffs.dtype)
         self.masking = masking

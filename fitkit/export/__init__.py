@@ -21,6 +21,7 @@ import warnings
 from .._atomic import write_text
 from .._energy_report import physical_violation
 from .._model_file import save_model
+from .._validate import validate_method
 from ._c import export_c as export_c
 from ._codegen import as_model, check_name, name_from_path
 from ._cost import instruction_count as instruction_count
@@ -66,8 +67,7 @@ def export(model, format: str, *, name: str = "fitkit_brdf") -> str:
     True
     """
     check_name(name)
-    if format not in FORMATS:
-        raise ValueError(f"export(format={format!r}) must be one of {sorted(FORMATS)}")
+    validate_method(format, FORMATS, "export", "format")
     return FORMATS[format](model, name=name)
 
 
@@ -113,8 +113,7 @@ def write(model, path, format: str | None = None, *, name: str | None = None,
 
         save_model(as_model(model), path, unphysical=reason)
         return path
-    if format not in FORMATS:
-        raise ValueError(f"write(format={format!r}) must be one of {sorted(FORMATS) + ['exr', 'json']}")
+    validate_method(format, [*FORMATS, "exr", "json"], "write", "format")
     text = FORMATS[format](model, name=name)  # generate fully before touching the file
     if reason is not None:
         text = f"/* fitkit: NOT PHYSICAL, exported with allow_unphysical: {reason} */\n" + text

@@ -28,6 +28,7 @@ import numpy as np
 
 from .._atomic import OutputError, atomic_path
 from .._lobes import AbstractLobe
+from .._validate import validate_method
 from ._codegen import as_model
 
 _MAGIC = b"\x76\x2f\x31\x01"
@@ -84,8 +85,7 @@ def write_exr_table(path, columns: dict, *, pixel_type: str = "float32", attribu
     import OpenEXR
 
     path = pathlib.Path(path)
-    if pixel_type not in _PIXEL_TYPES:
-        raise ValueError(f"write_exr_table(pixel_type={pixel_type!r}) must be one of {sorted(_PIXEL_TYPES)}")
+    validate_method(pixel_type, _PIXEL_TYPES, "write_exr_table", "pixel_type")
     dtype = _PIXEL_TYPES[pixel_type]
     if not isinstance(columns, dict) or not columns:
         raise ValueError("write_exr_table(columns=...) must be a non-empty dict of name → array")

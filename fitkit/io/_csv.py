@@ -22,6 +22,7 @@ import numpy as np
 
 from .._atomic import write_text
 from .._samples import Samples
+from .._validate import validate_method
 from ._errors import FormatError, read_text
 
 __all__ = ["read_csv", "write_csv"]
@@ -173,8 +174,8 @@ def read_csv(path, *, degrees: bool = True, columns=None, delimiter=None, negati
     lines, file_notes = _data_lines(path, text)
     if not lines:
         raise FormatError(path, "end of file", "a header row and at least one data row", "no data lines")
-    if delimiter is not None and delimiter not in _DELIMITERS:
-        raise ValueError(f"read_csv(delimiter={delimiter!r}) must be one of {list(_DELIMITERS)} or None")
+    if delimiter is not None:
+        validate_method(delimiter, _DELIMITERS, "read_csv", "delimiter")
     first_line, first = lines[0]
     if delimiter is None:
         sep = "," if "," in first else ("\t" if "\t" in first else None)

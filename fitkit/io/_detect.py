@@ -5,6 +5,7 @@ from __future__ import annotations
 import inspect
 import pathlib
 
+from .._validate import validate_method
 from ._alta import read_alta
 from ._astm import looks_like_astm, read_astm
 from ._cornell import read_cornell, write_cornell
@@ -134,8 +135,7 @@ def _call(kind: str, name: str, func, args, options):
 
 
 def _check_format(kind: str, fmt):
-    if fmt not in FORMATS:
-        raise ValueError(f"fitkit.io.{kind}(format={fmt!r}) must be one of {list(FORMATS)}")
+    validate_method(fmt, FORMATS, f"fitkit.io.{kind}", "format")
 
 
 def read(path, format: str | None = None, **options):
