@@ -13,6 +13,8 @@ import math
 import os
 import re
 
+from ._output import FitFailed, table
+
 #: The names of fitkit's method families, for the help texts (the CLI does not import fitkit, and with it JAX,
 #: to print its help); tests/test_cli.py::test_help_choices_are_the_library_mappings checks each against its
 #: mapping (``fitkit._fit._losses.LOSS_METHODS`` …).
@@ -185,8 +187,6 @@ def _fit_run(args, out):
                               robust=args.robust, solver=args.solver, restarts=args.restarts, energy=args.energy,
                               export=args.export, export_name=args.name, report=args.report,
                               on_start=lambda: out.info(f"fitting {args.spec} to {args.data} ..."))
-    from ._output import table
-
     out.info(table([[summary["spec"], summary["loss"], f"{summary['rel_rmse']:.4g}",
                      _fmt([round(a, 6) for a in summary["max_albedo"]]), summary["iterations"],
                      f"{summary['wall_time']:.2f}s", summary["result"]]],
@@ -257,8 +257,6 @@ def _demo_run(args, out):
     fit = res["result"]
     paths = {k: str(res[k]) for k in ("campaign", "model", "header", "report") if res.get(k) is not None}
     out.info(f"fitted {fit.spec}: rel-RMSE {fit.rel_rmse:.4g}, max albedo {_fmt(list(map(float, fit.max_albedo)))}")
-    from ._output import table
-
     rows = res["truth_vs_fit"]
     out.info("known truth beside the fit (each lobe's shape and albedo at normal incidence):\n" + table(
         [[r["quantity"], _fmt4(r["truth"]), _fmt4(r["fit"]), _fmt4(r["relative_error"])] for r in rows],
@@ -481,8 +479,6 @@ def _select_run(args, out):
                               ladder=ladder, size=args.size, output=args.output, stop_early=not args.all,
                               progress=progress, **options)
     doc = sel.to_dict()
-    from ._output import table
-
     rows = [[("* " if c.get("chosen") else "  ") + c["spec"], c["cost"], _fmt(float(c["error"])),
              _fmt(round(float(c.get("ssim", float("nan"))), 4)), _fmt(round(float(c.get("bic", float("nan"))), 1)),
              "yes" if c.get("converged") else "no"] for c in doc["candidates"]]
@@ -552,7 +548,6 @@ def _cache_run(args, out):
     if os.environ.get("FITKIT_NO_CACHE") == "1":
         raise ValueError("cache warm: FITKIT_NO_CACHE=1 turns the persistent cache off; unset it to warm the cache")
     configure_jax()
-    import fitkit
     from fitkit._fit._warm import warm_cache
     from fitkit._select import DEFAULT_LADDER, DEFAULT_TREND
 

@@ -70,6 +70,34 @@ def albedo_reference(f, theta_i, peak_theta=None):
     return total
 
 
+def max_albedo_grid(model, thetas_deg=(*range(0, 89), 89.5, 89.9), n_mu=256, n_phi=512):
+    """max over θi of the directional albedo of ``model`` per channel, by a product rule of its own.
+
+    Independent of ``fitkit.max_albedo`` (which follows the peak with an adaptive quadrature): for each
+    θi, ∫ f cos θo dωo = ∫₀¹ ∫₀^2π f μ dφ dμ with Gauss–Legendre nodes in μ = cos θo and the trapezoid
+    (spectrally accurate for a periodic integrand) in φ. Returns (max per channel, θi of the maximum, degrees).
+    """
+    import jax.numpy as jnp
+
+    x, wx = np.polynomial.legendre.leggauss(n_mu)
+    mu, w_mu = 0.5 * (x + 1.0), 0.5 * wx
+    phi = (np.arange(n_phi) + 0.5) * (2 * np.pi / n_phi)
+    s = np.sqrt(1 - mu**2)
+    wo = np.stack(np.broadcast_arrays(s[:, None] * np.cos(phi), s[:, None] * np.sin(phi), mu[:, None]), -1)
+    wo = wo.reshape(-1, 3)
+    weight = np.repeat(w_mu * mu, n_phi) * (2 * np.pi / n_phi)
+    best, where = None, None
+    for t in thetas_deg:
+        wi = np.broadcast_to(direction(math.radians(t)), wo.shape)
+        a = np.asarray(model(jnp.asarray(wi), jnp.asarray(wo))).T @ weight
+        if best is None:
+            best, where = a, np.full(a.shape, t)
+        else:
+            where = np.where(a > best, t, where)
+            best = np.maximum(best, a)
+    return best, where
+
+
 # Independent scalar (math-module) formulas, for references that must not reuse fitkit's code.
 def ref_halfway_cos(wi, wo):
     h = wi + wo

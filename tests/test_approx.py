@@ -10,6 +10,8 @@ import pytest
 import fitkit
 from fitkit._approx._minimax import monomial_albedos
 
+from .helpers import seed_normal_albedo_reference
+
 # Measured limits (docs/approximation.md): the issue's bounds for degrees 3–5; degree 2
 # cannot reach the issue's 6 % with the exact-energy constraint (7.57 % at n = 1000;
 # 5.77 % without it, checked below), so its bound here is the measured optimum.
@@ -116,13 +118,24 @@ def table():
 
 
 class TestTables:
-    def test_rows_match_fresh_fit(self, table):
-        for i in (0, 2, 4):
-            fresh = fitkit.approximate(("blinn", float(table.exponents[i])), 3)
-            np.testing.assert_allclose(table.coeffs[i], fresh.coeffs, atol=1e-9)
-            assert table.cutoffs[i] == pytest.approx(fresh.cutoff, abs=1e-12)
-            assert table.normalization[i] == pytest.approx(fresh.normalization, rel=1e-12)
-            assert table.max_error[i] == pytest.approx(fresh.metrics.max_error, rel=1e-9)
+    def test_rows_are_what_they_claim_by_independent_measures(self, table):
+        """Each row, judged without fitkit's own metric code: unit normal albedo by the seed's own integral
+        (scipy, in the seed's variable α), and the stored max error re-measured on a dense u grid against
+        (N·H)ⁿ normalised by the same independent integral; a fit of fewer degrees of freedom is worse."""
+        u = np.linspace(0.0, 1.0, 400_001)
+        for i in range(len(table.exponents)):
+            n, u0, norm, c = float(table.exponents[i]), float(table.cutoffs[i]), float(table.normalization[i]), \
+                table.coeffs[i]
+
+            def row(x, c=c, u0=u0, norm=norm):
+                return norm * np.polyval(c[::-1], (x - u0) / (1 - u0)) * (x >= u0)
+
+            assert seed_normal_albedo_reference(row, u0) == pytest.approx(1.0, rel=1e-9)
+            g = u**n / seed_normal_albedo_reference(lambda x, n=n: x**n)
+            err = np.max(np.abs(row(u) - g)) / np.max(g)
+            assert err == pytest.approx(float(table.max_error[i]), rel=1e-3), (n, err, table.max_error[i])
+            quadratic = fitkit.approximate(("blinn", n), 2).metrics.max_error
+            assert err < quadratic
 
     def test_interpolation_error_in_metadata(self, table):
         it = table.metadata["interpolation"]

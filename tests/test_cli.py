@@ -4,6 +4,7 @@ import json
 
 import pytest
 
+import fitkit
 from fitkit_cli.main import main
 
 from .helpers import ARTIFACTS, check_report_files, open_in_chromium
@@ -336,8 +337,13 @@ class TestSelect:
                              "--tolerance", "0.5", "--trend", "none", "--loss", "cosine", "-o", str(chosen), "--json")
         assert code == 0, err
         doc = json.loads(out)
-        assert doc["chosen"] in ("lambert", "lambert+blinn")
         assert all({"spec", "cost", "error"} <= set(c) for c in doc["candidates"])
+        # the rule, from the table itself: the cheapest candidate within the tolerance (Lambert alone cannot
+        # draw a plastic's highlight: its error is above 0.5, so the choice is the Blinn model)
+        errors = {c["spec"]: c["error"] for c in doc["candidates"]}
+        assert errors["lambert"] > 0.5 >= errors["lambert+blinn"], errors
+        assert doc["chosen"] == "lambert+blinn"
+        assert fitkit.load_model(chosen).lobes[1].__class__ is fitkit.BlinnPhong
         assert chosen.is_file()
 
     def test_select_stops_at_the_first_within_tolerance_unless_all(self, capsys, tmp_path):

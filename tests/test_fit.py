@@ -9,7 +9,7 @@ import pytest
 import fitkit
 from fitkit import RESULTS
 
-from .helpers import gonio_directions
+from .helpers import gonio_directions, max_albedo_grid
 
 N = 900
 RHO = np.array([0.5, 0.3, 0.2])
@@ -161,8 +161,11 @@ def test_fresnel_spec_energy_by_dense_quadrature():
     s = synth(rng, truth, width=0.12)
     r = fitkit.fit("lambert+blinn:fresnel", s, throw=False)
     assert r.rel_rmse < 0.03, r
-    dense = assert_energy(r.model)
-    np.testing.assert_allclose(r.max_albedo, dense)
+    assert r.max_albedo_method in ("closed form", "dense quadrature", "reduced quadrature")
+    # against a quadrature of the tests' own (a product rule over the hemisphere at 91 incidence angles)
+    independent, _ = max_albedo_grid(r.model)
+    np.testing.assert_allclose(r.max_albedo, independent, rtol=1e-3)
+    assert np.all(independent <= 1 + 1e-3), independent
     assert float(r.model.lobes[1].lobe.n) == pytest.approx(80.0, rel=0.05)
 
 

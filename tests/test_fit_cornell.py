@@ -5,6 +5,8 @@ import numpy as np
 import fitkit
 import fitkit.io
 
+from .helpers import max_albedo_grid
+
 TRAIN_DEG = (10, 30, 50, 70)
 TEST_DEG = (20, 40, 60, 80)
 
@@ -28,9 +30,12 @@ def test_garnet_red_heldout_incidence(cornell_dir):
     # (docs/cornell_heldout.md); a diffuse-only or Fresnel-free model is above 0.9
     err = heldout_error(r.model, test)
     assert err < 0.10, (err, r)
-    # fit() measured max albedo with the dense quadrature
+    # fit() measured max albedo (the dense quadrature near the bound); an independent product-rule quadrature
+    # agrees where it converges (it approaches the grazing maximum from below: 0.3 % low at α = 0.1, θi = 89.9°)
     assert np.all(r.max_albedo <= 1 + 1e-6), r.max_albedo
-    assert np.all(np.asarray(fitkit.max_albedo(r.model).value) <= 1 + 1e-6)
+    independent, _ = max_albedo_grid(r.model, n_mu=512, n_phi=1024)
+    assert np.all(independent <= r.max_albedo * (1 + 1e-3)) and np.all(independent >= 0.97 * r.max_albedo), \
+        (independent, r.max_albedo)
     # the diffuse colour is red
     rho = r.coefficients[0]
     assert rho[0] > rho[1] and rho[0] > rho[2], rho

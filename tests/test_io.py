@@ -1,7 +1,6 @@
 """fitkit.io: readers/writers of measured data, their error messages, and spectral → RGB."""
 
 import math
-import pathlib
 
 import colour
 import jax

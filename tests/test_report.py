@@ -1,8 +1,5 @@
 """The fit report: written completely, every image present, and loading in headless Chromium."""
 
-import json
-import pathlib
-
 import numpy as np
 import pytest
 
@@ -14,6 +11,21 @@ from fitkit.export import read_exr_table
 from .helpers import ARTIFACTS, check_report_files, open_in_chromium
 
 SIZE = 32
+
+
+def _delta_e_mean(folder, tag):
+    from skimage.color import deltaE_ciede2000, rgb2lab
+
+    def display(name):
+        cols, _ = read_exr_table(folder / f"render_{tag}_{name}.exr")
+        x = np.clip(np.stack([cols[c] for c in "RGB"], -1).astype(float) * fitkit.load_scene(tag).exposure, 0, None)
+        x = np.clip(x * (1 + x / 16.0) / (1 + x), 0.0, 1.0)
+        srgb = np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055)  # IEC 61966-2-1
+        return rgb2lab(srgb), cols["A"]
+
+    (lab_m, _), (lab_d, covered) = display("model"), display("measured")
+    mask = covered > 0.5
+    return float(np.mean(deltaE_ciede2000(lab_m[mask], lab_d[mask])))
 def test_report_synthetic_fit(tmp_path):
     samples = data_synth.synthesize("plastic", "hemisphere:n=1500", seed=0)
     result = fitkit.fit("lambert+blinn", samples)
@@ -32,7 +44,11 @@ def test_report_synthetic_fit(tmp_path):
     assert page.count("max albedo") == 1 and "lambert+blinn: Lambert() + BlinnPhong(n=" in page
     for tag in ("point", "studio"):
         m = numbers["renders"][tag]
-        assert 0.5 < m["ssim"] <= 1.0 and 0.0 <= m["delta_e_mean"] < 10.0 and m["covered_fraction"] > 0.5
+        assert 0.5 < m["ssim"] <= 1.0 and m["covered_fraction"] > 0.5
+        # ΔE2000 recomputed from the two EXR renders with scikit-image's CIELAB and CIEDE2000 (the report
+        # uses colour-science's): the same exposure and extended-Reinhard tone map (white 4), covered pixels
+        assert m["delta_e_mean"] == pytest.approx(_delta_e_mean(index.parent, tag), rel=2e-2, abs=1e-3)
+        assert m["delta_e_mean"] < 10.0
         cols, attrs = read_exr_table(index.parent / f"render_{tag}_model.exr")
         assert list(cols) == ["R", "G", "B", "A"] and cols["R"].shape == (SIZE, SIZE)
         ref = fitkit.render_sphere(result.model, tag, size=SIZE)

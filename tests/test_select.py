@@ -94,7 +94,7 @@ def test_near_mirror_degree_2_by_mean_and_by_highlight():
 
 def test_synthetic_campaign_rule_and_order(plastic_selection):
     sel = plastic_selection
-    c = _check_rule(sel)
+    _check_rule(sel)
     assert sel.chosen == "lambert+poly2"  # the cheapest with a specular lobe
     by = {c["spec"]: c for c in sel.candidates}
     assert by["lambert"]["error"] > 5.0  # no highlight: clearly visible
@@ -208,4 +208,5 @@ def test_each_candidate_keeps_its_best_loss():
         assert single[c["loss"]].candidates[k]["error"] == c["error"]
     _check_rule(both)
     assert both.trend is None and both.trend_loss is None
-    assert json.loads(json.dumps(both.to_dict()))["candidates"][0]["loss"] in ("cosine", "cbrt")
+    doc = json.loads(json.dumps(both.to_dict()))
+    assert [c["loss"] for c in doc["candidates"]] == [c["loss"] for c in both.candidates]

@@ -82,7 +82,7 @@ def gram(psi, y, W):
     after 2 steps 2 % off in the exponent (2000 samples; with the dot it matches the float64
     fit to 2e-4, tests/test_projection.py).
     """
-    L, C, Cw = psi.shape[0], y.shape[0], W.shape[0]
+    L, Cw = psi.shape[0], W.shape[0]
     if psi.dtype == jnp.float32:
         return jnp.einsum("ln,cn,mn->clm", psi, W, psi), jnp.einsum("ln,cn->cl", psi, W * y)
     if Cw == 1:

@@ -30,7 +30,6 @@ Anything else is rejected by name.
 
 from __future__ import annotations
 
-import math
 import pathlib
 
 import numpy as np
@@ -223,7 +222,7 @@ def read_alta(path, *, output: str | None = None, negative: str = "clamp") -> Sa
         raise FormatError(path, f"line {rows[r][0]}", "a non-negative BRDF value", repr(float(values[r].min())))
     n_below = int((~above).sum())
     notes = [f"format: ALTA text data ({len(rows)} records, #PARAM_IN {param_in}, #PARAM_OUT {param_out}, #VS {vs})",
-             f"units: 1/sr (BRDF, no cosine factor); wi = ALTA's light L, wo = its view V"] + notes
+             "units: 1/sr (BRDF, no cosine factor); wi = ALTA's light L, wo = its view V"] + notes
     if n_below:
         notes.append(f"left out: {n_below} records with L or V below the horizon")
     for key in ("SAMPLE", "ORIGIN", "URL"):

@@ -83,7 +83,7 @@ def _resolve_columns(path, header, header_line, columns, has_header):
             return k
         if not has_header:
             raise FormatError(path, f"line {header_line}", "a header row naming the columns "
-                              f"(or integer column indices in columns=...)", "a row of numbers")
+                              "(or integer column indices in columns=...)", "a row of numbers")
         name = str(spec)
         if name in header:
             return header.index(name)
@@ -251,7 +251,7 @@ def read_csv(path, *, degrees: bool = True, columns=None, delimiter=None, negati
             if not degrees and role.startswith("theta") and col.max() <= 90.0:
                 hint = "angles are read as radians; if the file is in degrees pass degrees=True"
             sym = "θ" if role.startswith("theta") else "φ"
-            bounds = f"[0, 90] degrees" if degrees and sym == "θ" else (
+            bounds = "[0, 90] degrees" if degrees and sym == "θ" else (
                 "[0, π/2] radians" if sym == "θ" else f"[{-turn:g}, {turn:g}] {unit}")
             raise FormatError(path, f"line {body[r][0]}, column '{label[k]}' ({k + 1})",
                               f"{role} ({sym}) in {bounds}", repr(cell(r, k)), hint=hint)

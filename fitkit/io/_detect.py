@@ -10,7 +10,6 @@ from ._alta import read_alta
 from ._astm import looks_like_astm, read_astm
 from ._cornell import read_cornell, write_cornell
 from ._csv import read_csv, write_csv
-from ._errors import FormatError
 from ._merl import read_merl, write_merl
 from ._rgl import read_rgl
 from ._tensorfile import MAGIC as _TENSOR_MAGIC
