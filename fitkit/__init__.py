@@ -31,6 +31,7 @@ from ._lobes import (
     GGX as GGX,
     AbstractLobe as AbstractLobe,
     AbstractPolynomialLobe as AbstractPolynomialLobe,
+    Beckmann as Beckmann,
     BlinnPhong as BlinnPhong,
     CosCubic as CosCubic,
     CosQuadratic as CosQuadratic,

@@ -17,9 +17,17 @@ bounds and the starts are derived from it:
   ``unit_bound``: a microfacet lobe, whose albedo is ≤ 1 by the masking normalization;
 - ``linear``: for the polynomial families, the lobe is linear in its Bernstein coefficients
   once the cutoff is fixed (``linear_basis``), which the fitter solves exactly
-  (``fitkit._fit._linear``).
+  (``fitkit._fit._linear``);
+- ``cls``, ``file_params``, ``file_ranges``, ``file_integers``, ``file_defaults``: the lobe class and
+  its model-file form (``fitkit._model_file``: the type is the class name; the ranges accepted from an
+  untrusted file, wider than the fit's bounds, docs/formats.md); ``spec_term(lobe)``: the lobe's term
+  in a spec (``fitkit._model_file.spec_of_model``);
+- ``canonical(degree)`` and ``cost(degree)``: the representative instance whose exported C
+  ``fitkit.spec_cost`` measures, and the operation-count estimate of its shape in that C
+  (``fitkit._select.estimate_cost``).
 
-Adding a family is one lobe file in ``fitkit/_lobes`` and one record here (docs/fitting.md).
+Adding a family is one lobe file in ``fitkit/_lobes``, one record here and its emitter in
+``fitkit/export/_codegen.py`` (docs/fitting.md, "Adding a lobe family", with Beckmann as the example).
 """
 
 from __future__ import annotations
@@ -32,12 +40,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._lobes.ggx import GGX_MASKINGS
-from ._lobes import GGX, BlinnPhong, CosCubic, CosQuadratic, Lambert, Lyon, Phong, PolyLobe, PolyNDF, Schlick
 from ._geometry import cos_theta, halfway
+from ._lobes import GGX, Beckmann, BlinnPhong, CosCubic, CosQuadratic, Lambert, Lyon, Phong, PolyLobe, PolyNDF, Schlick
 from ._lobes._microfacet import microfacet
-from ._lobes.poly_ndf import POLY_NDF_MASKINGS
 from ._lobes._polynomial import horner, poly_ndf_normalization, poly_normal_albedo
+from ._lobes.beckmann import BECKMANN_MASKINGS
+from ._lobes.ggx import GGX_MASKINGS
+from ._lobes.poly_ndf import POLY_NDF_MASKINGS
 
 _AT_BOUND = 1e-6
 CUTOFF_MAX = 0.9999
@@ -47,6 +56,12 @@ CUTOFF_MAX = 0.9999
 LOG_GAP = math.log(1.0 - CUTOFF_MAX)
 _LOG_EPS = math.log(1e3)  # poly lobes: the cutoff keeps the lobe down to 1e-3 of its peak
 MAX_DEGREE = 12
+
+#: Limits of a model file's lobe parameters (untrusted input, docs/formats.md): wider than the fit's
+#: bounds, each bounding the work of evaluating, integrating and exporting the lobe.
+MAX_EXPONENT = 1e6  # Phong, Blinn–Phong, Schlick, Lyon n (fits reach 1e5)
+MAX_GAMMA = 16  # Lyon's integer γ (the generated code unrolls it)
+FILE_ALPHA_RANGE = (1e-4, 10.0)  # microfacet roughness α (fits: 1e-3 … 2)
 
 
 def logit(p):
@@ -123,15 +138,30 @@ def _exp_bernstein(L, degree, dtype):
 
 
 class AbstractFamily(abc.ABC):
-    """A lobe family: the record the spec grammar, the fitter and the model file are derived from."""
+    """A lobe family: the record the spec grammar, the fitter, the model file, the energy bound and the
+    selection cost are derived from (the module docstring lists what each entry serves)."""
 
     name: str
+    #: the lobe class (``fitkit._lobes``); its name is the family's type in a model file
+    cls: type
     has_degree: bool = False
     closed_form_max: bool = True
     unit_bound: bool = False
     linear: bool = False
     #: masking functions a microfacet family accepts in a spec (the first is the default)
     maskings: tuple = ()
+    #: model-file parameters of the lobe: (scalar fields, array fields, static fields)
+    file_params: tuple = ((), (), ())
+    #: scalar field → (lowest, highest) accepted from a model file
+    file_ranges: dict = {}
+    #: static field → (lowest, highest) of an integer field
+    file_integers: dict = {}
+    #: static fields a file may leave out (files written before the field existed), with their value then
+    file_defaults: dict = {}
+    #: operation-count estimate of the lobe's shape in the exported C, for families without a degree
+    shape_cost: int = 0
+    #: natural shape parameters of the canonical instance (families without a degree)
+    canonical_natural: tuple = ()
 
     @abc.abstractmethod
     def n_base(self, degree: int) -> int:
@@ -165,9 +195,24 @@ class AbstractFamily(abc.ABC):
         """How many leading raws of the block are polynomial coefficients (solved exactly by the fitter)."""
         return 0
 
+    def spec_term(self, lobe) -> str:
+        """The spec term of a lobe of this family, without masking or Fresnel (``"blinn"``, ``"poly4"``)."""
+        return self.name
+
+    def canonical(self, degree: int) -> tuple:
+        """Natural shape parameters of the representative instance whose exported C is measured for the
+        selection cost: moderate widths, and for polynomials flat coefficients with the cutoff at 0 (the
+        Horner loop runs for every direction: the worst case, as a shader pays for its slowest lane)."""
+        return self.canonical_natural
+
+    def cost(self, degree: int) -> int:
+        """Estimated instructions of the lobe's shape in the exported C (calibrated against callgrind)."""
+        return self.shape_cost
+
 
 class Lambert_(AbstractFamily):
     name = "lambert"
+    cls = Lambert
 
     def n_base(self, degree):
         return 0
@@ -192,8 +237,13 @@ class Exponent(AbstractFamily):
     name: str
     cls: type
     bounds: tuple
+    shape_cost: int
     #: the family's n for a Blinn exponent: Phong's R·V angle is twice the halfway angle, so n/4
     per_blinn: float = 1.0
+    file_params: tuple = (("n",), (), ())
+    file_ranges: dict = dataclasses.field(default_factory=lambda: {"n": (0.0, MAX_EXPONENT)}, compare=False)
+    file_integers: dict = dataclasses.field(default_factory=dict, compare=False)
+    canonical_natural: tuple = (10.0,)
 
     def n_base(self, degree):
         return 1
@@ -221,14 +271,22 @@ class Exponent(AbstractFamily):
 ALPHA_RANGE = (1e-3, 2.0)
 
 
-class GGX_(AbstractFamily):
-    """GGX α on a log-logistic map over (1e-3, 2); started by the Beckmann–Blinn match α² = 2/(n + 2)
-    (Walter et al. 2007, §5.2)."""
+@dataclasses.dataclass(frozen=True)
+class Microfacet(AbstractFamily):
+    """A microfacet NDF of one roughness α (GGX, Beckmann) on a log-logistic map over (1e-3, 2), with
+    its masking functions; started by the Beckmann–Blinn match α² = 2/(n + 2) (Walter et al. 2007, §5.2:
+    exact for Beckmann, the usual match for GGX). Its albedo is ≤ 1 by the masking normalization."""
 
-    name = "ggx"
-    closed_form_max = False
-    unit_bound = True
-    maskings = GGX_MASKINGS
+    name: str
+    cls: type
+    maskings: tuple
+    shape_cost: int
+    closed_form_max: bool = False
+    unit_bound: bool = True
+    file_params: tuple = (("alpha",), (), ("masking",))
+    file_ranges: dict = dataclasses.field(default_factory=lambda: {"alpha": FILE_ALPHA_RANGE}, compare=False)
+    file_defaults: dict = dataclasses.field(default_factory=lambda: {"masking": "correlated"}, compare=False)
+    canonical_natural: tuple = (0.3,)
 
     def n_base(self, degree):
         return 1
@@ -240,7 +298,7 @@ class GGX_(AbstractFamily):
         return log_range(raw[:1], *ALPHA_RANGE)
 
     def lobe(self, nat, degree, masking=None):
-        return GGX(nat[0], masking=masking or GGX_MASKINGS[0])
+        return self.cls(nat[0], masking=masking or self.maskings[0])
 
     def init_raw(self, n, degree, dtype):
         n = jnp.asarray(n, dtype)
@@ -259,8 +317,10 @@ class SeedPolynomial(AbstractFamily):
 
     linear = True
 
-    def __init__(self, name, degree, cls):
+    def __init__(self, name, degree, cls, file_params, shape_cost):
         self.name, self._degree, self.cls = name, degree, cls
+        self.file_params, self.shape_cost = file_params, shape_cost
+        self.canonical_natural = (1.0 / (degree + 1),) * (degree + 1)
 
     def n_base(self, degree):
         return self._degree
@@ -345,6 +405,21 @@ class CutoffPolynomial(AbstractFamily):
     monotone: bool
     has_degree: bool = True
     linear: bool = True
+
+    @property
+    def file_params(self):
+        return (("cutoff",), ("coeffs",), () if self.monotone else ("masking",))
+
+    def spec_term(self, lobe):
+        return f"{self.name}{np.shape(lobe.coeffs)[-1] - 1}"
+
+    def canonical(self, degree):
+        return (1.0 / (degree + 1),) * (degree + 1) + (0.0,)
+
+    def cost(self, degree):
+        """Cutoff test, rescaling and N Horner multiply-adds (2N + 4); an NDF adds its normalisation and
+        masking (2N + 71)."""
+        return 2 * degree + (4 if self.monotone else 71)
 
     @property
     def closed_form_max(self):
@@ -433,13 +508,15 @@ EXPONENT_RANGE = {"phong": (0.1, 1e5), "blinn": (0.1, 1e5), "schlick": (0.1, 1e5
 
 FAMILIES: dict[str, AbstractFamily] = {
     "lambert": Lambert_(),
-    "phong": Exponent("phong", Phong, EXPONENT_RANGE["phong"], per_blinn=0.25),
-    "blinn": Exponent("blinn", BlinnPhong, EXPONENT_RANGE["blinn"]),
-    "schlick": Exponent("schlick", Schlick, EXPONENT_RANGE["schlick"]),
-    "lyon": Exponent("lyon", Lyon, EXPONENT_RANGE["lyon"]),
-    "cosquad": SeedPolynomial("cosquad", 2, CosQuadratic),
-    "coscubic": SeedPolynomial("coscubic", 3, CosCubic),
-    "ggx": GGX_(),
+    "phong": Exponent("phong", Phong, EXPONENT_RANGE["phong"], 85, per_blinn=0.25),  # reflect, dot, clamp, powf
+    "blinn": Exponent("blinn", BlinnPhong, EXPONENT_RANGE["blinn"], 79),  # clamp, powf
+    "schlick": Exponent("schlick", Schlick, EXPONENT_RANGE["schlick"], 10),  # u / (n − n u + u): one division
+    "lyon": Exponent("lyon", Lyon, EXPONENT_RANGE["lyon"], 80, file_params=(("n",), (), ("gamma",)),
+                     file_integers={"gamma": (1, MAX_GAMMA)}),  # clamp, powf
+    "cosquad": SeedPolynomial("cosquad", 2, CosQuadratic, (("x", "y", "z"), (), ()), 6),
+    "coscubic": SeedPolynomial("coscubic", 3, CosCubic, (("a", "b", "c", "d"), (), ()), 8),
+    "ggx": Microfacet("ggx", GGX, GGX_MASKINGS, 65),  # D and the height-correlated Smith term: sqrt, divisions
+    "beckmann": Microfacet("beckmann", Beckmann, BECKMANN_MASKINGS, 238),  # three expf, two sqrtf, divisions
     "poly": CutoffPolynomial("poly", PolyLobe, monotone=True),
     "ndfpoly": CutoffPolynomial("ndfpoly", PolyNDF, monotone=False),
 }
@@ -450,4 +527,12 @@ def family(name: str) -> AbstractFamily:
     return FAMILIES[name]
 
 
-__all__ = ["FAMILIES", "AbstractFamily", "family", "horner"]
+def family_of_lobe(lobe) -> AbstractFamily | None:
+    """The family whose lobe class ``lobe`` is (None for wrappers and lobes no family fits)."""
+    for fam in FAMILIES.values():
+        if type(lobe) is fam.cls:
+            return fam
+    return None
+
+
+__all__ = ["FAMILIES", "AbstractFamily", "family", "family_of_lobe", "horner"]

@@ -11,22 +11,11 @@ from __future__ import annotations
 import json
 import re
 
-from ._lobes import (
-    GGX, BlinnPhong, CosCubic, CosQuadratic, Lambert, Lyon, Phong, PolyLobe, PolyNDF, Schlick, SchlickFresnel,
-)
+from ._families import FAMILIES
+from ._lobes import SchlickFresnel
 
-LOBE_CONSTRUCTORS = {
-    "lambert": Lambert,
-    "phong": Phong,
-    "blinn": BlinnPhong,
-    "schlick": Schlick,
-    "lyon": Lyon,
-    "cosquad": CosQuadratic,
-    "coscubic": CosCubic,
-    "poly": PolyLobe,
-    "ndfpoly": PolyNDF,
-    "ggx": GGX,
-}
+#: lobe name (a spec family's name) → the lobe class it constructs (each family's record)
+LOBE_CONSTRUCTORS = {name: fam.cls for name, fam in FAMILIES.items()}
 _TERM = re.compile(r"^\s*([a-z]+)\s*(?:\((.*)\))?\s*$", re.S)
 
 

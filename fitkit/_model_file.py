@@ -31,20 +31,8 @@ import pathlib
 import numpy as np
 
 from ._atomic import write_text
-from ._lobes import (
-    GGX,
-    BlinnPhong,
-    CosCubic,
-    CosQuadratic,
-    Lambert,
-    Lyon,
-    Phong,
-    PolyLobe,
-    PolyNDF,
-    Scaled,
-    Schlick,
-    SchlickFresnel,
-)
+from ._families import FAMILIES, FILE_ALPHA_RANGE, family_of_lobe
+from ._lobes import Scaled, SchlickFresnel
 from ._model import Model
 from ._spec import parse_spec
 from ._version import __version__
@@ -53,26 +41,13 @@ SCHEMA = "fitkit.model"
 VERSION = 1
 NORMALIZATION = "raw-lobes"
 
-# type name -> (class, scalar fields, array fields, static fields)
-_LOBES = {
-    "Lambert": (Lambert, (), (), ()),
-    "Phong": (Phong, ("n",), (), ()),
-    "BlinnPhong": (BlinnPhong, ("n",), (), ()),
-    "Schlick": (Schlick, ("n",), (), ()),
-    "Lyon": (Lyon, ("n",), (), ("gamma",)),
-    "CosQuadratic": (CosQuadratic, ("x", "y", "z"), (), ()),
-    "CosCubic": (CosCubic, ("a", "b", "c", "d"), (), ()),
-    "PolyLobe": (PolyLobe, ("cutoff",), ("coeffs",), ()),
-    "PolyNDF": (PolyNDF, ("cutoff",), ("coeffs",), ("masking",)),
-    "GGX": (GGX, ("alpha",), (), ("masking",)),
-    "SchlickFresnel": (SchlickFresnel, ("f0",), (), ()),
-    "Scaled": (Scaled, ("scale",), (), ()),
-}
-# static fields a file may leave out (files written before the field existed), with their value then
-_OPTIONAL_STATIC = {("GGX", "masking"): "correlated"}
-_SPEC_NAMES = {"Lambert": "lambert", "Phong": "phong", "BlinnPhong": "blinn", "Schlick": "schlick",
-               "Lyon": "lyon", "CosQuadratic": "cosquad", "CosCubic": "coscubic", "GGX": "ggx"}
-
+#: The wrappers around a lobe (they hold a ``"lobe"`` entry): type name -> (class, scalar fields).
+_WRAPPERS = {"SchlickFresnel": (SchlickFresnel, ("f0",)), "Scaled": (Scaled, ("scale",))}
+#: type name -> (class, scalar fields, array fields, static fields): every family's record, and the wrappers
+_LOBES = {fam.cls.__name__: (fam.cls, *fam.file_params) for fam in FAMILIES.values()}
+_LOBES.update({name: (cls, scalars, (), ()) for name, (cls, scalars) in _WRAPPERS.items()})
+#: (type, static field) -> the value when a file leaves it out (files written before the field existed)
+_OPTIONAL_STATIC = {(fam.cls.__name__, k): v for fam in FAMILIES.values() for k, v in fam.file_defaults.items()}
 
 #: Limits checked before anything is built from a model file (untrusted input: each bounds the work of
 #: loading, evaluating, integrating and exporting the model, which grows with these sizes).
@@ -80,13 +55,12 @@ MAX_FILE_BYTES = 1 << 20
 MAX_LOBES = 16
 MAX_NESTING = 3  # SchlickFresnel / Scaled wrappers around a lobe
 MAX_COEFFICIENTS = 13  # a polynomial of degree 12, the largest a spec can fit
-MAX_EXPONENT = 1e6  # Phong, Blinn–Phong, Schlick, Lyon n (fits reach 1e5)
-MAX_GAMMA = 16  # Lyon's integer γ (the generated code unrolls it)
-ALPHA_RANGE = (1e-4, 10.0)  # GGX roughness (fits: 1e-3 … 2)
+ALPHA_RANGE = FILE_ALPHA_RANGE
 #: (lobe type, parameter) → (lowest, highest) accepted value
-_RANGES = {("Phong", "n"): (0.0, MAX_EXPONENT), ("BlinnPhong", "n"): (0.0, MAX_EXPONENT),
-           ("Schlick", "n"): (0.0, MAX_EXPONENT), ("Lyon", "n"): (0.0, MAX_EXPONENT), ("GGX", "alpha"): ALPHA_RANGE,
-           ("SchlickFresnel", "f0"): (0.0, 1.0), ("Scaled", "scale"): (0.0, 1e6)}
+_RANGES = {(fam.cls.__name__, k): r for fam in FAMILIES.values() for k, r in fam.file_ranges.items()}
+_RANGES.update({("SchlickFresnel", "f0"): (0.0, 1.0), ("Scaled", "scale"): (0.0, 1e6)})
+#: (lobe type, static field) → (lowest, highest) of an integer field
+_INTEGERS = {(fam.cls.__name__, k): r for fam in FAMILIES.values() for k, r in fam.file_integers.items()}
 
 
 def _fail(where, field, expected, found):
@@ -102,7 +76,7 @@ def _lobe_to_dict(lobe) -> dict:
     params.update({k: [float(v) for v in np.asarray(getattr(lobe, k)).reshape(-1)] for k in arrays})
     params.update({k: getattr(lobe, k) for k in static})
     out = {"type": name, "params": params}
-    if name in ("SchlickFresnel", "Scaled"):
+    if name in _WRAPPERS:
         out["lobe"] = _lobe_to_dict(lobe.lobe)
     return out
 
@@ -145,11 +119,12 @@ def _lobe_from_dict(d, where, field, depth=0):
         kw[k] = np.array([_finite(where, f"{field}.params.{k}[{i}]", x) for i, x in enumerate(v)])
     for k in static:
         kw[k] = params[k]
-    if name == "Lyon" and not (isinstance(kw["gamma"], int) and not isinstance(kw["gamma"], bool)
-                               and 1 <= kw["gamma"] <= MAX_GAMMA):
-        raise _fail(where, f"{field}.params.gamma", f"an integer in 1 … {MAX_GAMMA}", repr(kw["gamma"]))
+    for k in static:
+        lo, hi = _INTEGERS.get((name, k), (None, None))
+        if lo is not None and not (isinstance(kw[k], int) and not isinstance(kw[k], bool) and lo <= kw[k] <= hi):
+            raise _fail(where, f"{field}.params.{k}", f"an integer in {lo} … {hi}", repr(kw[k]))
     args = []
-    if name in ("SchlickFresnel", "Scaled"):
+    if name in _WRAPPERS:
         args.append(_lobe_from_dict(d.get("lobe"), where, f"{field}.lobe", depth + 1))
     try:
         return cls(*args, **kw)
@@ -163,17 +138,11 @@ def spec_of_model(model: Model):
     for k, lobe in enumerate(model.lobes):
         fresnel = isinstance(lobe, SchlickFresnel)
         base = lobe.lobe if fresnel else lobe
-        name = type(base).__name__
-        if name in _SPEC_NAMES:
-            t = _SPEC_NAMES[name]
-        elif name == "PolyLobe":
-            t = f"poly{base.degree}"
-        elif name == "PolyNDF":
-            t = f"ndfpoly{base.coeffs.shape[-1] - 1}"
-        else:
-            raise ValueError(f"Model.lobes[{k}] ({name}) has no model-spec name")
+        fam = family_of_lobe(base)
+        if fam is None:
+            raise ValueError(f"Model.lobes[{k}] ({type(base).__name__}) has no model-spec name")
         masking = getattr(base, "masking", None)
-        terms.append(t + (f":{masking}" if masking else "") + (":fresnel" if fresnel else ""))
+        terms.append(fam.spec_term(base) + (f":{masking}" if masking else "") + (":fresnel" if fresnel else ""))
     return parse_spec("+".join(terms))
 
 

@@ -43,6 +43,7 @@ import numpy as np
 
 from ._atomic import write_text
 from ._cachedir import cache_folder
+from ._families import FAMILIES
 from ._fit import FitOptions, fit
 from ._fit._losses import LOSS_METHODS
 from ._fit._options import fit_options
@@ -118,20 +119,11 @@ def _metric_function(metric: str):
 # Operation counts of the exported C (float32, RGB), from fitkit/export/_codegen.py's formulas,
 # with the weight of a libm call (powf ≈ 70 instructions, the Fresnel factor's powf included)
 # calibrated once against callgrind (gcc 12 -O2, x86-64) on the canonical models: a horizon
-# test, a halfway vector when any lobe needs one, per lobe its shape and 3 multiply-adds.
+# test, a halfway vector when any lobe needs one, per lobe its shape (each family's record:
+# ``fitkit._families``, ``cost``) and 3 multiply-adds.
 _SETUP = 4
 _HALFWAY = 12
 _PER_LOBE_CHANNELS = 3
-_SHAPE = {
-    "lambert": 0,
-    "phong": 85,  # reflect, dot, clamp, powf
-    "blinn": 79,  # clamp, powf
-    "schlick": 10,  # u / (n − n u + u): one division
-    "lyon": 80,  # clamp, powf
-    "cosquad": 6,
-    "coscubic": 8,
-    "ggx": 65,  # D and the height-correlated Smith term: sqrt, divisions
-}
 _FRESNEL = 50  # wi·h and Schlick's (1 − c)^5 through powf
 
 
@@ -139,9 +131,9 @@ def estimate_cost(spec) -> int:
     """Operation-count estimate of the exported C function's cost (no compiler needed).
 
     The fallback of :func:`select_model` when gcc or valgrind is absent: 4 for the horizon
-    test, 12 for the halfway vector when any lobe is specular, per lobe its shape (polyN:
-    cutoff test, rescaling and N Horner multiply-adds, 2N + 4; ndfpolyN: 2N + 71 for the
-    normalisation and masking; blinn 79, phong 85, lyon 80 — a powf; schlick 10; ggx 65),
+    test, 12 for the halfway vector when any lobe is specular, per lobe its shape (its family's
+    ``cost``: polyN: cutoff test, rescaling and N Horner multiply-adds, 2N + 4; ndfpolyN: 2N + 71
+    for the normalisation and masking; blinn 79, phong 85, lyon 80 — a powf; schlick 10; ggx 65),
     50 for a Schlick Fresnel factor, and 3 per lobe for the RGB multiply-adds. The weights
     were calibrated against callgrind counts of :func:`canonical_model` (docs/select.md),
     so the estimate ranks like the measurement; it is not a measurement.
@@ -149,22 +141,11 @@ def estimate_cost(spec) -> int:
     spec = parse_spec(spec)
     total = _SETUP + (_HALFWAY if any(t.name != "lambert" for t in spec.terms) else 0)
     for t in spec.terms:
-        if t.name == "poly":
-            shape = 2 * t.degree + 4
-        elif t.name == "ndfpoly":
-            shape = 2 * t.degree + 71
-        else:
-            shape = _SHAPE[t.name]
-        total += shape + (_FRESNEL if t.fresnel else 0) + _PER_LOBE_CHANNELS
+        total += FAMILIES[t.name].cost(t.degree) + (_FRESNEL if t.fresnel else 0) + _PER_LOBE_CHANNELS
     return int(total)
 
 
 _COST_CACHE: dict[str, int] = {}
-
-# Natural shape parameters of the canonical instance whose C is measured: a polynomial's
-# cutoff at 0 (the Horner loop runs for every direction: the worst case, as a shader pays
-# for its slowest lane), flat Bernstein coefficients, moderate exponents and roughness.
-_CANONICAL = {"phong": (10.0,), "blinn": (10.0,), "schlick": (10.0,), "lyon": (10.0,), "ggx": (0.3,)}
 
 
 def canonical_model(spec):
@@ -172,20 +153,15 @@ def canonical_model(spec):
 
     Its exported C is what :func:`select_model` measures: the cost of a spec, not of one
     fit's parameter values (a fitted cutoff near 1 would let the driver skip the Horner
-    evaluation for most directions and make poly2 … poly12 look equally cheap).
+    evaluation for most directions and make poly2 … poly12 look equally cheap). The values
+    are each family's ``canonical`` parameters (``fitkit._families``), f0 = 0.04.
     """
     import jax.numpy as jnp
 
     spec = parse_spec(spec)
     lobes = []
     for t in spec.terms:
-        if t.name in ("poly", "ndfpoly", "cosquad", "coscubic"):
-            k = t.degree if t.name in ("poly", "ndfpoly") else t.n_base
-            nat = [1.0 / (k + 1)] * (k + 1) + ([0.0] if t.name in ("poly", "ndfpoly") else [])
-        else:
-            nat = list(_CANONICAL.get(t.name, ()))
-        if t.fresnel:
-            nat.append(0.04)
+        nat = list(FAMILIES[t.name].canonical(t.degree)) + ([0.04] if t.fresnel else [])
         lobes.append(t.lobe_from_natural(jnp.asarray(nat, float)))
     return Model(lobes, np.full((len(lobes), 3), 0.1), channels=("r", "g", "b"))
 

@@ -5,8 +5,10 @@ Grammar (docs/fitting.md)::
     spec     := term ("+" term)*
     term     := name [":" masking] [":fresnel"]
     name     := "lambert" | "phong" | "blinn" | "schlick" | "lyon" | "cosquad"
-              | "coscubic" | "poly" N | "ndfpoly" N | "ggx"      (N = 1 … 12)
-    masking  := "correlated" | "smith" | "vcavity"   (ggx and ndfpoly only)
+              | "coscubic" | "poly" N | "ndfpoly" N | "ggx" | "beckmann"    (N = 1 … 12)
+    masking  := "correlated" | "smith" | "vcavity"   (the microfacet families: ggx, beckmann, ndfpoly)
+
+The names are the keys of ``fitkit._families.FAMILIES`` (one record per family).
 
 Each term is one lobe with one scale per channel (a colour) and shape parameters
 shared by every channel, as in Ngan et al. (2005, §4). ``:fresnel`` multiplies the
@@ -205,11 +207,14 @@ class ModelSpec:
         return model_from_params(self, jnp.asarray(params), n_channels, channels=channels)
 
 
+_MASKING_HELP = "; ".join(f"{name}: {', '.join(fam.maskings)}" for name, fam in FAMILIES.items() if fam.maskings)
+
+
 def _unknown(spec, raw):
     return ValueError(
         f"parse_spec(spec={spec!r}): unknown term {raw!r}; valid lobe names: "
         f"{', '.join(VALID_NAMES)} (N = 1 … {MAX_DEGREE}), optionally followed by ':MASKING' "
-        "(ggx: correlated, smith, vcavity) and ':fresnel', joined with '+'"
+        f"({_MASKING_HELP}) and ':fresnel', joined with '+'"
     )
 
 

@@ -563,9 +563,7 @@ def test_physics_check_is_remembered_by_content(tmp_path, monkeypatch):
     import fitkit
     from fitkit import _energy_report
 
-    import fitkit._cachedir
-
-    monkeypatch.setattr(fitkit._cachedir, "cache_folder", lambda: tmp_path / "cache")  # this test's own folder
+    monkeypatch.setattr(_energy_report, "cache_folder", lambda: tmp_path / "cache")  # this test's own folder
     model = fitkit.Model([fitkit.Lambert(), fitkit.SchlickFresnel(fitkit.GGX(0.2), 0.04)],
                          np.array([[0.3, 0.2, 0.1], [0.5, 0.5, 0.5]]), channels=("r", "g", "b"))
     assert _energy_report.physical_violation(model) is None

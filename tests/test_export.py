@@ -47,6 +47,8 @@ MODELS = {
     "polyndf:fresnel": fk.SchlickFresnel(fk.PolyNDF([0.0, 0.0, 1.0, 2.0], 0.7), 0.05),
     "lambert+ggx:fresnel": fk.Model([fk.Lambert(), fk.SchlickFresnel(fk.GGX(0.15), 0.04)], RGB),
     "ggx-rough": fk.GGX(0.6),
+    "lambert+beckmann:fresnel": fk.Model([fk.Lambert(), fk.SchlickFresnel(fk.Beckmann(0.15), 0.04)], RGB),
+    "beckmann-vcavity": fk.Beckmann(0.5, masking="vcavity"),
     "scaled": fk.Model(
         [fk.Scaled(fk.BlinnPhong(10.0), 2.5), fk.SchlickFresnel(fk.Scaled(fk.Phong(5.0), 0.5), 0.1)],
         [[1.0, 0.5, 0.2], [0.3, 0.3, 0.3]],
@@ -174,8 +176,8 @@ ALL_LOBES = fk.Model(
     [fk.Lambert(), fk.BlinnPhong(40.0), fk.PolyLobe([0.0, 0.5, 1.0, 3.0, 5.0], 0.8), fk.CosCubic(1.0, -0.5, 0.3, 0.1),
      fk.CosQuadratic(1.0, -0.5, 0.3), fk.Schlick(30.0), fk.Lyon(40.0, gamma=3), fk.Phong(20.0),
      fk.SchlickFresnel(fk.PolyNDF([0.0, 0.0, 1.0, 2.0], 0.7), 0.05), fk.SchlickFresnel(fk.GGX(0.15), 0.04),
-     fk.Scaled(fk.BlinnPhong(10.0), 2.5)],
-    np.full((11, 3), 0.1),
+     fk.Scaled(fk.BlinnPhong(10.0), 2.5), fk.Beckmann(0.2, masking="smith")],
+    np.full((12, 3), 0.1),
 )
 
 GLSL_FRAG = """#version 450
@@ -280,7 +282,7 @@ class TestWrite:
         assert not any(tmp_path.iterdir())
 
     def test_bad_format(self, tmp_path):
-        with pytest.raises(ValueError, match=r"must be one of \['c', 'glsl', 'hlsl'\]"):
+        with pytest.raises(ValueError, match=r"^export\(format='cuda'\) must be one of: c, glsl, hlsl$"):
             fe.export(fk.Lambert(), "cuda")
         with pytest.raises(ValueError, match="extension '.txt'"):
             fe.write(fk.Lambert(), tmp_path / "m.txt")

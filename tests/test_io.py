@@ -439,8 +439,8 @@ class TestDispatch:
         r.write_bytes(b"tensor_file\x00\x01\x00")  # an RGL header cut short (tests/test_io_databases.py has more)
         with pytest.raises(FormatError, match="m.bsdf: byte offset 12: expected the version and field count"):
             fio.read(r)
-        with pytest.raises(ValueError, match=r"format='exr'\) must be one of \['csv', 'cornell', 'merl', 'rgl', "
-                                             r"'astm', 'alta'\]"):
+        with pytest.raises(ValueError, match=r"^fitkit.io.read\(format='exr'\) must be one of: csv, cornell, merl, rgl, "
+                                             r"astm, alta$"):
             fio.read(q, format="exr")
         with pytest.raises(ValueError, match="from the extension '.dat'"):
             fio.write(q, _samples())

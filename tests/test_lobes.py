@@ -140,6 +140,8 @@ ALL_LOBES = [
     fitkit.PolyNDF([0.0, 0.0, 1.0], 0.6),
     fitkit.GGX(0.25),
     fitkit.SchlickFresnel(fitkit.GGX(0.3), 0.04),
+    fitkit.Beckmann(0.3),
+    fitkit.SchlickFresnel(fitkit.Beckmann(0.2, masking="smith"), 0.04),
     fitkit.SchlickFresnel(fitkit.PolyNDF([0.0, 1.0, 1.0], 0.5), 0.1),
     fitkit.Scaled(fitkit.BlinnPhong(10.0), 0.3),
 ]

@@ -11,8 +11,10 @@ import fitkit
 
 def model():
     lobes = [fitkit.Lambert(), fitkit.PolyLobe([0.0, 0.4, 1.0], 0.9),
-             fitkit.SchlickFresnel(fitkit.BlinnPhong(50.0), 0.04), fitkit.GGX(0.3), fitkit.Lyon(30.0)]
-    return fitkit.Model(lobes, np.array([[0.5, 0.3, 0.2], [0.1, 0.1, 0.1], [0.2, 0.2, 0.3], [0.05] * 3, [0.01] * 3]),
+             fitkit.SchlickFresnel(fitkit.BlinnPhong(50.0), 0.04), fitkit.GGX(0.3), fitkit.Lyon(30.0),
+             fitkit.Beckmann(0.2, masking="vcavity")]
+    return fitkit.Model(lobes, np.array([[0.5, 0.3, 0.2], [0.1, 0.1, 0.1], [0.2, 0.2, 0.3], [0.05] * 3, [0.01] * 3,
+                                         [0.02] * 3]),
                         channels=("r", "g", "b"))
 
 
@@ -27,7 +29,7 @@ def test_round_trip(tmp_path):
     np.testing.assert_array_equal(np.asarray(back(wi, wo)), np.asarray(m(wi, wo)))
     d = json.loads(path.read_text())
     assert d["schema"] == "fitkit.model" and d["version"] == 1
-    assert d["spec"] == "lambert+poly2+blinn:fresnel+ggx+lyon" and d["channels"] == ["r", "g", "b"]
+    assert d["spec"] == "lambert+poly2+blinn:fresnel+ggx+lyon+beckmann:vcavity" and d["channels"] == ["r", "g", "b"]
     assert [p.name for p in tmp_path.iterdir()] == ["m.json"]  # no temporary left behind
 
 

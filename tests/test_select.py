@@ -184,7 +184,7 @@ def test_information_criteria_by_hand():
     ({"ladder": ("lambert", "poly")}, "valid lobe names"),
     ({"ladder": ()}, "ladder"),
     ({"cost": "guess"}, "auto, callgrind, estimate"),
-    ({"loss": "psnr"}, "'psnr' is not one of l2, cosine"),
+    ({"loss": "psnr"}, r"^select_model\(loss='psnr'\) must be one of: l2, cosine"),
     ({"loss": ("cosine", "cosine")}, "distinct loss names"),
     ({"loss": ()}, "non-empty sequence"),
 ])

@@ -2,6 +2,7 @@
 
 from ._base import AbstractLobe as AbstractLobe, QuadratureHint as QuadratureHint
 from ._abstract_polynomial import AbstractPolynomialLobe as AbstractPolynomialLobe
+from .beckmann import Beckmann as Beckmann
 from .blinn_phong import BlinnPhong as BlinnPhong
 from .cos_cubic import CosCubic as CosCubic
 from .cos_quadratic import CosQuadratic as CosQuadratic

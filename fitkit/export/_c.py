@@ -6,7 +6,8 @@ from ._codegen import Dialect, generate, version_text
 
 C99 = Dialect(
     language="C99",
-    functions={"pow": "powf", "sqrt": "sqrtf", "min": "fminf", "max": "fmaxf", "acos": "acosf", "cos": "cosf", "sin": "sinf"},
+    functions={"pow": "powf", "sqrt": "sqrtf", "min": "fminf", "max": "fmaxf", "acos": "acosf", "cos": "cosf",
+               "sin": "sinf", "exp": "expf"},
     literal_suffix="f",
     array="static const float {name}[{n}] = {{ {values} }};",
     read_component="{vec}[{index}]",

@@ -36,6 +36,7 @@ from .._lobes import (
     GGX,
     AbstractLobe,
     AbstractPolynomialLobe,
+    Beckmann,
     BlinnPhong,
     Lambert,
     Lyon,
@@ -46,7 +47,9 @@ from .._lobes import (
     SchlickFresnel,
 )
 from .._lobes._polynomial import poly_ndf_normalization
-from .._lobes.poly_ndf import LAMBDA_NODES as _LAMBDA_NODES, _T as _LAMBDA_T, _WT as _LAMBDA_W
+from .._lobes.poly_ndf import _T as _LAMBDA_T
+from .._lobes.poly_ndf import _WT as _LAMBDA_W
+from .._lobes.poly_ndf import LAMBDA_NODES as _LAMBDA_NODES
 from .._model import Model
 
 _IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -367,6 +370,45 @@ def emit_ggx(lobe, e: Emitter):
     return e.local(f"{arr}[1] / ({t} * {t}) / (({one} + {lam_i} + {lam_o}) * cico)"), 1.0
 
 
+#: Abramowitz & Stegun (1964) 7.1.26: erfc(a) ≈ t(c1 + t(c2 + t(c3 + t(c4 + t c5)))) exp(−a²), t = 1/(1 + p a),
+#: |error of erf| ≤ 1.5e-7 for a ≥ 0 (below float32's resolution of G = 1/(1 + Λ)); GLSL and HLSL have no erf.
+_ERFC_P = 0.3275911
+_ERFC_C = (0.254829592, -0.284496736, 1.421413741, -1.453152027, 1.061405429)
+
+
+def _beckmann_lambda(e: Emitter, arr: str, c2: str) -> str:
+    """Λ = exp(−a²)(1/(2√π a) − ½ P(t)) with a² = cos²θ/(α² sin²θ) (Walter et al. 2007, eq. 27; erfc by
+    A&S 7.1.26, so the two terms share exp(−a²) and Λ → 0 at normal incidence without cancellation)."""
+    d = e.d
+    one = d.lit(1.0)
+    a2 = e.local(f"{c2} * {arr}[0] / {d.fn('max')}({one} - {c2}, {d.lit(1e-20)})")
+    a = e.local(f"{d.fn('sqrt')}({a2})")
+    t = e.local(f"{one} / ({one} + {d.lit(_ERFC_P)} * {a})")
+    poly = f"{d.lit(_ERFC_C[4])}"
+    for c in reversed(_ERFC_C[:4]):
+        poly = f"{d.lit(c)} + {t} * ({poly})"
+    return e.local(f"{d.fn('exp')}(-{a2}) * ({d.lit(0.5 / math.sqrt(math.pi))} / {a} - {d.lit(0.5)} * {t} * ({poly}))")
+
+
+def emit_beckmann(lobe, e: Emitter):
+    a = float(f64(lobe.alpha))
+    e.need("sz", "sxy2", "cico", *(() if lobe.masking == "vcavity" else ("ci2", "co2")))
+    k = e.uid()
+    arr = e.const_array(f"p{k}", [1.0 / (a * a), 1.0 / (4.0 * math.pi * a * a)],
+                        f"Beckmann(alpha={a!r}): {{1/alpha^2, 1/(4 pi alpha^2)}}; D = exp(-q/alpha^2)(1 + q)^2/(pi "
+                        f"alpha^2), q = tan^2 theta_h; D G2 / (4 cos_i cos_o), {lobe.masking} masking")
+    d = e.d
+    one = d.lit(1.0)
+    q = e.local(f"{d.fn('min')}(sxy2 / {d.fn('max')}(sz * sz, {d.lit(1e-30)}), {d.lit(1e6)})")
+    dq = e.local(f"{arr}[1] * {d.fn('exp')}(-{q} * {arr}[0]) * ({one} + {q}) * ({one} + {q})")
+    if lobe.masking == "vcavity":
+        return e.local(f"{dq} * {_vcavity(e)} / cico"), 1.0
+    lam_i, lam_o = _beckmann_lambda(e, arr, "ci2"), _beckmann_lambda(e, arr, "co2")
+    if lobe.masking == "smith":
+        return e.local(f"{dq} / (({one} + {lam_i}) * ({one} + {lam_o}) * cico)"), 1.0
+    return e.local(f"{dq} / (({one} + {lam_i} + {lam_o}) * cico)"), 1.0
+
+
 def emit_schlick_fresnel(lobe, e: Emitter):
     e.need("vhi")
     k = e.uid()
@@ -392,6 +434,7 @@ EMITTERS = {
     Lyon: emit_lyon,
     PolyNDF: emit_poly_ndf,
     GGX: emit_ggx,
+    Beckmann: emit_beckmann,
     SchlickFresnel: emit_schlick_fresnel,
     Scaled: emit_scaled,
     AbstractPolynomialLobe: emit_polynomial,

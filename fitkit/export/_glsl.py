@@ -6,7 +6,7 @@ from ._codegen import Dialect, generate, version_text
 
 GLSL = Dialect(
     language="GLSL",
-    functions={"pow": "pow", "sqrt": "sqrt", "min": "min", "max": "max", "acos": "acos", "cos": "cos", "sin": "sin"},
+    functions={"pow": "pow", "sqrt": "sqrt", "min": "min", "max": "max", "acos": "acos", "cos": "cos", "sin": "sin", "exp": "exp"},
     literal_suffix="",
     array="const float {name}[{n}] = float[{n}]({values});",
     read_component="{vec}.{axis}",

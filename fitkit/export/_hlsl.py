@@ -7,7 +7,7 @@ from ._glsl import _shader_text
 
 HLSL = Dialect(
     language="HLSL",
-    functions={"pow": "pow", "sqrt": "sqrt", "min": "min", "max": "max", "acos": "acos", "cos": "cos", "sin": "sin"},
+    functions={"pow": "pow", "sqrt": "sqrt", "min": "min", "max": "max", "acos": "acos", "cos": "cos", "sin": "sin", "exp": "exp"},
     literal_suffix="f",
     array="static const float {name}[{n}] = {{ {values} }};",
     read_component="{vec}.{axis}",

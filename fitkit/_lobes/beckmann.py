@@ -1,0 +1,81 @@
+"""Beckmann microfacet lobe: height-correlated Smith, separable Smith or V-cavity masking."""
+
+import math
+
+import equinox as eqx
+import jax.numpy as jnp
+from jax.scipy.special import erfc
+
+from .._geometry import cos_theta, halfway
+from .._validate import validate_method
+from ._base import AbstractLobe, QuadratureHint, as_float, check_scalar
+from ._microfacet import microfacet, vcavity_masking
+
+#: Shadowing–masking functions of :class:`Beckmann` (the first is the default).
+BECKMANN_MASKINGS = ("correlated", "smith", "vcavity")
+# tan²θ is kept in [1e-30, 1e100]: a = 1/(α tan θ) stays finite at normal incidence (Λ = 0 there to float64)
+# and D stays 0 rather than 0·∞ at the horizon; cos²θ is floored before the division so that no derivative
+# passes through an infinity.
+_TAN2_RANGE = (1e-30, 1e100)
+
+
+def _tan2(cos_t):
+    c2 = jnp.maximum(cos_t * cos_t, 1e-100)
+    return jnp.clip((1.0 - c2) / c2, *_TAN2_RANGE)
+
+
+def beckmann_ndf(u, alpha):
+    """D(u) = exp(−tan²θh/α²) / (π α² cos⁴θh), u = cos θh (Beckmann 1963; Walter et al. 2007, eq. 25).
+
+    Written with t = tan²θh as exp(−t/α²)(1 + t)²/(π α²), finite at the horizon (D → 0)."""
+    t = _tan2(u)
+    a2 = alpha * alpha
+    return jnp.exp(-t / a2) * (1.0 + t) ** 2 / (math.pi * a2)
+
+
+def beckmann_lambda(cos_t, alpha):
+    """Λ(ω) = (exp(−a²)/(a√π) − erfc(a))/2, a = 1/(α tan θ) (Walter et al. 2007, eq. 27 with
+    G₁ = 1/(1 + Λ); Heitz 2014, eq. 80). erfc avoids the cancellation of erf(a) − 1 at large a, and
+    Λ ≥ 0 since erfc(a) ≤ exp(−a²)/(a√π)."""
+    a = 1.0 / (alpha * jnp.sqrt(_tan2(cos_t)))
+    return 0.5 * (jnp.exp(-a * a) / (a * math.sqrt(math.pi)) - erfc(a))
+
+
+class Beckmann(AbstractLobe):
+    """f = D·G₂ / (4 cos θi cos θo) with the Beckmann NDF D (Walter et al. 2007, eq. 25): the
+    microfacet lobe of Cook & Torrance (1982).
+
+    No Fresnel factor: compose with :class:`SchlickFresnel` (``beckmann:fresnel`` in a model spec).
+
+    Parameters
+    ----------
+    alpha : float > 0
+        RMS slope of the microfacets (Beckmann's m).
+    masking : {"correlated", "smith", "vcavity"}
+        The shadowing–masking term G₂, as for :class:`GGX`: height-correlated Smith (default,
+        Heitz 2014, eq. 99), separable Smith G₁(wi) G₁(wo) (eq. 98), or Cook & Torrance's V-cavity.
+        All satisfy the projected-area normalization (Heitz 2014, §5): albedo ≤ 1 at every incidence.
+    """
+
+    alpha: object
+    masking: str = eqx.field(static=True)
+
+    def __init__(self, alpha, masking: str = "correlated"):
+        check_scalar("Beckmann", "alpha", alpha, lower=0.0, lower_open=True)
+        validate_method(masking, BECKMANN_MASKINGS, "Beckmann", "masking")
+        self.alpha = as_float(alpha)
+        self.masking = masking
+
+    def _eval(self, wi, wo):
+        h = halfway(wi, wo)
+        d = beckmann_ndf(cos_theta(h), self.alpha)
+        if self.masking == "vcavity":
+            g = vcavity_masking(wi, wo, h)
+        else:
+            li = beckmann_lambda(cos_theta(wi), self.alpha)
+            lo = beckmann_lambda(cos_theta(wo), self.alpha)
+            g = 1.0 / (1.0 + li + lo) if self.masking == "correlated" else 1.0 / ((1.0 + li) * (1.0 + lo))
+        return microfacet(d, g, wi, wo)
+
+    def quadrature_hint(self):
+        return QuadratureHint(frame="halfway", width=jnp.arctan(self.alpha) / 2)
