@@ -17,7 +17,7 @@ from scipy import integrate
 import fitkit
 from fitkit._lobes.beckmann import beckmann_lambda, beckmann_ndf
 
-from .helpers import direction, gonio_directions
+from .helpers import gonio_directions
 
 
 def _reference_ndf(cos_h, alpha):
