@@ -3,7 +3,7 @@
     python benchmarks/reference_error.py [--methods idw,halfdiff,...] [--materials cayman,...]
         [--presets plastic,car_paint] [--holdout every5|theta50] [--size 48] [--scene studio]
 
-Two measurements per tabulation method (:data:`fitkit._render.TABULATION_METHODS`):
+Two measurements per tabulation method (:data:`fitkit.TABULATION_METHODS`):
 
 * **held out** — build the table without some records (every 5th, or one θi), predict the
   held-out configurations with the table lookup, compare with the measured values: relative
@@ -32,7 +32,8 @@ import numpy as np  # noqa: E402
 import data_synth  # noqa: E402
 import fitkit  # noqa: E402
 import fitkit.io  # noqa: E402
-from fitkit._render import TABULATION_METHODS, _half_diff_angles, _reduced_angles  # noqa: E402
+from fitkit._geometry import half_diff_angles, reduced_angles  # noqa: E402
+from fitkit._scene.tabulate import TABULATION_METHODS  # noqa: E402
 
 HERE = pathlib.Path(__file__).resolve().parent
 DEFAULT_DATA = HERE.parents[1] / "shared" / "data" / "cornell"
@@ -45,7 +46,7 @@ def holdout_mask(samples, holdout: str) -> np.ndarray:
     if holdout == "every5":
         return (np.arange(n) % 5) == 2
     if holdout.startswith("theta"):
-        ti, _, _ = _reduced_angles(np.asarray(samples.wi), np.asarray(samples.wo), np)
+        ti, _, _ = reduced_angles(np.asarray(samples.wi), np.asarray(samples.wo), np)
         return np.abs(np.degrees(ti) - float(holdout[5:])) < 0.5
     raise ValueError(f"--holdout {holdout!r}: expected every5 or thetaNN")
 
@@ -57,7 +58,7 @@ def heldout_error(samples, method: str, holdout: str = "every5", truth=None) -> 
     wi, wo = np.asarray(samples.wi)[test], np.asarray(samples.wo)[test]
     y = np.asarray(samples.values)[test] if truth is None else np.asarray(truth(wi, wo))
     p = np.asarray(table(wi, wo))
-    th, _, _ = _half_diff_angles(wi, wo, np)
+    th, _, _ = half_diff_angles(wi, wo, np)
     hl = th < HIGHLIGHT
     lum_p, lum_y = p.sum(-1), y.sum(-1)
     rel = np.abs(lum_p - lum_y) / np.maximum(np.abs(lum_y), 1e-3 * np.abs(lum_y).mean())

@@ -46,9 +46,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     fitkit.enable_compilation_cache()
     if args.reference is not None:  # select_model tabulates with the module default
-        from fitkit import _render
+        from fitkit._scene import tabulate
 
-        _render.DEFAULT_TABULATION = args.reference
+        tabulate.DEFAULT_TABULATION = args.reference
     rows, out = [], {}
     for name in args.materials:
         t0 = time.perf_counter()

@@ -66,19 +66,22 @@ from ._model_file import (
 )
 from ._spec import LobeSpec as LobeSpec, ModelSpec as ModelSpec, parse_spec as parse_spec
 from ._samples import Provenance as Provenance, Samples as Samples
-from ._scene import SCENES as SCENES, Scene as Scene, load_scene as load_scene
-from ._render import (
-    DEFAULT_TABULATION as DEFAULT_TABULATION,
-    TABULATION_METHODS as TABULATION_METHODS,
+from ._scene.scene import SCENES as SCENES, Scene as Scene, load_scene as load_scene
+from ._scene.render import (
     ReferenceRender as ReferenceRender,
-    TabulatedBRDF as TabulatedBRDF,
     render_sphere as render_sphere,
     render_sphere_from_samples as render_sphere_from_samples,
     sphere_alpha as sphere_alpha,
+)
+from ._scene.tabulate import (
+    DEFAULT_TABULATION as DEFAULT_TABULATION,
+    TABULATION_METHODS as TABULATION_METHODS,
+    TabulatedBRDF as TabulatedBRDF,
     tabulate_samples as tabulate_samples,
 )
-from ._imagemetrics import image_difference as image_difference
-from ._select import (
+from ._scene.imagemetrics import image_difference as image_difference
+from ._scene.cost import spec_cost as spec_cost
+from ._scene.select import (
     DEFAULT_LADDER as DEFAULT_LADDER,
     DEFAULT_TOLERANCE as DEFAULT_TOLERANCE,
     DEFAULT_SELECT_LOSSES as DEFAULT_SELECT_LOSSES,
@@ -86,7 +89,6 @@ from ._select import (
     Selection as Selection,
     reference_trend as reference_trend,
     select_model as select_model,
-    spec_cost as spec_cost,
 )
-from ._report import write_report as write_report
+from ._scene.report import write_report as write_report
 from ._version import __version__ as __version__

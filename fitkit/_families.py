@@ -24,7 +24,7 @@ bounds and the starts are derived from it:
   in a spec (``fitkit._model_file.spec_of_model``);
 - ``canonical(degree)`` and ``cost(degree)``: the representative instance whose exported C
   ``fitkit.spec_cost`` measures, and the operation-count estimate of its shape in that C
-  (``fitkit._select.estimate_cost``).
+  (``fitkit._scene.cost.estimate_cost``).
 
 Adding a family is one lobe file in ``fitkit/_lobes``, one record here and its emitter in
 ``fitkit/export/_codegen.py`` (docs/fitting.md, "Adding a lobe family", with Beckmann as the example).
@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import abc
 import dataclasses
-import math
 
 import jax
 import jax.numpy as jnp
@@ -43,18 +42,28 @@ import numpy as np
 from ._geometry import cos_theta, halfway
 from ._lobes import GGX, Beckmann, BlinnPhong, CosCubic, CosQuadratic, Lambert, Lyon, Phong, PolyLobe, PolyNDF, Schlick
 from ._lobes._microfacet import microfacet
-from ._lobes._polynomial import horner, poly_ndf_normalization, poly_normal_albedo
+from ._lobes._polynomial import horner
 from ._lobes.beckmann import BECKMANN_MASKINGS
 from ._lobes.ggx import GGX_MASKINGS
 from ._lobes.poly_ndf import POLY_NDF_MASKINGS
+from ._maps import (
+    LOG_EPS,
+    albedo_moments,
+    bernstein_rows,
+    bernstein_to_power,
+    cutoff_for_exponent,
+    cutoff_from_raw,
+    exp_bernstein,
+    inv_log_range,
+    log_range,
+    monotone_bernstein,
+    ndf_moments,
+    raw_from_cutoff,
+    raw_from_weights,
+    softmax_last_fixed,
+)
 
 _AT_BOUND = 1e-6
-CUTOFF_MAX = 0.9999
-# The cutoff is mapped on log(1 − u0): 1 − u0 = (1 − CUTOFF_MAX)^σ(θ), so that sharp lobes (1 − u0 ~ 1/n) get
-# the same resolution as wide ones, like the log-range exponents (a linear σ map squeezes every exponent above
-# ~10³ into the last per mille of the logistic and stalls there).
-LOG_GAP = math.log(1.0 - CUTOFF_MAX)
-_LOG_EPS = math.log(1e3)  # poly lobes: the cutoff keeps the lobe down to 1e-3 of its peak
 MAX_DEGREE = 12
 
 #: Limits of a model file's lobe parameters (untrusted input, docs/formats.md): wider than the fit's
@@ -62,79 +71,6 @@ MAX_DEGREE = 12
 MAX_EXPONENT = 1e6  # Phong, Blinn–Phong, Schlick, Lyon n (fits reach 1e5)
 MAX_GAMMA = 16  # Lyon's integer γ (the generated code unrolls it)
 FILE_ALPHA_RANGE = (1e-4, 10.0)  # microfacet roughness α (fits: 1e-3 … 2)
-
-
-def logit(p):
-    return jnp.log(p) - jnp.log1p(-p)
-
-
-def log_range(raw, lo, hi):
-    """exp(log lo + (log hi − log lo)·σ(raw)) ∈ (lo, hi)."""
-    return jnp.exp(math.log(lo) + (math.log(hi) - math.log(lo)) * jax.nn.sigmoid(raw))
-
-
-def inv_log_range(value, lo, hi, dtype):
-    s = (jnp.log(jnp.clip(value, lo, hi)) - math.log(lo)) / (math.log(hi) - math.log(lo))
-    return logit(jnp.clip(s, 1e-4, 1 - 1e-4)).astype(dtype)
-
-
-def cutoff_from_raw(raw):
-    """u0 = 1 − (1 − CUTOFF_MAX)^σ(raw) ∈ (0, CUTOFF_MAX): uniform in log(1 − u0)."""
-    return -jnp.expm1(LOG_GAP * jax.nn.sigmoid(raw))
-
-
-def raw_from_cutoff(u0, dtype):
-    return logit(jnp.clip(jnp.log1p(-u0) / LOG_GAP, 1e-4, 1 - 1e-4)).astype(dtype)
-
-
-def cutoff_for_exponent(n):
-    """The cutoff where (N·H)ⁿ falls to 1e-3 of its peak, kept inside the cutoff's range."""
-    return jnp.clip(1.0 - _LOG_EPS / n, 0.0, CUTOFF_MAX * (1 - 1e-3))
-
-
-def bernstein_to_power(degree: int) -> np.ndarray:
-    """Matrix M with power coefficients c = M @ b of Σₖ bₖ C(K,k) sᵏ (1−s)^{K−k}."""
-    K = degree
-    M = np.zeros((K + 1, K + 1))
-    for k in range(K + 1):
-        for j in range(k, K + 1):
-            M[j, k] = math.comb(K, k) * math.comb(K - k, j - k) * (-1.0) ** (j - k)
-    return M
-
-
-def softmax_last_fixed(raw):
-    """softmax(raw₀ … raw_{K−1}, 0): K + 1 non-negative weights summing to one."""
-    full = jnp.concatenate([raw, jnp.zeros((1,), raw.dtype)])
-    return jax.nn.softmax(full)
-
-
-def monotone_bernstein(raw):
-    """Non-decreasing Bernstein coefficients bₖ = Σ_{j≤k} wⱼ, w = softmax(raw, 0), so b_K = 1.
-
-    Non-decreasing Bernstein coefficients make p(s) non-decreasing on [0, 1] (its derivative
-    has the Bernstein coefficients K(b_{k+1} − bₖ) ≥ 0; Farouki 2012), and a lobe that does not
-    decrease with N·H is a positive mixture of the steps 1[u ≥ c], each of which has its maximum
-    directional albedo at normal incidence (tests/test_albedo.py::test_step_lobes_peak_at_normal).
-    So the closed-form normal albedo bounds the albedo at every incidence, which the energy
-    constraint relies on. A free non-negative polynomial does not have that property (a
-    counterexample 3.6 % above its normal albedo was found by tests/test_properties.py).
-    """
-    return jnp.cumsum(softmax_last_fixed(raw))
-
-
-def raw_from_weights(weights, floor: float = 1e-6):
-    """Raw softmax parameters (K,) of K + 1 non-negative weights (any scale), the smallest lifted to
-    ``floor`` × their sum so that none starts where the softmax has no gradient."""
-    w = jnp.asarray(weights)
-    total = jnp.maximum(jnp.sum(w), jnp.finfo(w.dtype).tiny)
-    w = jnp.maximum(w / total, floor)
-    return jnp.log(w[:-1]) - jnp.log(w[-1])
-
-
-def _exp_bernstein(L, degree, dtype):
-    """Bernstein coefficients of exp(L (s − 1)): exp(L s) = (1 − s + s e^{L/K})^K, so bₖ ∝ e^{L k/K}."""
-    k = jnp.arange(degree + 1, dtype=dtype)
-    return jnp.exp(L * (k / degree - 1.0))
 
 
 class AbstractFamily(abc.ABC):
@@ -341,7 +277,7 @@ class SeedPolynomial(AbstractFamily):
 
     def init_raw(self, n, degree, dtype):
         K = self._degree
-        b = _exp_bernstein(jnp.minimum(jnp.asarray(n, dtype), 30.0), K, dtype)
+        b = exp_bernstein(jnp.minimum(jnp.asarray(n, dtype), 30.0), K, dtype)
         return raw_from_weights(jnp.concatenate([b[:1], jnp.diff(b)]) + 0.05)
 
     # -- linear structure: p(s) = Σ bₖ Bₖ(s), here s = u ---------------------------------------
@@ -350,7 +286,7 @@ class SeedPolynomial(AbstractFamily):
 
     def linear_basis(self, nat, degree, wi, wo, masking=None):
         u = cos_theta(halfway(wi, wo))
-        return _bernstein_rows(self._degree, u), _albedo_moments(self._degree, jnp.zeros((), u.dtype))
+        return bernstein_rows(self._degree, u), albedo_moments(self._degree, jnp.zeros((), u.dtype))
 
     def free_coefficients(self, degree):
         return slice(0, self._degree + 1)
@@ -363,28 +299,6 @@ class SeedPolynomial(AbstractFamily):
         return raw_from_weights(jnp.maximum(inc, 0.0))
 
     monotone = True
-
-
-def _bernstein_rows(K, s):
-    """(K + 1, N): Bₖ^K(s) for every sample (s clipped to [0, 1] by the caller's mask)."""
-    binom = np.array([math.comb(K, j) for j in range(K + 1)], dtype=np.float64)
-    s = jnp.clip(s, 0.0, 1.0)
-    # sᵏ (1 − s)^{K−k} as integer powers (exact at s = 0 and 1)
-    pw = jnp.stack([s**j for j in range(K + 1)])
-    qw = jnp.stack([(1.0 - s) ** (K - j) for j in range(K + 1)])
-    return jnp.asarray(binom, s.dtype)[:, None] * pw * qw
-
-
-def _albedo_moments(K, u0):
-    """(K + 1,): the closed-form normal albedo of each Bernstein basis polynomial at cutoff u0."""
-    M = jnp.asarray(bernstein_to_power(K), jnp.result_type(u0))
-    return jax.vmap(lambda col: poly_normal_albedo(col, u0))(M.T)
-
-
-def _ndf_moments(K, u0):
-    """(K + 1,): 2π ∫ Bₖ(s(u)) u du, the projected area of each Bernstein basis polynomial as an NDF."""
-    M = jnp.asarray(bernstein_to_power(K), jnp.result_type(u0))
-    return jax.vmap(lambda col: poly_ndf_normalization(col, u0))(M.T)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -457,7 +371,7 @@ class CutoffPolynomial(AbstractFamily):
         n = jnp.asarray(n, dtype)
         u0 = cutoff_for_exponent(n)
         L = jnp.minimum(n * (1.0 - u0), 30.0)
-        b = _exp_bernstein(L, degree, dtype).at[0].set(0.0)
+        b = exp_bernstein(L, degree, dtype).at[0].set(0.0)
         w = (jnp.diff(b) if self.monotone else b[1:]) + 0.05
         return jnp.concatenate([raw_from_weights(w), raw_from_cutoff(u0, dtype)[None]])
 
@@ -465,7 +379,7 @@ class CutoffPolynomial(AbstractFamily):
         return jax.nn.sigmoid(raw[degree - 1]) > 1 - _AT_BOUND
 
     def width_exponent(self, nat, degree):
-        return _LOG_EPS / jnp.maximum(1.0 - nat[degree + 1], 1e-12)
+        return LOG_EPS / jnp.maximum(1.0 - nat[degree + 1], 1e-12)
 
     # -- linear structure ------------------------------------------------------------------------
     def linear_degree(self, degree):
@@ -492,11 +406,11 @@ class CutoffPolynomial(AbstractFamily):
         u = cos_theta(h)
         u0 = nat[degree + 1]
         s = (u - u0) / (1.0 - u0)
-        rows = jnp.where(u[None] >= u0, _bernstein_rows(degree, s), 0.0)
+        rows = jnp.where(u[None] >= u0, bernstein_rows(degree, s), 0.0)
         if self.monotone:
-            return rows, _albedo_moments(degree, u0)
+            return rows, albedo_moments(degree, u0)
         g = self.lobe(nat, degree, masking).masking_term(wi, wo, h)
-        return rows * microfacet(1.0, g, wi, wo)[None], _ndf_moments(degree, u0)
+        return rows * microfacet(1.0, g, wi, wo)[None], ndf_moments(degree, u0)
 
     def coefficients_to_raw(self, b, raw, degree):
         """Raw block of free coefficients b₁ … b_N (any positive scale), keeping the cutoff of ``raw``."""

@@ -6,7 +6,10 @@ helper works on one sample and broadcasts over leading axes (the last axis holds
 x, y, z), so callers may pass batches or ``jax.vmap`` over them.
 """
 
+import math
+
 import jax.numpy as jnp
+import numpy as np
 
 from ._custom_types import Direction, DirectionLike, Values
 
@@ -66,3 +69,50 @@ def to_angles(w: DirectionLike) -> tuple:
     theta = jnp.arccos(jnp.clip(w[..., 2], -1.0, 1.0))
     phi = jnp.arctan2(w[..., 1], w[..., 0])
     return theta, phi
+
+
+# -- isotropic coordinates of direction pairs (the scene side's tables and the report) ------------
+
+
+def reduced_angles(wi, wo, xp=np):
+    """(θi, θo, |φi − φo| folded to [0, π]) of direction pairs; φ difference 0 at the pole (NumPy or ``xp``)."""
+    ti = xp.arccos(xp.clip(wi[..., 2], -1.0, 1.0))
+    to = xp.arccos(xp.clip(wo[..., 2], -1.0, 1.0))
+    cross = wi[..., 0] * wo[..., 1] - wi[..., 1] * wo[..., 0]
+    dot = wi[..., 0] * wo[..., 0] + wi[..., 1] * wo[..., 1]
+    pd = xp.arctan2(xp.abs(cross), dot)  # |φi − φo| folded to [0, π]; 0 at the pole
+    return ti, to, pd
+
+
+def half_diff_angles(wi, wo, xp=np):
+    """Rusinkiewicz (1998) halfway/difference angles (θh, θd, φd), φd folded to [0, π/2].
+
+    θh is the angle of h = (wi + wo)/|wi + wo| from the normal; d is wi in the frame that
+    takes h to the pole (rotate by −φh about z, then by −θh about y); θd, φd are its polar
+    angles. An isotropic BRDF is even in φd (mirror symmetry) and π-periodic in φd
+    (reciprocity: wi ↔ wo maps φd to φd + π), so φd is folded to [0, π/2].
+    """
+    h = wi + wo
+    hn = xp.sqrt(xp.sum(h * h, axis=-1))
+    h = h / xp.where(hn > 0, hn, 1.0)[..., None]
+    th = xp.arccos(xp.clip(h[..., 2], -1.0, 1.0))
+    ph = xp.arctan2(h[..., 1], h[..., 0])
+    cp, sp, ct, st = xp.cos(ph), xp.sin(ph), xp.cos(th), xp.sin(th)
+    x1 = cp * wi[..., 0] + sp * wi[..., 1]
+    y1 = -sp * wi[..., 0] + cp * wi[..., 1]
+    x2 = ct * x1 - st * wi[..., 2]
+    z2 = st * x1 + ct * wi[..., 2]
+    td = xp.arccos(xp.clip(z2, -1.0, 1.0))
+    pd = xp.abs(xp.arctan2(y1, x2))  # [0, π]
+    pd = xp.minimum(pd, math.pi - pd)  # [0, π/2]
+    return th, td, pd
+
+
+def half_diff_dirs(th, td, pd):
+    """(wi, wo) (NumPy, φh = 0) of halfway/difference angles: the inverse of :func:`half_diff_angles`."""
+    d = np.stack([np.sin(td) * np.cos(pd), np.sin(td) * np.sin(pd), np.cos(td)], axis=-1)
+    ct, st = np.cos(th), np.sin(th)
+    wi = np.stack([ct * d[:, 0] + st * d[:, 2], d[:, 1], -st * d[:, 0] + ct * d[:, 2]], axis=-1)
+    h = np.stack([st, np.zeros_like(th), ct], axis=-1)
+    wo = 2.0 * np.sum(wi * h, axis=-1, keepdims=True) * h - wi
+    return wi, wo

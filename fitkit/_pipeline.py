@@ -14,7 +14,7 @@ from ._energy_report import record_dense
 from ._fit import FitOptions, fit
 from ._fit._options import fit_options
 from ._model_file import save_model
-from ._report import is_report_folder, stage_report
+from ._scene.report import is_report_folder, stage_report
 from ._spec import parse_spec
 from .export import EXTENSIONS, FORMATS, write
 from .export._codegen import check_name, name_from_path

@@ -48,16 +48,13 @@ import re
 import jax
 import jax.numpy as jnp
 
-from ._families import (
-    ALPHA_RANGE as ALPHA_RANGE,
-    CUTOFF_MAX as CUTOFF_MAX,
-    EXPONENT_RANGE as EXPONENT_RANGE,
-    FAMILIES,
-    MAX_DEGREE as MAX_DEGREE,
-    bernstein_to_power as bernstein_to_power,
-    logit,
-)
+from ._families import ALPHA_RANGE as ALPHA_RANGE
+from ._families import EXPONENT_RANGE as EXPONENT_RANGE
+from ._families import FAMILIES, MAX_DEGREE
 from ._lobes import SchlickFresnel
+from ._maps import CUTOFF_MAX as CUTOFF_MAX
+from ._maps import bernstein_to_power as bernstein_to_power
+from ._maps import logit
 from ._params import model_from_params
 
 _FIXED_NAMES = tuple(name for name, fam in FAMILIES.items() if not fam.has_degree)

@@ -60,7 +60,7 @@ def test_every_derived_part_knows_the_family(tmp_path):
     # the microfacet unit bound: a Beckmann lobe's albedo is ≤ 1 at every incidence
     assert float(np.max(fitkit.max_albedo(fitkit.Model([fitkit.Beckmann(0.4)], [[1.0]])).value)) <= 1.0
     # the selection cost estimate ranks like the measured one
-    from fitkit._select import estimate_cost
+    from fitkit._scene.cost import estimate_cost
 
     assert estimate_cost("lambert+ggx") < estimate_cost("lambert+beckmann") < estimate_cost("lambert+beckmann:fresnel")
 

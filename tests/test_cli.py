@@ -38,7 +38,7 @@ class TestGlobal:
         from fitkit._fit._solvers import SOLVER_METHODS
         from fitkit._params import ENERGY_MODES
         from fitkit._approx._tables import TARGET_LOBES
-        from fitkit._select import METRICS
+        from fitkit._scene.select import METRICS
         from fitkit_cli._commands import CHOICES
 
         library = {"loss": LOSS_METHODS, "robust": [m for m in ROBUST_METHODS if m is not None],

@@ -158,3 +158,12 @@ def test_every_module_imports_alone():
                          timeout=600)
     assert run.returncode == 0, run.stdout + run.stderr[-2000:]
 
+
+
+def test_every_package_is_installed():
+    """pyproject's explicit package list names every package folder (a non-editable install would drop one)."""
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    packages = {m for m, p in MODULES.items() if p.name == "__init__.py"}
+    assert packages == listed, (sorted(packages - listed), sorted(listed - packages))

@@ -88,7 +88,7 @@ def test_several_channels_against_the_per_channel_relaxation():
     s = fitkit.Samples(wi, wo, np.asarray(truth(jnp.asarray(wi), jnp.asarray(wo))))
     spec = fitkit.parse_spec("lambert+poly3")
     theta = spec.terms[1].init_raw(300.0, jnp.float64)
-    theta = theta.at[-1].set(fitkit._families.raw_from_cutoff(jnp.asarray(0.93), jnp.float64))
+    theta = theta.at[-1].set(fitkit._maps.raw_from_cutoff(jnp.asarray(0.93), jnp.float64))
     data, layout = _layout(spec, s, theta)
     W = proxy_weights("l2", data)
     coeffs, t, obj = solve_linear(layout, data.y.T, W, None, iterations=12)

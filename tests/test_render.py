@@ -9,8 +9,8 @@ import pytest
 import data_synth
 import fitkit
 import fitkit.io
-from fitkit._render import sphere_normals
-from fitkit._scene import Light, Scene, scene_to_dict
+from fitkit._scene.render import sphere_normals
+from fitkit._scene.scene import Light, Scene, scene_to_dict
 
 SIZE = 32
 
@@ -136,13 +136,13 @@ def _ring_geometry(step=8.0):
 
 def _heldout_highlight_error(samples, truth, method):
     """Median relative luminance error at the held-out records (every 5th) with θh < 10°."""
-    from fitkit._render import _half_diff_angles
+    from fitkit._geometry import half_diff_angles
 
     test = (np.arange(samples.n_samples) % 5) == 2
     table = fitkit.tabulate_samples(samples.subset(~test), method=method)
     wi, wo = np.asarray(samples.wi)[test], np.asarray(samples.wo)[test]
     p, y = np.asarray(table(wi, wo)).sum(-1), np.asarray(truth(wi, wo)).sum(-1)
-    hl = _half_diff_angles(wi, wo, np)[0] < math.radians(10.0)
+    hl = half_diff_angles(wi, wo)[0] < math.radians(10.0)
     assert hl.sum() >= 10
     return float(np.median(np.abs(p[hl] - y[hl]) / y[hl]))
 

@@ -13,14 +13,8 @@ import pytest
 
 import data_synth as ds
 import fitkit
-from fitkit._select import (
-    DEFAULT_LADDER,
-    canonical_model,
-    estimate_cost,
-    information_criteria,
-    select_model,
-    spec_cost,
-)
+from fitkit._scene.cost import canonical_model, estimate_cost, spec_cost
+from fitkit._scene.select import DEFAULT_LADDER, information_criteria, select_model
 
 N = 300
 SIZE = 32

@@ -22,7 +22,6 @@ Rusinkiewicz, S. (1998). A new change of variables for efficient BRDF representa
 from __future__ import annotations
 
 import dataclasses
-import html
 import json
 import math
 import pathlib
@@ -30,40 +29,20 @@ import re
 
 import numpy as np
 
-from ._albedo import albedo, max_albedo
-from ._atomic import Staged, atomic_path, write_text
-from ._fit import FitResult
-from ._imagemetrics import delta_e_map, image_difference, to_srgb8
-from ._lobes import AbstractLobe
-from ._model_file import spec_of_model
-from ._pretty import readable
-from ._render import render_sphere, render_sphere_from_samples, rgb_matrix_for, rgb_view, sphere_alpha, tabulate_samples
-from ._scene import load_scene
-from ._version import __version__
-from .export import write_exr_table
+from .._albedo import albedo, max_albedo
+from .._atomic import Staged, atomic_path, write_text
+from .._fit import FitResult
+from .._geometry import half_diff_angles, half_diff_dirs, reduced_angles
+from .._lobes import AbstractLobe
+from ..export import write_exr_table
+from .colour import rgb_matrix_for, rgb_view
+from .imagemetrics import delta_e_map, image_difference, to_srgb8
+from .render import render_sphere, render_sphere_from_samples, sphere_alpha
+from .report_page import html_page
+from .scene import load_scene
+from .tabulate import tabulate_samples
 
 __all__ = ["write_report"]
-
-_CHECK_SCRIPT = """<script>
-window.__fitkitErrors = [];
-window.addEventListener('error', function (e) { window.__fitkitErrors.push(String(e.message || e.type)); }, true);
-window.addEventListener('load', function () {
-  var imgs = Array.prototype.slice.call(document.images);
-  var broken = imgs.filter(function (i) { return !(i.complete && i.naturalWidth > 0); })
-                   .map(function (i) { return i.getAttribute('src'); });
-  document.body.setAttribute('data-images', String(imgs.length));
-  document.body.setAttribute('data-broken-images', broken.join(' '));
-  document.body.setAttribute('data-errors', window.__fitkitErrors.join(' | '));
-  document.body.setAttribute('data-checked', 'yes');
-});
-</script>"""
-
-_CSS = """body{font-family:system-ui,sans-serif;max-width:1200px;margin:1em auto;padding:0 1em;color:#222}
-table{border-collapse:collapse;margin:0.5em 0}td,th{border:1px solid #ccc;padding:2px 8px;text-align:right}
-th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}img{max-width:100%}
-figure{margin:1em 0}figcaption{color:#555;font-size:0.9em}code{background:#f5f5f5}
-.warning{background:#fff3cd;border:1px solid #e0b84c;padding:0.4em 0.8em}"""
-
 
 def _fig(path, fig):
     with atomic_path(path, suffix=".png") as tmp:
@@ -97,28 +76,11 @@ def _display(values, matrix):
 
 
 def _angles(wi, wo):
-    ti = np.arccos(np.clip(wi[:, 2], -1, 1))
-    to = np.arccos(np.clip(wo[:, 2], -1, 1))
-    cross = wi[:, 0] * wo[:, 1] - wi[:, 1] * wo[:, 0]
-    dot = wi[:, 0] * wo[:, 0] + wi[:, 1] * wo[:, 1]
-    pd = np.arctan2(np.abs(cross), dot)
-    h = wi + wo
-    h = h / np.linalg.norm(h, axis=-1, keepdims=True)
-    th = np.arccos(np.clip(h[:, 2], -1, 1))
-    td = np.arccos(np.clip(np.sum(wi * h, -1), -1, 1))
+    """(θi, θo, |Δφ|, θh, θd, φo − φi) of the samples (the isotropic and half/difference angles of _geometry)."""
+    ti, to, pd = reduced_angles(wi, wo)
+    th, td, _ = half_diff_angles(wi, wo)
     phi_rel = np.arctan2(wo[:, 1], wo[:, 0]) - np.arctan2(wi[:, 1], wi[:, 0])
     return ti, to, pd, th, td, phi_rel
-
-
-def _half_diff_dirs(theta_h, theta_d, phi_d):
-    """(wi, wo) of Rusinkiewicz's half/difference angles with φh = 0."""
-    d = np.stack([np.sin(theta_d) * np.cos(phi_d), np.sin(theta_d) * np.sin(phi_d), np.cos(theta_d)], -1)
-
-    def rot(v):  # rotate by θh about y
-        c, s = np.cos(theta_h)[..., None], np.sin(theta_h)[..., None]
-        return np.concatenate([v[..., :1] * c + v[..., 2:] * s, v[..., 1:2], -v[..., :1] * s + v[..., 2:] * c], -1)
-
-    return rot(d), rot(d * np.array([-1.0, -1.0, 1.0]))
 
 
 def _line_colours(k):
@@ -278,7 +240,7 @@ def _halfdiff(ctx, table, out):
     n = 90
     g = np.radians((np.arange(n) + 0.5) * 90.0 / n)
     TH, TD = np.meshgrid(g, g, indexing="xy")  # rows: θd, columns: θh
-    wi, wo = _half_diff_dirs(TH.ravel(), TD.ravel(), np.full(TH.size, math.pi / 2))
+    wi, wo = half_diff_dirs(TH.ravel(), TD.ravel(), np.full(TH.size, math.pi / 2))
     above = (wi[:, 2] > 1e-9) & (wo[:, 2] > 1e-9)
     fm = np.asarray(ctx.rgb_model(wi, wo)).mean(-1)
     fd = np.asarray(table(wi, wo)).mean(-1)
@@ -344,18 +306,6 @@ def _renders(ctx, table, scenes, size, out):
         _fig(out / f"spheres_{tag}.png", fig)
         rows.append((label, sc, tag, metrics))
     return rows
-
-
-def _fmt(x, digits=4):
-    if isinstance(x, (float, np.floating)):
-        return "nan" if not np.isfinite(x) else f"{x:.{digits}g}"
-    return html.escape(str(x))
-
-
-def _table(header, rows):
-    h = "".join(f"<th>{html.escape(c)}</th>" for c in header)
-    body = "".join("<tr>" + "".join(f"<td>{_fmt(v)}</td>" for v in r) + "</tr>" for r in rows)
-    return f"<table><tr>{h}</tr>{body}</table>"
 
 
 def _rel_rmse(samples, model_values):
@@ -485,83 +435,8 @@ def _write_into(out, model, samples, env_scene, title, fit_result, size, m_chann
     if truth:
         numbers["truth_vs_fit"] = truth
     write_text(out / "report.json", json.dumps(numbers, indent=2, allow_nan=True) + "\n")
-
-    title = title or f"fitkit report: {pathlib.Path(samples.provenance.source).name}"
-    parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
-             f"<style>{_CSS}</style>{_CHECK_SCRIPT}</head><body>", f"<h1>{html.escape(title)}</h1>",
-             f"<p>Data: <code>{html.escape(samples.provenance.source)}</code>, {samples.n_samples} samples, "
-             f"{len(m_channels)} channel(s){' (shown as linear sRGB)' if matrix is not None and k == 3 else ''}. "
-             f"Model: <code>{html.escape(_model_text(model))}</code>.</p>", "<h2>Summary</h2>"]
-    if fit_result is not None:
-        fr = numbers["fit"]
-        if fr["quality_warning"]:
-            parts.append(f"<p class='warning'><strong>Warning:</strong> {html.escape(fr['quality_warning'])}</p>")
-        parts.append(_table(["spec", "loss", "value", "rel-RMSE", "RMSE (1/sr)", "converged", "iterations", "time (s)"],
-                            [[fr["spec"], fr["loss_name"], fr["loss"], fr["rel_rmse"], fr["rmse"],
-                              f"{fr['converged']} ({fr['result']})", fr["iterations"], fr["wall_time_s"]]]))
-    if truth:
-        parts.append("<h2>Known truth beside the fit</h2><p>Synthetic data: the truth is known. Each lobe's "
-                     "shape and its albedo at normal incidence (weight × the lobe's normal albedo), one "
-                     "parametrisation for both.</p>")
-        parts.append(_table(["quantity", "truth", "fit", "relative error"],
-                            [[r["quantity"], _cell(r["truth"]), _cell(r["fit"]), _cell(r["relative_error"])]
-                             for r in truth]))
-    parts.append(_table(["quantity", "value"], [["rel-RMSE (cosine-weighted)", rel_rmse],
-                                                 ["median |relative residual|", numbers["median_abs_relative_residual"]]]))
-    parts.append(_table(["channel"] + [str(c) for c in _short(names)],
-                        [["max albedo over θi (fitkit.max_albedo)"] + _short(amax.tolist()),
-                         ["at θi (°)"] + _short(amax_at.tolist())]))
-    parts.append("<h2>Renders: model vs measured</h2>")
-    parts.append(_table(["scene", "SSIM", "ΔE2000 mean", "ΔE2000 p95", "ΔE2000 max", "covered pixels"],
-                        [[f"{lab}: {sc.name}", m["ssim"], m["delta_e_mean"], m["delta_e_p95"], m["delta_e_max"],
-                          f"{m['n_pixels']} ({100 * m['covered_fraction']:.0f}%)"] for lab, sc, _, m in renders]))
-    for lab, sc, tag, _ in renders:
-        parts.append(_img(f"spheres_{tag}.png", f"{lab} ({html.escape(sc.name)}: {html.escape(sc.description)}); "
-                          f"exposure {sc.exposure:g}. Linear renders: <a href='render_{tag}_model.exr'>model EXR</a>, "
-                          f"<a href='render_{tag}_measured.exr'>measured EXR</a> (alpha: covered)."))
-        parts.append(f"<p><img src='render_{tag}_model.png' alt='model sphere' width='{size}'> "
-                     f"<img src='render_{tag}_measured.png' alt='measured sphere' width='{size}'></p>")
-    parts.append("<h2>In-plane slices</h2>")
-    parts.append(_img("slices.png", "Measured (circles), the model at the same directions (crosses) and the model "
-                                    f"in the exact plane (thin lines) near the incidence plane at θi ≈ "
-                                    f"{', '.join(levels)}; linear and log scale."))
-    parts.append("<h2>Residuals</h2>")
-    parts.append(_img("residuals.png", "Relative residual (model − data)/data of the channel mean at each sample."))
-    parts.append("<h2>Directional albedo</h2>")
-    parts.append(_img("albedo.png", "Directional albedo a(θi) = ∫ f cos θo dωo per channel; energy conservation "
-                                    "requires a ≤ 1 (dashed)."))
-    parts.append("<h2>θh × θd</h2>")
-    parts.append(_img("halfdiff.png", "Model and data in Rusinkiewicz's half/difference angles at φd = 90° "
-                                      "(grey: below the horizon or not covered)."))
-    parts.append(f"<p>Numbers: <a href='report.json'>report.json</a>. Written by fitkit {html.escape(__version__)}; "
-                 "how each figure is made is in fitkit's <code>docs/report.md</code>.</p></body></html>\n")
-    return write_text(out / "index.html", "\n".join(parts))
-
-
-def _short(values, n=8):
-    values = list(values)
-    if len(values) <= n:
-        return values
-    idx = np.unique(np.round(np.linspace(0, len(values) - 1, n)).astype(int))
-    return [values[i] for i in idx]
-
-
-def _img(src, caption):
-    return f"<figure><img src='{src}' alt='{html.escape(src)}'><figcaption>{caption}</figcaption></figure>"
-
-
-def _cell(v):
-    if isinstance(v, (list, tuple)):
-        return " / ".join(f"{x:.4g}" for x in v)
-    return f"{v:.4g}" if isinstance(v, float) else v
-
-
-def _model_text(model):
-    """The model named in full: its spec (``lambert+ggx:fresnel``) and every lobe with its parameters."""
-    lobes = [model] if isinstance(model, AbstractLobe) else list(model.lobes)
-    try:
-        spec = str(spec_of_model(model)) if not isinstance(model, AbstractLobe) else None
-    except ValueError:
-        spec = None
-    parts = " + ".join(readable(lobe).replace("\n", " ") for lobe in lobes)
-    return f"{spec}: {parts}" if spec else parts
+    page = html_page(title=title or f"fitkit report: {pathlib.Path(samples.provenance.source).name}",
+                     samples=samples, model=model, m_channels=m_channels, shown_as_srgb=matrix is not None and k == 3,
+                     numbers=numbers, truth=truth, albedo=(names, amax, amax_at), renders=renders, levels=levels,
+                     size=size)
+    return write_text(out / "index.html", page)

@@ -37,7 +37,7 @@ import pathlib
 
 import numpy as np
 
-from ._validate import validate_method
+from .._validate import validate_method
 
 __all__ = ["SCENES", "ENVIRONMENTS", "Light", "Environment", "SoftBox", "Scene", "load_scene", "scene_to_dict"]
 

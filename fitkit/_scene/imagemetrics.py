@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._validate import validate_method
+from .._validate import validate_method
 
 __all__ = ["TONEMAPS", "tonemap", "to_srgb8", "image_difference", "delta_e_map"]
 
