@@ -178,7 +178,8 @@ def study_basins(out, spec="lambert+ndfpoly4:fresnel+ndfpoly2:fresnel", alpha=0.
     the six best: where they all end at one loss, that is the spec's optimum on these data."""
     import itertools
 
-    from fitkit._fit._core import local_solve, scan
+    from fitkit._fit._core import local_solve
+    from fitkit._fit._scan import scan
     from fitkit._fit._data import prepare
     from fitkit._fit._options import FitOptions
     from fitkit._params import lobes_and_scales

@@ -53,7 +53,9 @@ import numpy as np  # noqa: E402
 import data_synth as ds  # noqa: E402
 import fitkit  # noqa: E402
 from fitkit._atomic import write_text  # noqa: E402
-from fitkit._fit._core import diagnostics, local_solve, scan  # noqa: E402
+from fitkit._fit._core import local_solve  # noqa: E402
+from fitkit._fit._diagnostics import diagnostics  # noqa: E402
+from fitkit._fit._scan import scan  # noqa: E402
 from fitkit._fit._data import prepare  # noqa: E402
 from fitkit._fit._options import FitOptions  # noqa: E402
 from fitkit._fit._result import result_name  # noqa: E402

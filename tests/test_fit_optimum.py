@@ -169,7 +169,7 @@ def test_polynomial_ndf_on_a_ggx_truth():
 def test_vanished_lobe_is_reported(with_peak):
     """A specular lobe at zero weight is `lobe_vanished` when the residual has a peak a lobe could explain
     (a highlight the model misses), and not flagged on purely diffuse data (zero is then right)."""
-    from fitkit._fit._core import diagnostics
+    from fitkit._fit._diagnostics import diagnostics
     from fitkit._fit._data import prepare
     from fitkit._fit._options import FitOptions
 

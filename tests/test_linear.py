@@ -7,7 +7,7 @@ import pytest
 import scipy.optimize
 
 import fitkit
-from fitkit._fit._core import LinearLayout, proxy_weights
+from fitkit._fit._scan import LinearLayout, proxy_weights
 from fitkit._fit._data import prepare
 from fitkit._fit._linear import nnls, solve_linear
 
@@ -39,9 +39,9 @@ def test_nnls_zero_column_and_all_negative():
 
 def _layout(spec, samples, theta):
     data = prepare(samples.wi, samples.wo, samples.values, samples.weights, jnp.float64)
-    from fitkit._fit._core import _geometry
+    from fitkit._fit._scan import spec_geometry
 
-    return data, LinearLayout(spec, jnp.asarray(theta), data, _geometry(spec, data))
+    return data, LinearLayout(spec, jnp.asarray(theta), data, spec_geometry(spec, data))
 
 
 @pytest.mark.parametrize("spec_text", ["poly4", "lambert+poly4", "lambert+ndfpoly3:vcavity"])

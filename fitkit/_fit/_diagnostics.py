@@ -1,0 +1,108 @@
+"""The end of both phases of a fit: error measures, standard errors, the energy estimate and the
+vanished-lobe check, in the common parameter layout of ``fitkit._params``."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from .._lobes import BlinnPhong
+from .._model import Model
+from .._params import (
+    lobes_and_scales,
+)
+from ._data import FitData
+from ._energy import albedo_estimate_and_bound
+from ._losses import get_robust
+from ._options import FitOptions
+from ._result import RESULTS, code_of
+from ._scan import PROBE_WIDTHS, loss_residual, proxy_weights
+
+#: energy share below which a specular lobe counts as vanished (see :func:`diagnostics`)
+VANISHED_SHARE = 1e-4
+#: a vanished lobe is flagged when a lobe at one of the probe widths would explain this share of the loss
+VANISHED_GAIN = 0.05
+#: Blinn–Phong exponents of the vanished-lobe probe (80° to 0.7° wide at half maximum)
+def _vanished(spec, opts, data, f, weights, estimates):
+    """True when a specular lobe carries no energy while a lobe at one of ``PROBE_WIDTHS`` would explain
+    ≥ ``VANISHED_GAIN`` of the remaining loss (probed with Blinn–Phong lobes, whatever the family)."""
+    share = jnp.max(weights * estimates[:, None], axis=1)  # (L,)
+    specular = jnp.asarray([t.specular for t in spec.terms])
+    dead = jnp.any(specular & (share < VANISHED_SHARE))
+    W = proxy_weights(opts.loss, data)  # (Cw, N)
+    resid = (data.y - f).T  # (C, N)
+    loss = 0.5 * jnp.sum(W * resid**2)
+
+    def gain(n):
+        psi = BlinnPhong(n)._eval(data.wi, data.wo) * ((data.wi[:, 2] > 0) & (data.wo[:, 2] > 0))
+        num = jnp.maximum(jnp.sum(W * psi[None] * resid, axis=-1), 0.0)  # (C,)
+        den = jnp.maximum(jnp.sum(W * psi[None] ** 2, axis=-1), jnp.finfo(f.dtype).tiny)
+        return jnp.sum(0.5 * num**2 / den)
+
+    best = jnp.max(jax.vmap(gain)(jnp.asarray(PROBE_WIDTHS, f.dtype)))
+    return dead & (best > VANISHED_GAIN * loss)
+
+
+def diagnostics(spec, opts: FitOptions, data: FitData, raw, loss, solver_code, steps, scale):
+    """Error measures, standard errors, energy estimate and result code of a raw vector (common layout)."""
+    dtype = data.y.dtype
+    C = data.y.shape[-1]
+    P = spec.n_params(C)
+    ratio = get_robust(opts.robust)
+    M = data.y.size
+
+    def diag(q):
+        lobes, naturals, norm, weights = lobes_and_scales(spec, q, C)
+        f = Model(lobes, weights)(data.wi, data.wo)
+        r = loss_residual(opts, f, data, ratio, scale).reshape(-1)
+        nat = jnp.concatenate(naturals + [weights.reshape(-1)])
+        return jnp.concatenate([r, nat]), (f, nat, lobes, naturals, weights)
+
+    Jfull, (f, natural, lobes, naturals, weights) = jax.jacfwd(diag, has_aux=True)(raw)
+    J, G = Jfull[:M], Jfull[M:]
+    JtJ = J.T @ J  # P × P only: an SVD of the M × P Jacobian may allocate M × M
+    good = data.w > 0
+    w = data.w
+    y = data.y
+    err = (f - y) * good[:, None]
+    sw = jnp.sum(w)
+    rmse = jnp.sqrt(jnp.sum(w[:, None] * err**2) / jnp.maximum(C * sw, 1e-30))
+    c2 = data.wi[:, 2] ** 2
+    rel_rmse = jnp.sqrt(jnp.sum((w * c2)[:, None] * err**2) / jnp.maximum(jnp.sum((w * c2)[:, None] * y**2), 1e-300))
+    # one eigendecomposition gives the condition number and the pseudo-inverse (as pinv(hermitian=True))
+    ev, V = jnp.linalg.eigh(JtJ)
+    big = jnp.max(jnp.abs(ev))
+    cond = big / jnp.maximum(jnp.min(jnp.abs(ev)), jnp.finfo(dtype).tiny)
+    dof = jnp.maximum(data.n_valid * C - P, 1)
+    sigma2 = 2.0 * loss / dof
+    keep = jnp.abs(ev) > jnp.finfo(dtype).eps * P * big
+    inv = jnp.where(keep, 1.0 / jnp.where(keep, ev, 1.0), 0.0)
+    cov = sigma2 * (V * inv[None]) @ V.T
+    stderr = jnp.sqrt(jnp.maximum(jnp.diag(G @ cov @ G.T), 0.0))
+    pairs = [albedo_estimate_and_bound(t, lobe, dtype, nat) for t, lobe, nat in zip(spec.terms, lobes, naturals)]
+    estimates = jnp.stack([e for e, _ in pairs])
+    bounds = jnp.stack([b for _, b in pairs])
+    max_alb = jnp.sum(estimates[:, None] * weights, axis=0)
+    energy = jnp.sum(bounds[:, None] * weights, axis=0)  # ≤ 1 per channel: the strict constraint holds
+    vanished = _vanished(spec, opts, data, f, weights, estimates) if spec.n_specular else jnp.asarray(False)
+
+    too_few = data.n_valid * C < P
+    # a width at the end of its range counts only for a lobe that carries energy: at zero weight a
+    # lobe's shape has no effect and no gradient (whether that zero is right is the vanished check's)
+    share = jnp.max(weights * estimates[:, None], axis=1)
+    bound = jnp.any(jnp.stack([jnp.asarray(t.at_bound(raw[sl])) & (share[k] >= VANISHED_SHARE)
+                               for k, (t, sl) in enumerate(zip(spec.terms, spec.shape_slices()))]))
+    nonfinite = ~jnp.all(jnp.isfinite(raw)) | ~jnp.isfinite(loss)
+    code_v = jnp.asarray(code_of(RESULTS.successful))
+    code_v = jnp.where(vanished, code_of(RESULTS.lobe_vanished), code_v)
+    code_v = jnp.where(bound, code_of(RESULTS.parameter_at_bound), code_v)
+    code_v = jnp.where(solver_code != 0, solver_code, code_v)
+    code_v = jnp.where(nonfinite, code_of(RESULTS.nonfinite), code_v)
+    code_v = jnp.where(too_few, code_of(RESULTS.too_few_samples), code_v)
+    code_v = jnp.where(data.code != 0, data.code, code_v)
+    return dict(params=raw, result=code_v, iterations=steps, loss=loss, rmse=rmse, rel_rmse=rel_rmse,
+                max_albedo=max_alb, energy=energy, stderr=stderr, natural=natural, condition_number=cond)
+
+
+# -- the two programs -------------------------------------------------------------------------------
+
