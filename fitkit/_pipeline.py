@@ -17,7 +17,7 @@ from ._model_file import save_model
 from ._scene.report import is_report_folder, stage_report
 from ._spec import parse_spec
 from .export import EXTENSIONS, FORMATS, write
-from .export._codegen import check_name, name_from_path
+from .export._dialect import check_name, name_from_path
 
 
 def _summary(result) -> dict:

@@ -23,7 +23,7 @@ from .._energy_report import physical_violation
 from .._model_file import save_model
 from .._validate import validate_method
 from ._c import export_c as export_c
-from ._codegen import as_model, check_name, name_from_path
+from ._dialect import as_model, check_name, name_from_path
 from ._cost import instruction_count as instruction_count
 from ._exr import (
     read_exr_table as read_exr_table,

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from ._codegen import Dialect, generate, version_text
+from ._codegen import generate
+from ._dialect import Dialect, version_text
 
 C99 = Dialect(
     language="C99",

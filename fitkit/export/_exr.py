@@ -29,7 +29,7 @@ import numpy as np
 from .._atomic import OutputError, atomic_path
 from .._lobes import AbstractLobe
 from .._validate import validate_method
-from ._codegen import as_model
+from ._dialect import as_model
 
 _MAGIC = b"\x76\x2f\x31\x01"
 _MAX_PIXELS = 1 << 28  # per file, all channels: refuse absurd headers before allocating

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from ._codegen import Dialect, generate
+from ._codegen import generate
+from ._dialect import Dialect
 from ._glsl import _shader_text
 
 HLSL = Dialect(
