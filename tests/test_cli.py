@@ -37,7 +37,7 @@ class TestGlobal:
         from fitkit._fit._losses import LOSS_METHODS, ROBUST_METHODS
         from fitkit._fit._solvers import SOLVER_METHODS
         from fitkit._params import ENERGY_MODES
-        from fitkit._approx._tables import TARGET_LOBES
+        from fitkit._approx._table_files import TARGET_LOBES
         from fitkit._scene.select import METRICS
         from fitkit_cli._commands import CHOICES
 

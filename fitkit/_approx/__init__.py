@@ -10,10 +10,9 @@ See docs/approximation.md.
 from ._charts import chart_error_vs_exponent as chart_error_vs_exponent, chart_speed_accuracy as chart_speed_accuracy
 from ._metrics import Metrics as Metrics, lobe_metrics as lobe_metrics
 from ._minimax import Approximation as Approximation, approximate as approximate
+from ._table_files import Table as Table, read_approximation_table as read_approximation_table
 from ._tables import (
-    Table as Table,
     approximation_table as approximation_table,
-    read_approximation_table as read_approximation_table,
     write_approximation_tables as write_approximation_tables,
 )
 from ._targets import Target as Target, as_target as as_target
