@@ -31,7 +31,7 @@ import pathlib
 import numpy as np
 
 from ._atomic import write_text
-from ._families import FAMILIES, FILE_ALPHA_RANGE, family_of_lobe
+from ._families import FAMILIES, family_of_lobe
 from ._lobes import Scaled, SchlickFresnel
 from ._model import Model
 from ._spec import parse_spec
@@ -55,7 +55,6 @@ MAX_FILE_BYTES = 1 << 20
 MAX_LOBES = 16
 MAX_NESTING = 3  # SchlickFresnel / Scaled wrappers around a lobe
 MAX_COEFFICIENTS = 13  # a polynomial of degree 12, the largest a spec can fit
-ALPHA_RANGE = FILE_ALPHA_RANGE
 #: (lobe type, parameter) → (lowest, highest) accepted value
 _RANGES = {(fam.cls.__name__, k): r for fam in FAMILIES.values() for k, r in fam.file_ranges.items()}
 _RANGES.update({("SchlickFresnel", "f0"): (0.0, 1.0), ("Scaled", "scale"): (0.0, 1e6)})
@@ -119,7 +118,6 @@ def _lobe_from_dict(d, where, field, depth=0):
         kw[k] = np.array([_finite(where, f"{field}.params.{k}[{i}]", x) for i, x in enumerate(v)])
     for k in static:
         kw[k] = params[k]
-    for k in static:
         lo, hi = _INTEGERS.get((name, k), (None, None))
         if lo is not None and not (isinstance(kw[k], int) and not isinstance(kw[k], bool) and lo <= kw[k] <= hi):
             raise _fail(where, f"{field}.params.{k}", f"an integer in {lo} … {hi}", repr(kw[k]))
