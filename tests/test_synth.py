@@ -100,7 +100,7 @@ class TestGeometry:
         np.testing.assert_allclose(np.rad2deg(tdc[:2]), [0.5, 1.5])
 
     def test_errors_name_valid_choices(self):
-        with pytest.raises(ValueError, match="must be one of .*hemisphere"):
+        with pytest.raises(ValueError, match=r"^geometry\(name='sphere'\) must be one of: hemisphere, cosine"):
             ds.geometry("sphere")
         with pytest.raises(ValueError, match="min_retro_angle"):
             ds.geometry("inplane", min_retro_angle=-1)
@@ -138,7 +138,7 @@ class TestPresets:
         assert float(f(wi, wo_mirror)[0, 0]) > 100 * float(f(wi, off)[0, 0])
 
     def test_unknown_preset(self):
-        with pytest.raises(ValueError, match="must be one of .*plastic"):
+        with pytest.raises(ValueError, match=r"^preset\(name='velvet'\) must be one of: plastic, "):
             ds.preset("velvet")
 
 
