@@ -549,7 +549,8 @@ def _cache_run(args, out):
         raise ValueError("cache warm: FITKIT_NO_CACHE=1 turns the persistent cache off; unset it to warm the cache")
     configure_jax()
     from fitkit._fit._warm import warm_cache
-    from fitkit._scene.select import DEFAULT_LADDER, DEFAULT_TREND
+    from fitkit._scene.reference import DEFAULT_TREND
+    from fitkit._scene.select import DEFAULT_LADDER
 
     specs = [s.strip() for s in args.ladder.split(",")] if args.ladder else list(DEFAULT_LADDER) + [DEFAULT_TREND]
     losses = [x.strip() for x in args.loss.split(",") if x.strip()]

@@ -81,13 +81,15 @@ from ._scene.tabulate import (
 )
 from ._scene.imagemetrics import image_difference as image_difference
 from ._scene.cost import spec_cost as spec_cost
+from ._scene.reference import (
+    DEFAULT_SELECT_LOSSES as DEFAULT_SELECT_LOSSES,
+    DEFAULT_TREND as DEFAULT_TREND,
+    reference_trend as reference_trend,
+)
 from ._scene.select import (
     DEFAULT_LADDER as DEFAULT_LADDER,
     DEFAULT_TOLERANCE as DEFAULT_TOLERANCE,
-    DEFAULT_SELECT_LOSSES as DEFAULT_SELECT_LOSSES,
-    DEFAULT_TREND as DEFAULT_TREND,
     Selection as Selection,
-    reference_trend as reference_trend,
     select_model as select_model,
 )
 from ._scene.report import write_report as write_report
