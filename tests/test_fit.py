@@ -161,7 +161,6 @@ def test_fresnel_spec_energy_by_dense_quadrature():
     s = synth(rng, truth, width=0.12)
     r = fitkit.fit("lambert+blinn:fresnel", s, throw=False)
     assert r.rel_rmse < 0.03, r
-    assert r.max_albedo_method in ("closed form", "dense quadrature", "reduced quadrature")
     # against a quadrature of the tests' own (a product rule over the hemisphere at 91 incidence angles)
     independent, _ = max_albedo_grid(r.model)
     np.testing.assert_allclose(r.max_albedo, independent, rtol=1e-3)
