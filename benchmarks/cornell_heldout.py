@@ -260,8 +260,9 @@ def table(r):
         best.append(f"{r['err'][spec, lo, m][0]:.4f} `{spec}` {lo}")
     lines.append("| *oracle bound*: the best spec and loss chosen on the held-out angles (not a result a user gets) | "
                  + " | ".join(best) + " |")
-    if all(("polynomial specs", m) in chosen and ("GGX specs", m) in chosen for m in names):
-        within = [m for m in names if chosen["polynomial specs", m] <= 1.1 * chosen["GGX specs", m]]
+    poly, ggx = POOLS[1][0], POOLS[2][0]  # by the pools' own labels (a renamed label silently dropped this line)
+    if all((poly, m) in chosen and (ggx, m) in chosen for m in names):
+        within = [m for m in names if chosen[poly, m] <= 1.1 * chosen[ggx, m]]
         lines += ["", f"Cross-validated polynomial choice within 10 % of (or better than) the cross-validated GGX choice "
                   f"on {len(within)} of {len(names)} materials ({', '.join(within) or 'none'})."]
     lines += ["", "Max albedo per channel (r/g/b, dense `fitkit.max_albedo`) of fitkit's cross-validated choice and the peer:", "",
