@@ -18,6 +18,22 @@ def vcavity_masking(wi, wo, h):
     return jnp.minimum(1.0, jnp.minimum(g_o, g_i))
 
 
+#: The shadowing–masking functions of every microfacet lobe (the first is the default): height-correlated
+#: Smith G₂ = 1/(1 + Λ(wi) + Λ(wo)) (Heitz 2014, eq. 99), separable Smith G₁(wi) G₁(wo), G₁ = 1/(1 + Λ)
+#: (eq. 98), and Cook & Torrance's V-cavity term, independent of the NDF.
+MASKINGS = ("correlated", "smith", "vcavity")
+
+
+def masking_term(masking, smith_lambda, wi, wo, h):
+    """G₂(wi, wo, h) of ``masking`` (one of :data:`MASKINGS`) for an NDF whose Smith Λ is ``smith_lambda(cos θ)``."""
+    if masking == "vcavity":
+        return vcavity_masking(wi, wo, h)
+    li, lo = smith_lambda(cos_theta(wi)), smith_lambda(cos_theta(wo))
+    if masking == "smith":
+        return 1.0 / ((1.0 + li) * (1.0 + lo))
+    return 1.0 / (1.0 + li + lo)
+
+
 def microfacet(d, g, wi, wo):
     """D·G / (4 cos θi cos θo) on directions above the horizon."""
     return d * g / (4.0 * cos_theta(wi) * cos_theta(wo))

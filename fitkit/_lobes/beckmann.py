@@ -9,10 +9,10 @@ from jax.scipy.special import erfc
 from .._geometry import cos_theta, halfway
 from .._validate import validate_method
 from ._base import AbstractLobe, QuadratureHint, as_float, check_scalar
-from ._microfacet import microfacet, vcavity_masking
+from ._microfacet import MASKINGS, masking_term, microfacet
 
 #: Shadowing–masking functions of :class:`Beckmann` (the first is the default).
-BECKMANN_MASKINGS = ("correlated", "smith", "vcavity")
+BECKMANN_MASKINGS = MASKINGS
 # tan²θ is kept in [1e-30, 1e100]: a = 1/(α tan θ) stays finite at normal incidence (Λ = 0 there to float64)
 # and D stays 0 rather than 0·∞ at the horizon; cos²θ is floored before the division so that no derivative
 # passes through an infinity.
@@ -68,14 +68,8 @@ class Beckmann(AbstractLobe):
 
     def _eval(self, wi, wo):
         h = halfway(wi, wo)
-        d = beckmann_ndf(cos_theta(h), self.alpha)
-        if self.masking == "vcavity":
-            g = vcavity_masking(wi, wo, h)
-        else:
-            li = beckmann_lambda(cos_theta(wi), self.alpha)
-            lo = beckmann_lambda(cos_theta(wo), self.alpha)
-            g = 1.0 / (1.0 + li + lo) if self.masking == "correlated" else 1.0 / ((1.0 + li) * (1.0 + lo))
-        return microfacet(d, g, wi, wo)
+        g = masking_term(self.masking, lambda c: beckmann_lambda(c, self.alpha), wi, wo, h)
+        return microfacet(beckmann_ndf(cos_theta(h), self.alpha), g, wi, wo)
 
     def quadrature_hint(self):
         return QuadratureHint(frame="halfway", width=jnp.arctan(self.alpha) / 2)

@@ -8,10 +8,10 @@ import jax.numpy as jnp
 from .._geometry import cos_theta, halfway
 from .._validate import validate_method
 from ._base import AbstractLobe, QuadratureHint, as_float, check_scalar
-from ._microfacet import microfacet, vcavity_masking
+from ._microfacet import MASKINGS, masking_term, microfacet
 
 #: Shadowing–masking functions of :class:`GGX` (the first is the default).
-GGX_MASKINGS = ("correlated", "smith", "vcavity")
+GGX_MASKINGS = MASKINGS
 
 
 def ggx_ndf(u, alpha):
@@ -57,14 +57,8 @@ class GGX(AbstractLobe):
 
     def _eval(self, wi, wo):
         h = halfway(wi, wo)
-        d = ggx_ndf(cos_theta(h), self.alpha)
-        if self.masking == "vcavity":
-            g = vcavity_masking(wi, wo, h)
-        else:
-            li = smith_lambda(cos_theta(wi), self.alpha)
-            lo = smith_lambda(cos_theta(wo), self.alpha)
-            g = 1.0 / (1.0 + li + lo) if self.masking == "correlated" else 1.0 / ((1.0 + li) * (1.0 + lo))
-        return microfacet(d, g, wi, wo)
+        g = masking_term(self.masking, lambda c: smith_lambda(c, self.alpha), wi, wo, h)
+        return microfacet(ggx_ndf(cos_theta(h), self.alpha), g, wi, wo)
 
     def quadrature_hint(self):
         return QuadratureHint(frame="halfway", width=jnp.arctan(self.alpha) / 2)

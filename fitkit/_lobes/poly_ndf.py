@@ -10,11 +10,11 @@ from .._geometry import cos_theta, halfway
 from .._validate import validate_method
 from ._abstract_polynomial import check_coeffs
 from ._base import AbstractLobe, QuadratureHint, as_float, check_scalar
-from ._microfacet import microfacet, vcavity_masking
+from ._microfacet import MASKINGS, masking_term, microfacet
 from ._polynomial import horner, poly_ndf_normalization
 
 #: Shadowing–masking functions of :class:`PolyNDF` (the first is the default).
-POLY_NDF_MASKINGS = ("correlated", "smith", "vcavity")
+POLY_NDF_MASKINGS = MASKINGS
 #: Gauss–Legendre nodes of the Smith Λ quadrature (in t, θm = θ_lo + (θ_c − θ_lo) t²).
 LAMBDA_NODES = 24
 _X, _W = np.polynomial.legendre.leggauss(LAMBDA_NODES)
@@ -119,12 +119,7 @@ class PolyNDF(AbstractLobe):
 
     def masking_term(self, wi, wo, h):
         """G(wi, wo, h) of the chosen masking function."""
-        if self.masking == "vcavity":
-            return vcavity_masking(wi, wo, h)
-        li, lo = self.smith_lambda(cos_theta(wi)), self.smith_lambda(cos_theta(wo))
-        if self.masking == "smith":
-            return 1.0 / ((1.0 + li) * (1.0 + lo))
-        return 1.0 / (1.0 + li + lo)
+        return masking_term(self.masking, self.smith_lambda, wi, wo, h)
 
     def _eval(self, wi, wo):
         h = halfway(wi, wo)
