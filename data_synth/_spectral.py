@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 import fitkit
-from fitkit.io import spectral_to_rgb_matrix
+from fitkit.io import channel_wavelength, spectral_to_rgb_matrix
 
 __all__ = ["ILLUMINANT", "OBSERVER", "rgb_matrix", "to_rgb", "wavelengths_of"]
 
@@ -27,12 +27,11 @@ def wavelengths_of(samples: fitkit.Samples) -> np.ndarray:
     """Wavelengths (nm) from the channel names of a spectral campaign (``"400"``, ``"400nm"``)."""
     out = []
     for name in samples.channels:
-        text = name.lower().removesuffix("nm").strip()
-        try:
-            out.append(float(text))
-        except ValueError:
+        w = channel_wavelength(name)
+        if w is None:
             raise ValueError(f"to_rgb(samples=...): channel {name!r} is not a wavelength in nm; "
-                             "expected names like '400' or '400nm'") from None
+                             "expected names like '400' or '400nm'")
+        out.append(w)
     return np.asarray(out)
 
 

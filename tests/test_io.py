@@ -88,6 +88,45 @@ class TestSpectralToRGB:
             fio.spectral_to_rgb(np.ones(30), WL)
 
 
+class TestChannelNames:
+    """One grammar of spectral channel names (fitkit.io.channel_wavelength), used by every part that reads them."""
+
+    @pytest.mark.parametrize("name, nm", [("400nm", 400.0), (" 412.5 NM", 412.5), ("700", 700.0), ("1e3nm", 1000.0),
+                                          ("r", None), ("c0", None), ("0nm", None), ("-5nm", None), ("nan", None),
+                                          ("400 mm", None), ("٤٠٠nm", None)])
+    def test_grammar(self, name, nm):
+        assert fio.channel_wavelength(name) == nm
+
+    def test_names_round_trip(self):
+        for w in (380.0, 412.5, 555.0, 780.0):
+            assert fio.channel_wavelength(fio.wavelength_channel(w)) == w
+        assert fio.wavelength_channel(400.0) == "400nm"
+
+    def test_every_reader_of_channel_names_agrees(self, tmp_path):
+        """The render's colour conversion, data_synth.to_rgb and write_cornell accept the same names (with or
+        without the unit) and give the same colours; a name that is not a wavelength is refused by each."""
+        import data_synth as ds
+        from fitkit._scene.colour import rgb_matrix_for
+
+        wl = np.array([450.0, 550.0, 650.0, 700.0])
+        rng = np.random.default_rng(0)
+        wi, wo = np.tile([0.0, 0.0, 1.0], (5, 1)), np.tile([0.0, 0.0, 1.0], (5, 1))
+        v = rng.uniform(0.1, 1.0, (5, 4))
+        expected = v @ fio.spectral_to_rgb_matrix(wl)
+        for names in (["450nm", "550nm", "650nm", "700nm"], ["450", "550", "650", "700"], ["450 nm", "550NM", "650",
+                                                                                            "700nm"]):
+            s = fitkit.Samples(wi, wo, v, channels=tuple(names))
+            np.testing.assert_allclose(v @ rgb_matrix_for(names), expected, rtol=1e-12)
+            np.testing.assert_allclose(np.asarray(ds.to_rgb(s).values), expected, rtol=1e-12)
+            back = fio.read_cornell(fio.write_cornell(tmp_path / "s.brdf", s))
+            assert back.channels == tuple(fio.wavelength_channel(w) for w in wl)
+        bad = fitkit.Samples(wi, wo, v, channels=("450nm", "550nm", "650nm", "x"))
+        for call in (lambda: rgb_matrix_for(bad.channels), lambda: ds.to_rgb(bad),
+                     lambda: fio.write_cornell(tmp_path / "b.brdf", bad)):
+            with pytest.raises(ValueError, match="'x'"):
+                call()
+
+
 # ----------------------------------------------------------------------------- CSV
 
 class TestCSV:

@@ -4,16 +4,12 @@ linear sRGB."""
 
 from __future__ import annotations
 
-import re
-
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
 from .._lobes import AbstractLobe
-from ..io import spectral_to_rgb_matrix
-
-_WAVELENGTH = re.compile(r"^\s*(\d+(?:\.\d*)?)\s*nm\s*$", re.IGNORECASE)
+from ..io import channel_wavelength, spectral_to_rgb_matrix
 
 
 def _channels_of(brdf):
@@ -35,12 +31,11 @@ def rgb_matrix_for(channels, *, owner: str = "render_sphere"):
         return np.ones((1, 3))
     wl = []
     for name in channels:
-        m = _WAVELENGTH.match(str(name))
-        if m is None:
+        w = channel_wavelength(name)
+        if w is None:
             raise ValueError(f"{owner}: {len(channels)} channels {channels[:4]}...; expected 1 (grey), 3 (RGB) or "
                              f"wavelength channels named like '400nm' (got {name!r})")
-        wl.append(float(m.group(1)))
-
+        wl.append(w)
     return np.asarray(spectral_to_rgb_matrix(np.array(wl)), dtype=float)
 
 

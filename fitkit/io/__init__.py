@@ -23,4 +23,9 @@ from ._merl import (
     write_merl as write_merl,
 )
 from ._rgl import read_rgl as read_rgl
-from ._spectral import spectral_to_rgb as spectral_to_rgb, spectral_to_rgb_matrix as spectral_to_rgb_matrix
+from ._spectral import (
+    channel_wavelength as channel_wavelength,
+    spectral_to_rgb as spectral_to_rgb,
+    spectral_to_rgb_matrix as spectral_to_rgb_matrix,
+    wavelength_channel as wavelength_channel,
+)

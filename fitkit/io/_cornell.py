@@ -16,7 +16,7 @@ import numpy as np
 from .._atomic import write_text
 from .._samples import Samples
 from ._errors import FormatError, read_text
-from ._spectral import spectral_to_rgb
+from ._spectral import channel_wavelength, spectral_to_rgb, wavelength_channel
 
 __all__ = ["read_cornell", "write_cornell"]
 
@@ -39,10 +39,6 @@ def _tokens(path):
         tokens.extend(parts)
         lines.extend([number] * len(parts))
     return tokens, lines, header
-
-
-def _channel_name(w: float) -> str:
-    return f"{w:g}nm"
 
 
 def read_cornell(path, *, rgb=False, negative: str = "clamp", illuminant="D65") -> Samples:
@@ -146,7 +142,7 @@ def read_cornell(path, *, rgb=False, negative: str = "clamp", illuminant="D65") 
              "units: 1/sr (BRDF, no cosine factor); angles in radians in the file",
              f"wavelengths: {wavelengths[0]:g}-{wavelengths[-1]:g} nm ({n} bands)"]
     notes += [f"header: {h}" for h in header]
-    channels = [_channel_name(w) for w in wavelengths]
+    channels = [wavelength_channel(w) for w in wavelengths]
     if rgb:
         values = spectral_to_rgb(values, wavelengths, illuminant=illuminant)
         channels = ["r", "g", "b"]
@@ -168,15 +164,13 @@ def read_cornell(path, *, rgb=False, negative: str = "clamp", illuminant="D65") 
 def _parse_wavelengths(channels):
     out = []
     for name in channels:
-        s = name.strip().lower()
-        s = s[:-2] if s.endswith("nm") else s
-        try:
-            out.append(float(s))
-        except ValueError:
+        w = channel_wavelength(name)
+        if w is None:
             raise ValueError(
                 f"write_cornell: channel {name!r} is not a wavelength; pass wavelengths=... "
                 "(the Cornell layout is spectral: one value per wavelength)"
-            ) from None
+            )
+        out.append(w)
     return np.array(out)
 
 

@@ -37,7 +37,7 @@ import numpy as np
 
 from .._samples import Samples
 from ._errors import FormatError
-from ._spectral import spectral_to_rgb
+from ._spectral import spectral_to_rgb, wavelength_channel
 from ._tensorfile import read_tensor_file
 
 __all__ = ["read_rgl"]
@@ -243,7 +243,7 @@ def read_rgl(path, *, rgb=True, negative: str = "clamp", illuminant="D65") -> Sa
         raise FormatError(path, f"byte offset {fields['theta_i'].offset}, field 'theta_i'",
                           "an incidence below 90° with measured (non-zero) table entries", f"{theta_i.tolist()}")
     values = np.concatenate(val_all)
-    channels = ["r", "g", "b"] if kind == "rgb" else [f"{w:g}nm" for w in wavelengths]
+    channels = ["r", "g", "b"] if kind == "rgb" else [wavelength_channel(w) for w in wavelengths]
     description = bytes(fields["description"].data).decode("utf-8", "replace") if "description" in fields else ""
     notes = [f"format: RGL tensor file ({kind}, {n_theta} incidences × {grid_h}×{grid_w} grid, isotropic)",
              "units: 1/sr (BRDF, no cosine factor): Mitsuba's measured eval divided by cos θo",

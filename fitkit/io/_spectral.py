@@ -21,13 +21,35 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 
 import numpy as np
 
 from .._atomic import write_text
 from .._cachedir import cache_folder
 
-__all__ = ["spectral_to_rgb", "spectral_to_rgb_matrix"]
+__all__ = ["channel_wavelength", "spectral_to_rgb", "spectral_to_rgb_matrix", "wavelength_channel"]
+
+#: A spectral channel's name: a wavelength in nm, with or without the unit (``"400nm"``, ``"400 nm"``, ``"400"``)
+_WAVELENGTH = re.compile(r"^\s*(\d+(?:\.\d*)?(?:[eE][+-]?\d+)?)\s*(?:nm)?\s*$", re.IGNORECASE | re.ASCII)
+
+
+def channel_wavelength(name) -> float | None:
+    """The wavelength (nm) a channel name stands for, or None when it is not one (``"r"``, ``"c0"``).
+
+    The one grammar of spectral channel names in fitkit (readers, writers, renders, data_synth):
+    a positive decimal number of nanometres, optionally followed by ``nm`` (any case, spaces allowed).
+    """
+    m = _WAVELENGTH.match(str(name))
+    if m is None:
+        return None
+    value = float(m.group(1))
+    return value if 0.0 < value < float("inf") else None
+
+
+def wavelength_channel(wavelength) -> str:
+    """The channel name fitkit gives a wavelength in nm: ``"400nm"``, ``"412.5nm"``."""
+    return f"{float(wavelength):g}nm"
 
 
 def _lookup(kind: str, mapping, name):
