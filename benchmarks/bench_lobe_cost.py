@@ -37,6 +37,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from fitkit._approx._cost import ARITHMETIC, C_BODIES, PARAMS, POLY_DEGREES, c_function, flop_count  # noqa: E402
+from fitkit.export._cost import per_call_instructions  # noqa: E402
 
 N_CALLS = 20000
 
@@ -63,25 +64,13 @@ def _run(cmd, **kw):
     return subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=False, **kw)
 
 
-def callgrind(form: str, folder: pathlib.Path) -> float | None:
+def callgrind(form: str) -> float | None:
+    """x86-64 instructions per call of the form beyond an empty noinline function (fitkit's one measurement)."""
     if shutil.which("gcc") is None or shutil.which("valgrind") is None:
         return None
-    src = folder / f"{form}.c"
     params = ", ".join(f"{v!r}f" for v in PARAMS[form])
-    src.write_text(_DRIVER.format(func=c_function(form), n=N_CALLS, params=params))
-    counts = {}
-    for label in ("lobe", "empty"):
-        exe = folder / f"{form}_{label}"
-        proc = _run(["gcc", "-std=c99", "-O2", f"-DEVAL={label}", str(src), "-o", str(exe), "-lm"])
-        if proc.returncode != 0:
-            raise RuntimeError(proc.stderr)
-        out = folder / f"{form}_{label}.cg"
-        proc = _run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", str(exe)])
-        m = re.search(r"Collected\s*:\s*(\d+)", proc.stderr)
-        if not m:
-            raise RuntimeError(proc.stderr[-2000:])
-        counts[label] = int(m.group(1))
-    return (counts["lobe"] - counts["empty"]) / N_CALLS
+    driver = _DRIVER.format(func=c_function(form), n=N_CALLS, params=params)
+    return per_call_instructions(driver, ("lobe", "empty"), N_CALLS)
 
 
 def _cuobjdump():
@@ -175,7 +164,7 @@ def main():
     with tempfile.TemporaryDirectory(prefix="fitkit_bench_") as tmp:
         folder = pathlib.Path(tmp)
         for form in C_BODIES:
-            results[form]["callgrind"] = callgrind(form, folder)
+            results[form]["callgrind"] = callgrind(form)
         for fast in (False, True):
             sass = sass_counts(folder, fast)
             for form in C_BODIES:

@@ -62,12 +62,38 @@ def _collected(exe: pathlib.Path, folder: pathlib.Path) -> int:
     out = folder / f"{exe.name}.callgrind"
     proc = subprocess.run(
         ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", str(exe)],
-        capture_output=True, text=True, timeout=120, check=False,
+        capture_output=True, text=True, timeout=300, check=False,
     )
     m = re.search(r"Collected\s*:\s*(\d+)", proc.stderr)
     if proc.returncode != 0 or not m:
         raise RuntimeError(f"instruction_count: valgrind failed on {exe}: {proc.stderr[-2000:]}")
     return int(m.group(1))
+
+
+def per_call_instructions(driver: str, evaluators: tuple[str, str], n: int, *, headers=None) -> float:
+    """Instructions per call of ``evaluators[0]`` beyond ``evaluators[1]`` in a C driver (gcc -O2, callgrind).
+
+    The one measurement behind every instruction count in fitkit (:func:`instruction_count` of an exported
+    model, ``benchmarks/bench_lobe_cost.py``'s lobe forms): ``driver`` (C99, with ``headers``, a mapping of
+    file name → text, beside it) is compiled twice with ``-DEVAL=`` each evaluator, both are run under
+    ``valgrind --tool=callgrind``, and the difference of the instructions executed (``Ir``) is divided by
+    the ``n`` calls the driver makes. Needs gcc and valgrind on PATH (callers check).
+    """
+    with tempfile.TemporaryDirectory(prefix="fitkit_cost_") as tmp:
+        folder = pathlib.Path(tmp)
+        for name, text in (headers or {}).items():
+            (folder / name).write_text(text)  # scratch folder, deleted below; not user output
+        (folder / "driver.c").write_text(driver)
+        counts = []
+        for k, macro in enumerate(evaluators):
+            exe = folder / f"eval{k}"
+            cmd = ["gcc", "-std=c99", "-O2", f"-DEVAL={macro}", "-I", str(folder), str(folder / "driver.c"),
+                   "-o", str(exe), "-lm"]
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=False)
+            if proc.returncode != 0:
+                raise RuntimeError(f"instruction_count: gcc failed: {proc.stderr[-2000:]}")
+            counts.append(_collected(exe, folder))
+    return (counts[0] - counts[1]) / n
 
 
 def instruction_count(model, *, n: int = _N):
@@ -92,17 +118,6 @@ def instruction_count(model, *, n: int = _N):
                           stacklevel=2)
             return None
     src = export_c(model, name="fitkit_cost")
-    with tempfile.TemporaryDirectory(prefix="fitkit_cost_") as tmp:
-        folder = pathlib.Path(tmp)
-        (folder / "model.h").write_text(src)  # scratch folder, deleted below; not user output
-        (folder / "driver.c").write_text(_DRIVER.format(n=int(n)))
-        counts = {}
-        for label, macro in (("model", "fitkit_cost_eval"), ("empty", "empty_eval")):
-            exe = folder / label
-            cmd = ["gcc", "-std=c99", "-O2", f"-DEVAL={macro}", "-I", str(folder), str(folder / "driver.c"),
-                   "-o", str(exe), "-lm"]
-            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
-            if proc.returncode != 0:
-                raise RuntimeError(f"instruction_count: gcc failed: {proc.stderr[-2000:]}")
-            counts[label] = _collected(exe, folder)
-    return int(round((counts["model"] - counts["empty"]) / n))
+    count = per_call_instructions(_DRIVER.format(n=int(n)), ("fitkit_cost_eval", "empty_eval"), int(n),
+                                  headers={"model.h": src})
+    return int(round(count))
