@@ -202,6 +202,16 @@ class TestTables:
                                "-o", str(tmp_path / "t.spv")], capture_output=True, text=True)
         assert proc.returncode == 0, proc.stdout + proc.stderr
 
+    @pytest.mark.parametrize("name, match", [("a b", "C identifier"), ("float", "reserved"), ("gl_lobe", "reserved"),
+                                             ("my__lobe", "reserved"), ("x" * 60, "at most 48"), ("lobe\u0663", "C identifier")])
+    def test_symbol_names_follow_the_exporters_rule(self, table, tmp_path, name, match):
+        """A table's symbol prefix is checked by the exporters' rule (valid in C, GLSL and HLSL at once): a GLSL
+        keyword such as ``float`` or a ``gl_`` prefix, which a C-only check let through, is refused before writing."""
+        for suffix in (".h", ".glsl", ".hlsl"):
+            with pytest.raises(ValueError, match=rf"^Table.write\(name=.*{match}"):
+                table.write(tmp_path / f"tab{suffix}", name=name)
+        assert not list(tmp_path.iterdir())
+
     def test_write_tables_prefix(self, tmp_path):
         paths = fitkit.write_approximation_tables(tmp_path / "tab", exponents=(10, 100), count=2, degree=2)
         assert sorted(p.suffix for p in paths) == [".exr", ".glsl", ".h", ".hlsl", ".json"]

@@ -23,6 +23,10 @@ from .._atomic import write_text
 from .._lobes import PolyLobe, Scaled
 from .._validate import validate_method
 from ..export import read_exr_table, write_exr_table
+from ..export._c import C99
+from ..export._dialect import check_name
+from ..export._glsl import GLSL
+from ..export._hlsl import HLSL
 
 #: the lobes an approximation table can tabulate (``approximation_table(target=…)``)
 TARGET_LOBES = ("blinn", "phong")
@@ -128,9 +132,7 @@ class Table:
                 raise ValueError(f"{path}: cannot infer the table format from extension {path.suffix!r}; "
                                  f"use one of {sorted(EXTENSIONS)} or pass format= (one of {list(FORMATS)})")
         validate_method(format, WRITERS, "Table.write", "format")
-        name = name or f"fitkit_approx_deg{self.degree}"
-        if not name.isidentifier() or not name.isascii():
-            raise ValueError(f"Table.write(name={name!r}) must be a C identifier")
+        name = check_name(name or f"fitkit_approx_deg{self.degree}", "Table.write")
         return WRITERS[format](self, path, name)
 
 
@@ -145,14 +147,6 @@ def _to_json(table: Table) -> str:
 
 def _write_json(table, path, name):
     return write_text(path, _to_json(table))
-
-
-def _f32(x) -> str:
-    v = float(np.float32(x))
-    if not math.isfinite(v):
-        raise ValueError(f"table value {x!r} is not finite in float32")
-    text = f"{v:.9g}"
-    return text if any(ch in text for ch in ".en") else text + ".0"
 
 
 def _meta_comment(table: Table, lead: str) -> str:
@@ -170,12 +164,12 @@ def _meta_comment(table: Table, lead: str) -> str:
 
 
 def _array(lang: str, ctype: str, name: str, values, dims: str) -> str:
-    sfx = "f" if lang == "c" else ""
+    lit = _DIALECTS[lang].lit  # the exporters' float32 literals (shortest round-trip, suffix per language)
     values = np.asarray(values)
     if values.ndim == 2 and lang != "glsl":
-        vals = ", ".join("{ " + ", ".join(_f32(v) + sfx for v in row) + " }" for row in values)
+        vals = ", ".join("{ " + ", ".join(lit(v) for v in row) + " }" for row in values)
     else:
-        vals = ", ".join(_f32(v) + sfx for v in np.ravel(values))
+        vals = ", ".join(lit(v) for v in np.ravel(values))
     if lang == "c":
         return f"static const float {name}{dims} = {{ {vals} }};"
     if lang == "hlsl":
@@ -263,6 +257,8 @@ def _write_exr(table, path, name):
              "fitkit.approx.metadata": json.dumps(table.metadata, allow_nan=False)}
     return write_exr_table(path, cols, attributes=attrs)
 
+
+_DIALECTS = {"c": C99, "glsl": GLSL, "hlsl": HLSL}
 
 WRITERS = {"json": _write_json, "c": _writer("c"), "glsl": _writer("glsl"), "hlsl": _writer("hlsl"),
            "exr": _write_exr}

@@ -41,17 +41,21 @@ def name_from_path(path) -> str:
 MAX_NAME = 48
 
 
-def check_name(name) -> str:
-    """Validate ``name`` as an identifier valid in C99, GLSL and HLSL; returns it."""
+def check_name(name, owner: str = "export") -> str:
+    """Validate ``name`` as an identifier valid in C99, GLSL and HLSL; returns it.
+
+    The one rule for every generated symbol prefix (model exports and approximation tables); errors name
+    ``owner(name=...)``.
+    """
     if not isinstance(name, str) or not _IDENT.match(name):
         shown = name if not isinstance(name, str) or len(name) <= 60 else f"{name[:40]}…' ({len(name)} characters)"
-        raise ValueError(f"export(name={shown!r}) must be a C identifier ([A-Za-z_][A-Za-z0-9_]*)")
+        raise ValueError(f"{owner}(name={shown!r}) must be a C identifier ([A-Za-z_][A-Za-z0-9_]*)")
     if len(name) > MAX_NAME:
-        raise ValueError(f"export(name='{name[:40]}…') is {len(name)} characters; at most {MAX_NAME} (C99 keeps 63 "
+        raise ValueError(f"{owner}(name='{name[:40]}…') is {len(name)} characters; at most {MAX_NAME} (C99 keeps 63 "
                          "significant characters, and the exported symbols add a suffix)")
     if name in _RESERVED or name.startswith("gl_") or "__" in name:
         raise ValueError(
-            f"export(name={name!r}) is reserved in C, GLSL or HLSL (keywords, 'gl_' prefix, '__')"
+            f"{owner}(name={name!r}) is reserved in C, GLSL or HLSL (keywords, 'gl_' prefix, '__')"
         )
     return name
 
