@@ -49,6 +49,12 @@ MODELS = {
     "ggx-rough": fk.GGX(0.6),
     "lambert+beckmann:fresnel": fk.Model([fk.Lambert(), fk.SchlickFresnel(fk.Beckmann(0.15), 0.04)], RGB),
     "beckmann-vcavity": fk.Beckmann(0.5, masking="vcavity"),
+    # every other (microfacet family, masking) pair: the emitters share one G2 (export/_codegen.py::_masked)
+    "ggx-smith": fk.GGX(0.3, masking="smith"),
+    "ggx-vcavity": fk.GGX(0.3, masking="vcavity"),
+    "beckmann-smith": fk.Beckmann(0.3, masking="smith"),
+    "polyndf-smith": fk.PolyNDF([0.0, 0.0, 1.0, 2.0], 0.7, masking="smith"),
+    "polyndf-vcavity": fk.PolyNDF([0.0, 0.0, 1.0, 2.0], 0.7, masking="vcavity"),
     "scaled": fk.Model(
         [fk.Scaled(fk.BlinnPhong(10.0), 2.5), fk.SchlickFresnel(fk.Scaled(fk.Phong(5.0), 0.5), 0.1)],
         [[1.0, 0.5, 0.2], [0.3, 0.3, 0.3]],

@@ -132,6 +132,22 @@ def _vcavity(e: Emitter) -> str:
     return e.local(f"{mn}({e.d.lit(1.0)}, {mn}({two} * u * oz / vho, {two} * u * iz / vho))")
 
 
+def _masked(e: Emitter, d: str, masking: str, smith_lambda) -> str:
+    """D G₂ / (4 cos_i cos_o) from ``d`` = D/4 (an expression), with G₂ by ``masking`` — the exporters' side of
+    ``fitkit._lobes._microfacet.MASKINGS``: Cook–Torrance's V-cavity; ``smith``, the separable
+    1/((1 + Λ(ωi))(1 + Λ(ωo))); ``correlated``, the height-correlated 1/(1 + Λ(ωi) + Λ(ωo)) (Heitz 2014, eqs. 98
+    and 99). ``smith_lambda(c2)`` emits the lobe's Λ for the direction whose squared cosine is the shared value
+    ``c2`` (``"ci2"`` or ``"co2"``) and returns its variable."""
+    e.need("cico")
+    if masking == "vcavity":
+        return e.local(f"{d} * {_vcavity(e)} / cico")
+    one = e.d.lit(1.0)
+    lam_i, lam_o = smith_lambda("ci2"), smith_lambda("co2")
+    if masking == "smith":
+        return e.local(f"{d} / (({one} + {lam_i}) * ({one} + {lam_o}) * cico)")
+    return e.local(f"{d} / (({one} + {lam_i} + {lam_o}) * cico)")
+
+
 def _poly_ndf_lambda(e: Emitter, cos_var: str, coeffs: str, n: int, u0: float, z: float, nodes: str) -> str:
     """Smith's Λ of a polynomial NDF for the direction with cos θ = ``cos_var``: the quadrature of
     ``fitkit._lobes.poly_ndf.back_facing_area`` (the same nodes), as a loop."""
@@ -179,43 +195,37 @@ def emit_poly_ndf(lobe, e: Emitter):
         f"PolyNDF: c_k / (4 Z), Z = {z!r} (float64 closed form); D G / (4 cos_i cos_o), {lobe.masking} masking, "
         f"u0 = {u0!r}")
     s, cond = _poly_s(e, u0)
-    e.need("cico")
     p = _horner(arr, c.size, s)
     d4 = e.local(p if cond is None else f"({cond}) ? ({p}) : {e.d.lit(0.0)}")
     if lobe.masking == "vcavity":
-        g = _vcavity(e)
-    else:
-        raw = e.const_array(f"p{k}c", c, f"PolyNDF: ascending coefficients of p(s) (Smith Lambda), u0 = {u0!r}")
-        nodes = e.const_array(f"p{k}q", np.concatenate([_LAMBDA_T, _LAMBDA_W]),
-                              f"Smith Lambda quadrature: {_LAMBDA_NODES} nodes t_k, then weights")
-        lam_i = _poly_ndf_lambda(e, "iz", raw, c.size, u0, z, nodes)
-        lam_o = _poly_ndf_lambda(e, "oz", raw, c.size, u0, z, nodes)
-        one = e.d.lit(1.0)
-        if lobe.masking == "smith":
-            g = e.local(f"{one} / (({one} + {lam_i}) * ({one} + {lam_o}))")
-        else:
-            g = e.local(f"{one} / ({one} + {lam_i} + {lam_o})")
-    return e.local(f"{d4} * {g} / cico"), 1.0
+        return _masked(e, d4, "vcavity", None), 1.0
+    raw = e.const_array(f"p{k}c", c, f"PolyNDF: ascending coefficients of p(s) (Smith Lambda), u0 = {u0!r}")
+    nodes = e.const_array(f"p{k}q", np.concatenate([_LAMBDA_T, _LAMBDA_W]),
+                          f"Smith Lambda quadrature: {_LAMBDA_NODES} nodes t_k, then weights")
+    cosines = {"ci2": "iz", "co2": "oz"}
+    return _masked(e, d4, lobe.masking,
+                   lambda c2: _poly_ndf_lambda(e, cosines[c2], raw, c.size, u0, z, nodes)), 1.0
 
 
 def emit_ggx(lobe, e: Emitter):
     a = float(f64(lobe.alpha))
     a2 = a * a
-    e.need("sz", "sxy2", "len2", "ci2", "co2", "cico")
+    e.need("sz", "sxy2", "len2")
     k = e.uid()
     arr = e.const_array(f"p{k}", [a2, a2 / (4.0 * math.pi)],
-                        f"GGX(alpha={a!r}): {{alpha^2, alpha^2/(4 pi)}}; D G2 / (4 cos_i cos_o), {lobe.masking} masking")
+                        f"GGX(alpha={a!r}): {{alpha^2, alpha^2/(4 pi)}}; D G2 / (4 cos_i cos_o), "
+                        f"{lobe.masking} masking")
     d = e.d
     one, zero, half = d.lit(1.0), d.lit(0.0), d.lit(0.5)
     t = e.local(f"({arr}[0] * sz * sz + sxy2) / len2")
-    if lobe.masking == "vcavity":
-        g = _vcavity(e)
-        return e.local(f"{arr}[1] / ({t} * {t}) * {g} / cico"), 1.0
-    lam_i = e.local(f"{half} * ({d.fn('sqrt')}({one} + {arr}[0] * {d.fn('max')}({one} - ci2, {zero}) / ci2) - {one})")
-    lam_o = e.local(f"{half} * ({d.fn('sqrt')}({one} + {arr}[0] * {d.fn('max')}({one} - co2, {zero}) / co2) - {one})")
-    if lobe.masking == "smith":
-        return e.local(f"{arr}[1] / ({t} * {t}) / (({one} + {lam_i}) * ({one} + {lam_o}) * cico)"), 1.0
-    return e.local(f"{arr}[1] / ({t} * {t}) / (({one} + {lam_i} + {lam_o}) * cico)"), 1.0
+    d4 = e.local(f"{arr}[1] / ({t} * {t})")
+
+    def smith_lambda(c2):  # Λ = (√(1 + α² tan²θ) − 1)/2 (Heitz 2014, eq. 86)
+        e.need(c2)
+        tan2 = f"{d.fn('max')}({one} - {c2}, {zero}) / {c2}"
+        return e.local(f"{half} * ({d.fn('sqrt')}({one} + {arr}[0] * {tan2}) - {one})")
+
+    return _masked(e, d4, lobe.masking, smith_lambda), 1.0
 
 
 #: Abramowitz & Stegun (1964) 7.1.26: erfc(a) ≈ t(c1 + t(c2 + t(c3 + t(c4 + t c5)))) exp(−a²), t = 1/(1 + p a),
@@ -229,6 +239,7 @@ def _beckmann_lambda(e: Emitter, arr: str, c2: str) -> str:
     A&S 7.1.26, so the two terms share exp(−a²) and Λ → 0 at normal incidence without cancellation)."""
     d = e.d
     one = d.lit(1.0)
+    e.need(c2)
     a2 = e.local(f"{c2} * {arr}[0] / {d.fn('max')}({one} - {c2}, {d.lit(1e-20)})")
     a = e.local(f"{d.fn('sqrt')}({a2})")
     t = e.local(f"{one} / ({one} + {d.lit(_ERFC_P)} * {a})")
@@ -240,7 +251,7 @@ def _beckmann_lambda(e: Emitter, arr: str, c2: str) -> str:
 
 def emit_beckmann(lobe, e: Emitter):
     a = float(f64(lobe.alpha))
-    e.need("sz", "sxy2", "cico", *(() if lobe.masking == "vcavity" else ("ci2", "co2")))
+    e.need("sz", "sxy2")
     k = e.uid()
     arr = e.const_array(f"p{k}", [1.0 / (a * a), 1.0 / (4.0 * math.pi * a * a)],
                         f"Beckmann(alpha={a!r}): {{1/alpha^2, 1/(4 pi alpha^2)}}; D = exp(-q/alpha^2)(1 + q)^2/(pi "
@@ -249,12 +260,7 @@ def emit_beckmann(lobe, e: Emitter):
     one = d.lit(1.0)
     q = e.local(f"{d.fn('min')}(sxy2 / {d.fn('max')}(sz * sz, {d.lit(1e-30)}), {d.lit(1e6)})")
     dq = e.local(f"{arr}[1] * {d.fn('exp')}(-{q} * {arr}[0]) * ({one} + {q}) * ({one} + {q})")
-    if lobe.masking == "vcavity":
-        return e.local(f"{dq} * {_vcavity(e)} / cico"), 1.0
-    lam_i, lam_o = _beckmann_lambda(e, arr, "ci2"), _beckmann_lambda(e, arr, "co2")
-    if lobe.masking == "smith":
-        return e.local(f"{dq} / (({one} + {lam_i}) * ({one} + {lam_o}) * cico)"), 1.0
-    return e.local(f"{dq} / (({one} + {lam_i} + {lam_o}) * cico)"), 1.0
+    return _masked(e, dq, lobe.masking, lambda c2: _beckmann_lambda(e, arr, c2)), 1.0
 
 
 def emit_schlick_fresnel(lobe, e: Emitter):
