@@ -5,7 +5,6 @@ import pytest
 
 import fitkit
 from fitkit._fit._energy import albedo_bound, unit_bound
-from fitkit._spec import parse_spec
 
 from .test_fit import RHO, assert_energy, synth
 
@@ -42,7 +41,7 @@ def test_lambert_ndfpoly4_fresnel_fits_ggx_fresnel_truth():
 ])
 def test_microfacet_unit_bound_is_an_upper_bound(name, lobe):
     """A_l = 1 for microfacet terms without Fresnel (the masking normalization, _fit/_energy.py)."""
-    term = parse_spec(name).terms[0]
+    term = fitkit.parse_spec(name).terms[0]
     assert unit_bound(term)
     assert float(albedo_bound(term, lobe, np.float64)) == 1.0
     value = float(fitkit.max_albedo(lobe).value)

@@ -171,7 +171,6 @@ def test_vanished_lobe_is_reported(with_peak):
     (a highlight the model misses), and not flagged on purely diffuse data (zero is then right)."""
     from fitkit._fit._diagnostics import diagnostics
     from fitkit._fit._data import prepare
-    from fitkit._fit._options import FitOptions
 
     rng = np.random.default_rng(9)
     lobe = fitkit.BlinnPhong(300.0)
@@ -183,7 +182,7 @@ def test_vanished_lobe_is_reported(with_peak):
     theta = jnp.concatenate([t.init_raw(300.0, jnp.float64) for t in spec.terms])
     # Lambert at the data's mean level, the GGX lobe at weight exp(−300): "carries no energy"
     raw = jnp.concatenate([theta, jnp.log(jnp.asarray([[0.4] * 3, [1e-130] * 3])).reshape(-1)])
-    opts = FitOptions(loss="cosine")
+    opts = fitkit.FitOptions(loss="cosine")
     out = diagnostics(spec, opts, data, raw, jnp.asarray(1.0), jnp.asarray(0), jnp.asarray(3), jnp.asarray(1.0))
     expected = fitkit.RESULTS.lobe_vanished._value if with_peak else fitkit.RESULTS.successful._value
     assert int(out["result"]) == int(expected)

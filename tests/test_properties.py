@@ -20,7 +20,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 import data_synth as ds
 import fitkit
-from fitkit._spec import LobeSpec
+from fitkit import LobeSpec
 
 TERMS = [LobeSpec("lambert"), LobeSpec("phong"), LobeSpec("blinn"), LobeSpec("schlick"), LobeSpec("lyon"),
          LobeSpec("cosquad"), LobeSpec("coscubic"), LobeSpec("poly", 2), LobeSpec("poly", 4), LobeSpec("poly", 6),

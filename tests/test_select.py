@@ -13,8 +13,11 @@ import pytest
 
 import data_synth as ds
 import fitkit
-from fitkit._scene.cost import canonical_model, estimate_cost, spec_cost
-from fitkit._scene.select import DEFAULT_LADDER, information_criteria, select_model
+from fitkit import DEFAULT_LADDER, select_model, spec_cost
+# private units tested on purpose: the canonical instance and the compiler-free estimate behind spec_cost, and
+# the information criteria of the selection table
+from fitkit._scene.cost import canonical_model, estimate_cost
+from fitkit._scene.select import information_criteria
 
 N = 300
 SIZE = 32

@@ -6,8 +6,7 @@ import numpy as np
 import data_synth as ds
 import fitkit
 import fitkit.io
-from fitkit._scene.reference import DEFAULT_TREND, reference_trend
-from fitkit._scene.select import select_model
+from fitkit import DEFAULT_TREND, reference_trend, select_model
 
 from .test_select import LADDER, N, SIZE, _check_rule, _subset
 
