@@ -1,6 +1,7 @@
 """Polynomial approximations of cosⁿ lobes, their tables and charts (issue 4)."""
 
 import json
+import pathlib
 import shutil
 import subprocess
 
@@ -16,6 +17,9 @@ from .helpers import seed_normal_albedo_reference
 # cannot reach the issue's 6 % with the exact-energy constraint (7.57 % at n = 1000;
 # 5.77 % without it, checked below), so its bound here is the measured optimum.
 BOUNDS = {2: 0.0760, 3: 0.020, 4: 0.009, 5: 0.003}
+
+
+DOCS_TABLES = pathlib.Path(__file__).resolve().parents[1] / "docs" / "tables"
 
 
 @pytest.fixture(scope="module")
@@ -253,6 +257,51 @@ def test_charts(tmp_path):
     q = fitkit.chart_speed_accuracy(tmp_path / "s.png", exponents=(100.0,), cost_key="flops", degrees=(2, 3))
     for f in (p, q):
         assert f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _layout_problems(fig):
+    """Labels that collide in a drawn figure: point labels overlapping each other or leaving their panel, and x
+    tick labels running together (the speed–accuracy chart once printed "2×10¹3×10¹4×10¹")."""
+    import itertools
+
+    renderer = fig.canvas.get_renderer()
+    problems = []
+    for ax in fig.axes:
+        labels = [(t.get_text(), t.get_window_extent(renderer)) for t in ax.texts]
+        ticks = [(t.get_text(), t.get_window_extent(renderer)) for t in ax.get_xticklabels()
+                 if t.get_visible() and t.get_text()]
+        for group in (labels, ticks):
+            problems += [(ax.get_title(), a, b) for (a, ba), (b, bb) in itertools.combinations(group, 2)
+                         if ba.overlaps(bb)]
+        panel = ax.get_window_extent(renderer)
+        problems += [(ax.get_title(), text, "outside its panel") for text, box in labels
+                     if box.x0 < panel.x0 - 1 or box.x1 > panel.x1 + 1 or box.y0 < panel.y0 - 1 or box.y1 > panel.y1 + 1]
+    return problems
+
+
+def test_speed_accuracy_chart_labels_do_not_collide():
+    """The chart as docs/approximation.md shows it (n = 10, 100, 1000, the measured costs): every point label
+    and tick label legible — no two overlap, none leaves its panel (a computed check on the drawn figure)."""
+    import matplotlib.pyplot as plt
+
+    from fitkit._approx._charts import LABELS, form_error, speed_accuracy_figure
+
+    # the errors as benchmarks/make_approx_docs.py computes them for the docs figure: PolyLobe rows from the
+    # committed tables, the other forms fitted here
+    tables = {k: fitkit.read_approximation_table(DOCS_TABLES / f"blinn_deg{k}.json") for k in range(2, 7)}
+    errors = {(f, n): form_error(f, n, tables) for f in LABELS for n in (10.0, 100.0, 1000.0)}
+    fig = speed_accuracy_figure(exponents=(10.0, 100.0, 1000.0), errors=errors)
+    try:
+        fig.canvas.draw()
+        assert sum(len(ax.texts) for ax in fig.axes) >= 3 * 8  # every form labelled in every panel
+        assert _layout_problems(fig) == []
+        # the check itself finds a collision: two labels written at one point
+        fig.axes[0].annotate("one label", (20.0, 1e-2), fontsize=7)
+        fig.axes[0].annotate("another label", (20.0, 1e-2), fontsize=7)
+        fig.canvas.draw()
+        assert any(p[1:] == ("one label", "another label") for p in _layout_problems(fig))
+    finally:
+        plt.close(fig)
 
 
 def _lp_lower_bound(n, L, degree=2, m=1500):

@@ -93,6 +93,15 @@ def chart_speed_accuracy(path, *, exponents=(10, 100, 1000), costs=None, cost_ke
     errors : dict, optional
         Precomputed {(form, n): error} (as :func:`form_error` returns).
     """
+    fig = speed_accuracy_figure(exponents=exponents, costs=costs, cost_key=cost_key, degrees=degrees, errors=errors)
+    _save(fig, path)
+    _figure().close(fig)
+    return pathlib.Path(path)
+
+
+def speed_accuracy_figure(*, exponents=(10, 100, 1000), costs=None, cost_key: str = "callgrind",
+                          degrees=POLY_DEGREES, errors: dict | None = None):
+    """The figure of :func:`chart_speed_accuracy` (laid out, not saved; the caller closes it)."""
     if isinstance(costs, dict):
         cost, xlabel = costs, f"cost ({cost_key})"
     else:
@@ -145,9 +154,7 @@ def chart_speed_accuracy(path, *, exponents=(10, 100, 1000), costs=None, cost_ke
         fontsize=7, loc="upper right")
     fig.suptitle("cosⁿ substitutes: cost against accuracy (fitkit.chart_speed_accuracy)", fontsize=10)
     fig.tight_layout()
-    _save(fig, path)
-    plt.close(fig)
-    return pathlib.Path(path)
+    return fig
 
 
 def chart_error_vs_exponent(path, *, exponents=None, degrees=POLY_DEGREES, tables: dict | None = None,
