@@ -111,6 +111,47 @@ def _from_interrupt(err: BaseException) -> bool:
     return False
 
 
+class _Interrupts:
+    """Python's Ctrl-C (KeyboardInterrupt), remembered.
+
+    An interrupt raised while a garbage-collector callback runs (JAX registers one) is printed as "Exception
+    ignored" and dropped by Python, and the command would go on to replace its outputs. While a command runs,
+    SIGINT sets ``fitkit._atomic.INTERRUPTED`` (no output is committed after it) and is remembered here (the
+    command exits 130 even where the KeyboardInterrupt itself was lost). Installed only where SIGINT has Python's
+    default handler: a process that ignores SIGINT (a pytest-xdist worker, ``nohup``) keeps ignoring it.
+    """
+
+    def __init__(self):
+        self.seen = False
+        self._previous = None
+
+    def _handler(self, signum, frame):
+        self.seen = True
+        atomic = sys.modules.get("fitkit._atomic")  # loaded with fitkit (and JAX): not imported here for it
+        if atomic is not None:
+            atomic.INTERRUPTED.set()
+        raise KeyboardInterrupt
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread() and \
+                signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            self._previous = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+        atomic = sys.modules.get("fitkit._atomic")
+        if atomic is not None:
+            atomic.INTERRUPTED.clear()
+        return False
+
+
 def main(argv=None) -> int:
     import os
 
@@ -126,15 +167,19 @@ def main(argv=None) -> int:
         if listen is not None:
             listen()
         _commands.configure_jax()
+    interrupts = _Interrupts()
     try:
         try:
-            with warnings.catch_warnings():
+            with interrupts, warnings.catch_warnings():
                 # a warning is one line on stderr, named like the errors (not Python's two-line file:line form),
                 # each time it happens
                 warnings.simplefilter("always", UserWarning)
                 warnings.showwarning = lambda message, *_, **__: print(f"fitkit {args.command}: warning: {message}",
                                                                         file=sys.stderr)
-                return run(args, out) or EXIT_OK
+                code = run(args, out) or EXIT_OK
+                if interrupts.seen:  # Python dropped the KeyboardInterrupt; nothing was committed after it
+                    raise KeyboardInterrupt
+                return code
         except Exception as err:
             # Ctrl-C inside an import or a C extension's initialisation surfaces as another exception raised
             # from the KeyboardInterrupt (matplotlib's Agg backend: "ImportError: initialization failed")

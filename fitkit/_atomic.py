@@ -21,6 +21,7 @@ import os
 import pathlib
 import stat
 import tempfile
+import threading
 
 
 class OutputError(OSError):
@@ -108,8 +109,21 @@ def _write_error(target, err: OSError) -> OutputError:
     return OutputError(target, f"cannot write ({err.strerror or err}); the previous file is unchanged")
 
 
+#: Set by a front end's SIGINT handler (the CLI's, ``fitkit_cli.main``): an interrupt Python itself lost still
+#: stops every output from being committed. (A KeyboardInterrupt raised while a garbage-collector callback runs —
+#: JAX registers one — is printed as "Exception ignored" and dropped; the command would otherwise go on and
+#: replace its outputs after the user pressed Ctrl-C.)
+INTERRUPTED = threading.Event()
+
+
+def _refuse_if_interrupted():
+    if INTERRUPTED.is_set():
+        raise KeyboardInterrupt("interrupted before the outputs were committed")
+
+
 def _install(tmp: pathlib.Path, target: pathlib.Path, verify=None) -> None:
     """Flush ``tmp``, check it (``verify``), give it a plain file's mode and rename it over ``target``."""
+    _refuse_if_interrupted()
     try:
         _fsync(tmp)
         if verify is not None:
@@ -186,6 +200,7 @@ class Staged:
     def commit(self):
         import shutil
 
+        _refuse_if_interrupted()
         for tmp, target, is_dir in self._items:
             if is_dir:
                 _fsync(tmp, directory=True)

@@ -1,6 +1,18 @@
-"""The command line, run in-process: exit codes, output files, --json schemas, one-line errors."""
+"""The command line as users run it: exit codes, output files, --json schemas, one-line errors.
+
+``run`` starts the installed ``fitkit`` command in a child process (its console-script entry point, the real
+``sys.argv``, stdout and stderr, exit status); it shares the suite's compilation cache, so a program compiled by
+one command is read from disk by the next. The tests that patch the process (an interrupt inside an import,
+the cache folder) call ``fitkit_cli.main.main`` in-process. ``FITKIT_TEST_CLI=inprocess`` runs every command
+in-process instead (faster; for debugging).
+"""
 
 import json
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
 
 import pytest
 
@@ -9,25 +21,31 @@ from fitkit_cli.main import main
 
 from .helpers import ARTIFACTS, check_report_files, open_in_chromium
 
+#: the installed command; without it (a source tree on PYTHONPATH, nothing installed) the same entry point
+#: through the interpreter
+_COMMAND = [shutil.which("fitkit")] if shutil.which("fitkit") else [sys.executable, "-m", "fitkit_cli.main"]
+_IN_PROCESS = os.environ.get("FITKIT_TEST_CLI") == "inprocess"
+
 
 def run(capsys, *argv):
-    code = main(list(argv))
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
+    """(exit status, stdout, stderr) of ``fitkit ARGV``."""
+    if _IN_PROCESS:
+        code = main(list(argv))
+        cap = capsys.readouterr()
+        return code, cap.out, cap.err
+    proc = subprocess.run([*_COMMAND, *map(str, argv)], capture_output=True, text=True, timeout=900,
+                          env=os.environ.copy(), stdin=subprocess.DEVNULL)
+    return proc.returncode, proc.stdout, proc.stderr
 
 
 class TestGlobal:
     def test_version(self, capsys):
-        with pytest.raises(SystemExit) as exc:
-            main(["--version"])
-        assert exc.value.code == 0
-        assert capsys.readouterr().out.startswith("fitkit ")
+        code, out, _ = run(capsys, "--version")
+        assert code == 0 and out == f"fitkit {fitkit.__version__}\n"
 
     def test_help_lists_commands(self, capsys):
-        with pytest.raises(SystemExit) as exc:
-            main(["--help"])
-        assert exc.value.code == 0
-        out = capsys.readouterr().out
+        code, out, _ = run(capsys, "--help")
+        assert code == 0
         for cmd in ("albedo", "export"):
             assert cmd in out
 
@@ -53,17 +71,16 @@ class TestGlobal:
 
     @pytest.mark.parametrize("cmd", ["albedo", "export"])
     def test_subcommand_help_has_example(self, capsys, cmd):
-        with pytest.raises(SystemExit):
-            main([cmd, "--help"])
-        assert "Example:" in capsys.readouterr().out
+        code, out, _ = run(capsys, cmd, "--help")
+        assert code == 0 and "Example:" in out
 
     def test_unknown_command_is_usage_error(self, capsys):
-        with pytest.raises(SystemExit) as exc:
-            main(["frobnicate"])
-        assert exc.value.code == 1
+        code, out, err = run(capsys, "frobnicate")
+        assert code == 1 and out == "" and "frobnicate" in err
 
     def test_no_command(self, capsys):
-        assert main([]) == 1
+        code, _, err = run(capsys)
+        assert code == 1 and "usage" in err.lower()
 
 
 class TestAlbedo:
@@ -93,9 +110,6 @@ class TestAlbedo:
         assert code == 1 and "Traceback" in err and "unknown lobe" in err
 
     def test_installed_command_takes_global_options_first(self, tmp_path):
-        import shutil
-        import subprocess
-
         exe = shutil.which("fitkit")
         if exe is None:
             pytest.skip("the fitkit command is not installed on PATH")
@@ -221,10 +235,7 @@ class TestFit:
         """A real SIGINT sent to a ``fitkit fit`` process once its report has started writing files: exit 130,
         every previous output byte for byte (a different model: a replaced file would show), nothing staged left.
         (It replaces a test that injected KeyboardInterrupt in-process: the signal is the real event.)"""
-        import os
         import signal
-        import subprocess
-        import sys
         import time
 
         model, header, report = tmp_path / "m.json", tmp_path / "m.h", tmp_path / "rep"
@@ -254,6 +265,45 @@ class TestFit:
         assert child.returncode == 130 and "interrupted" in err, (child.returncode, err)
         after = {p.relative_to(tmp_path): p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
         assert after == before
+
+    def test_an_interrupt_python_drops_still_keeps_the_previous_outputs(self, tmp_path, campaign):
+        """Ctrl-C that arrives while a garbage-collector callback runs (JAX registers one) is printed by Python
+        as "Exception ignored" and dropped; seen under load in the test above, the command then went on, replaced
+        the model and exited 0. Reproduced exactly: the child raises SIGINT inside a gc callback just before the
+        outputs are committed. The command must exit 130 with every previous output in place."""
+        model = tmp_path / "m.json"
+        model.write_text("the previous model\n")
+        child = textwrap.dedent("""
+            import gc, signal, sys
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+            import fitkit._atomic as atomic
+            commit = atomic.Staged.commit
+
+            def interrupted_in_gc(self):
+                armed = [True]
+
+                def callback(phase, info):
+                    if armed:
+                        armed.clear()
+                        signal.raise_signal(signal.SIGINT)  # the KeyboardInterrupt is raised inside the callback
+
+                gc.callbacks.append(callback)
+                try:
+                    gc.collect()
+                finally:
+                    gc.callbacks.remove(callback)
+                return commit(self)
+
+            atomic.Staged.commit = interrupted_in_gc
+            from fitkit_cli.main import main
+            sys.exit(main(sys.argv[1:]))
+        """)
+        proc = subprocess.run([sys.executable, "-c", child, "fit", str(campaign), "-m", "lambert", "-o", str(model),
+                               "-q"], capture_output=True, text=True, timeout=600, env=os.environ.copy())
+        assert "Exception ignored" in proc.stderr  # Python did drop the KeyboardInterrupt
+        assert proc.returncode == 130 and "interrupted" in proc.stderr, (proc.returncode, proc.stderr)
+        assert model.read_text() == "the previous model\n"
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["m.json"]  # no temporary left beside it
 
     def test_report_over_a_foreign_folder_is_refused_before_the_fit(self, capsys, tmp_path, campaign):
         folder = tmp_path / "docs"
@@ -431,9 +481,6 @@ class TestCache:
     def test_warm_info_clear(self, capsys, tmp_path, monkeypatch):
         """warm compiles into $FITKIT_CACHE_DIR (a subprocess: the suite's own cache folder stays this
         process's), info counts what is there, clear removes fitkit's entries and nothing else."""
-        import os
-        import subprocess
-        import sys
 
         folder = tmp_path / "cache"
         monkeypatch.setenv("FITKIT_CACHE_DIR", str(folder))
