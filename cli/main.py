@@ -163,14 +163,14 @@ def main(argv=None) -> int:
         return EXIT_INPUT
     out = Output(json_mode=args.json, quiet=args.quiet, verbose=args.verbose)
     run = _commands.COMMANDS[args.command][3]
-    if args.command not in _commands.NO_JAX:
-        if listen is not None:
-            listen()
-        _commands.configure_jax()
     interrupts = _Interrupts()
     try:
         try:
             with interrupts, warnings.catch_warnings():
+                if args.command not in _commands.NO_JAX:  # importing JAX takes ~1.5 s: Ctrl-C lands here often
+                    if listen is not None:
+                        listen()
+                    _commands.configure_jax()
                 # a warning is one line on stderr, named like the errors (not Python's two-line file:line form),
                 # each time it happens
                 warnings.simplefilter("always", UserWarning)

@@ -231,6 +231,18 @@ class TestFit:
         err = capsys.readouterr().err
         assert err.strip() == "fitkit albedo: interrupted"
 
+    def test_interrupt_while_jax_loads_exits_130(self, capsys, monkeypatch):
+        """Ctrl-C during the ~1.5 s import of JAX at the start of a command: one line and exit 130, not a
+        traceback (the configuration ran outside the command's interrupt handling)."""
+        from fitkit_cli import _commands
+
+        def configure_jax():
+            raise KeyboardInterrupt
+
+        monkeypatch.setattr(_commands, "configure_jax", configure_jax)
+        assert main(["albedo", "lambert"]) == 130
+        assert capsys.readouterr().err.strip() == "fitkit albedo: interrupted"
+
     def test_sigint_during_the_report_keeps_every_previous_output(self, capsys, tmp_path, campaign):
         """A real SIGINT sent to a ``fitkit fit`` process once its report has started writing files: exit 130,
         every previous output byte for byte (a different model: a replaced file would show), nothing staged left.
