@@ -110,10 +110,7 @@ class TestAlbedo:
         assert code == 1 and "Traceback" in err and "unknown lobe" in err
 
     def test_installed_command_takes_global_options_first(self, tmp_path):
-        exe = shutil.which("fitkit")
-        if exe is None:
-            pytest.skip("the fitkit command is not installed on PATH")
-        proc = subprocess.run([exe, "--json", "-q", "albedo", "blinn(100)"], capture_output=True, text=True,
+        proc = subprocess.run([*_COMMAND, "--json", "-q", "albedo", "blinn(100)"], capture_output=True, text=True,
                               cwd=tmp_path, timeout=120)
         assert proc.returncode == 0 and proc.stderr == ""
         assert json.loads(proc.stdout)["max_albedo"] == pytest.approx(0.2369225229, rel=1e-9)

@@ -198,7 +198,7 @@ def emit_poly_ndf(lobe, e: Emitter):
     p = _horner(arr, c.size, s)
     d4 = e.local(p if cond is None else f"({cond}) ? ({p}) : {e.d.lit(0.0)}")
     if lobe.masking == "vcavity":
-        return _masked(e, d4, "vcavity", None), 1.0
+        return _masked(e, d4, lobe.masking, None), 1.0  # the Smith Λ tables only where Λ is used
     raw = e.const_array(f"p{k}c", c, f"PolyNDF: ascending coefficients of p(s) (Smith Lambda), u0 = {u0!r}")
     nodes = e.const_array(f"p{k}q", np.concatenate([_LAMBDA_T, _LAMBDA_W]),
                           f"Smith Lambda quadrature: {_LAMBDA_NODES} nodes t_k, then weights")
