@@ -68,6 +68,13 @@ def _albedo_args(p):
     p.add_argument("--theta", default="0,30,60,80", help="incidence angles in degrees (comma-separated)")
 
 
+def _albedo_check(args):
+    from fitkit._door.model_file import check_brdf_argument
+
+    _csv_floats(args.theta, "--theta")
+    check_brdf_argument(args.brdf)
+
+
 def _albedo_run(args, out):
     import fitkit
 
@@ -85,17 +92,22 @@ def _albedo_run(args, out):
     return 0
 
 
+def _option_error(check, text, option: str):
+    """``check(text)``, its error naming the command-line option, not the library function
+    (``-m/--model 'foo': unknown term 'foo'; valid lobe names: …``)."""
+    try:
+        return check(text)
+    except ValueError as err:
+        shown = repr(text) if len(text) <= 80 else f"'{text[:60]}…' ({len(text)} characters)"
+        raise ValueError(f"{option} {shown}: {_LIBRARY_PREFIX.sub('', str(err))}") from None
+
+
 def check_specs(texts, option: str):
-    """Every spec in ``texts`` parsed before any work; an error names the command-line option, not the library
-    function (``-m/--model: unknown term 'foo'; valid lobe names: …``)."""
+    """Every spec in ``texts`` parsed before any work; an error names the command-line option."""
     import fitkit
 
     for text in texts:
-        try:
-            fitkit.parse_spec(text)
-        except ValueError as err:
-            shown = repr(text) if len(text) <= 80 else f"'{text[:60]}…' ({len(text)} characters)"
-            raise ValueError(f"{option} {shown}: {_LIBRARY_PREFIX.sub('', str(err))}") from None
+        _option_error(fitkit.parse_spec, text, option)
 
 
 #: the formats ``fitkit.io.read`` detects (kept here as text: ``--help`` does not import JAX;
@@ -137,15 +149,22 @@ def _export_args(p):
                         "with a warning and the output marked NOT PHYSICAL")
 
 
+def _export_check(args):
+    from fitkit._door.model_file import check_brdf_argument
+    from fitkit._door.paths import EXPORT_FORMATS, EXTENSIONS, check_export_output
+
+    suffix = os.path.splitext(args.output)[1].lower()
+    if args.format is None and suffix not in EXTENSIONS:
+        raise ValueError(f"{args.output}: cannot infer the export format from extension {suffix!r}; use one of "
+                         f"{', '.join(sorted(EXTENSIONS))} or --format {{{','.join(EXPORT_FORMATS)}}}")
+    check_export_output(args.output, args.format, args.name)
+    check_brdf_argument(args.model)
+
+
 def _export_run(args, out):
     import fitkit
     import fitkit.export
 
-    suffix = os.path.splitext(args.output)[1].lower()
-    if args.format is None and suffix not in fitkit.export.EXTENSIONS:
-        raise ValueError(f"{args.output}: cannot infer the export format from extension {suffix!r}; use one of "
-                         f"{', '.join(sorted(fitkit.export.EXTENSIONS))} or --format "
-                         f"{{{','.join(sorted(fitkit.export.FORMATS) + ['exr', 'json'])}}}")
     model = fitkit.load_brdf(args.model)
     path = fitkit.export.write(model, args.output, args.format, name=args.name,
                                allow_unphysical=args.allow_unphysical)
@@ -177,6 +196,15 @@ def _fit_args(p):
                    help="also export, e.g. c:paint.h or glsl:paint.glsl (repeatable)")
     p.add_argument("--name", default=None, help="symbol prefix for --export (default: each file's stem)")
     p.add_argument("--report", metavar="DIR", default=None, help="also write the HTML fit report into DIR")
+
+
+def _fit_check(args):
+    from fitkit._door.paths import check_fit_outputs, existing_data_file
+    from fitkit._door.spec_text import check_spec_text
+
+    _option_error(check_spec_text, args.spec, "-m/--model")
+    existing_data_file(args.data)
+    check_fit_outputs(args.output, args.export, args.name, args.report)
 
 
 def _fit_run(args, out):
@@ -420,6 +448,15 @@ def _report_args(p):
     p.add_argument("-o", "--output", required=True, help="output folder (created; its parent must exist)")
 
 
+def _report_check(args):
+    from fitkit._door.model_file import check_model_file
+    from fitkit._door.paths import check_report_folder, existing_data_file
+
+    check_model_file(args.model)
+    existing_data_file(args.data)
+    check_report_folder(args.output, "-o/--output")
+
+
 def _report_run(args, out):
     import fitkit
 
@@ -455,6 +492,19 @@ def _select_args(p):
     p.add_argument("--all", action="store_true",
                    help="fit every candidate (the full table); by default it stops at the first within the tolerance")
     p.add_argument("-o", "--output", default=None, help="write the chosen model here (.json)")
+
+
+def _select_check(args):
+    from fitkit._door.paths import check_output_file, existing_data_file
+    from fitkit._door.spec_text import check_spec_text
+
+    existing_data_file(args.data)
+    for spec in [s.strip() for s in args.ladder.split(",")] if args.ladder else []:
+        _option_error(check_spec_text, spec, "--ladder")
+    if args.trend is not None and args.trend.lower() != "none":
+        _option_error(check_spec_text, args.trend, "--trend")
+    if args.output is not None:
+        check_output_file(args.output)
 
 
 def _select_run(args, out):
@@ -570,3 +620,10 @@ COMMANDS["cache"] = (
     "Fill (warm), describe (info) or empty (clear) the persistent compilation cache ($FITKIT_CACHE_DIR).",
     "fitkit cache warm --samples 718",
     _cache_args, _cache_run)
+
+
+#: The checks a command runs before JAX is loaded (``fitkit._door``: standard library only): a refused file,
+#: spec, name or output answers within a fraction of a second, and the command's own run repeats none of
+#: the work (the library runs the same checks again, for its own callers).
+CHECKS = {"albedo": _albedo_check, "export": _export_check, "fit": _fit_check, "report": _report_check,
+          "select": _select_check}

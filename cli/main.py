@@ -127,7 +127,7 @@ class _Interrupts:
 
     def _handler(self, signum, frame):
         self.seen = True
-        atomic = sys.modules.get("fitkit._atomic")  # loaded with fitkit (and JAX): not imported here for it
+        atomic = sys.modules.get("fitkit._atomic")  # loaded by the door checks or with fitkit: not imported here
         if atomic is not None:
             atomic.INTERRUPTED.set()
         raise KeyboardInterrupt
@@ -167,6 +167,9 @@ def main(argv=None) -> int:
     try:
         try:
             with interrupts, warnings.catch_warnings():
+                check = _commands.CHECKS.get(args.command)
+                if check is not None:  # the untrusted input and the outputs, before JAX is loaded
+                    check(args)
                 if args.command not in _commands.NO_JAX:  # importing JAX takes ~1.5 s: Ctrl-C lands here often
                     if listen is not None:
                         listen()

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import pathlib
-
 import numpy as np
 
 from ._albedo import albedo, max_albedo
 from ._atomic import write_text
 from ._cachedir import cache_folder
+from ._door.model_file import is_model_file_argument
 from ._lobe_string import lobe_from_string
 from ._lobes import AbstractLobe
 from ._model import Model
@@ -18,7 +17,7 @@ from ._model_file import load_model, model_to_dict, spec_of_model
 def load_brdf(text_or_path):
     """A lobe or model from a lobe string (``"blinn(100)"``) or a fitted model file (``*.json``)."""
     text = str(text_or_path)
-    if text.endswith(".json") or pathlib.Path(text).is_file():
+    if is_model_file_argument(text):
         return load_model(text)
     return lobe_from_string(text)
 

@@ -18,10 +18,10 @@ bounds and the starts are derived from it:
 - ``linear``: for the polynomial families, the lobe is linear in its Bernstein coefficients
   once the cutoff is fixed (``linear_basis``), which the fitter solves exactly
   (``fitkit._fit._linear``);
-- ``cls``, ``file_params``, ``file_ranges``, ``file_integers``, ``file_defaults``: the lobe class and
-  its model-file form (``fitkit._model_file``: the type is the class name; the ranges accepted from an
-  untrusted file, wider than the fit's bounds, docs/formats.md); ``spec_term(lobe)``: the lobe's term
-  in a spec (``fitkit._model_file.spec_of_model``);
+- ``cls``: the lobe class, whose name is the lobe's type in a model file (its fields and the ranges
+  accepted from an untrusted file, checked before JAX is loaded, are ``FILE_FORMS[cls.__name__]`` in
+  ``fitkit._door.model_file``, docs/formats.md); ``spec_term(lobe)``: the lobe's term in a spec
+  (``fitkit._model_file.spec_of_model``);
 - ``canonical(degree)`` and ``cost(degree)``: the representative instance whose exported C
   ``fitkit.spec_cost`` measures, and the operation-count estimate of its shape in that C
   (``fitkit._scene.cost.estimate_cost``).
@@ -66,11 +66,6 @@ from ._maps import (
 _AT_BOUND = 1e-6
 MAX_DEGREE = 12
 
-#: Limits of a model file's lobe parameters (untrusted input, docs/formats.md): wider than the fit's
-#: bounds, each bounding the work of evaluating, integrating and exporting the lobe.
-MAX_EXPONENT = 1e6  # Phong, Blinn–Phong, Schlick, Lyon n (fits reach 1e5)
-MAX_GAMMA = 16  # Lyon's integer γ (the generated code unrolls it)
-FILE_ALPHA_RANGE = (1e-4, 10.0)  # microfacet roughness α (fits: 1e-3 … 2)
 
 
 class AbstractFamily(abc.ABC):
@@ -86,14 +81,6 @@ class AbstractFamily(abc.ABC):
     linear: bool = False
     #: masking functions a microfacet family accepts in a spec (the first is the default)
     maskings: tuple = ()
-    #: model-file parameters of the lobe: (scalar fields, array fields, static fields)
-    file_params: tuple = ((), (), ())
-    #: scalar field → (lowest, highest) accepted from a model file
-    file_ranges: dict = {}
-    #: static field → (lowest, highest) of an integer field
-    file_integers: dict = {}
-    #: static fields a file may leave out (files written before the field existed), with their value then
-    file_defaults: dict = {}
     #: operation-count estimate of the lobe's shape in the exported C, for families without a degree
     shape_cost: int = 0
     #: natural shape parameters of the canonical instance (families without a degree)
@@ -176,9 +163,6 @@ class Exponent(AbstractFamily):
     shape_cost: int
     #: the family's n for a Blinn exponent: Phong's R·V angle is twice the halfway angle, so n/4
     per_blinn: float = 1.0
-    file_params: tuple = (("n",), (), ())
-    file_ranges: dict = dataclasses.field(default_factory=lambda: {"n": (0.0, MAX_EXPONENT)}, compare=False)
-    file_integers: dict = dataclasses.field(default_factory=dict, compare=False)
     canonical_natural: tuple = (10.0,)
 
     def n_base(self, degree):
@@ -219,9 +203,6 @@ class Microfacet(AbstractFamily):
     shape_cost: int
     closed_form_max: bool = False
     unit_bound: bool = True
-    file_params: tuple = (("alpha",), (), ("masking",))
-    file_ranges: dict = dataclasses.field(default_factory=lambda: {"alpha": FILE_ALPHA_RANGE}, compare=False)
-    file_defaults: dict = dataclasses.field(default_factory=lambda: {"masking": "correlated"}, compare=False)
     canonical_natural: tuple = (0.3,)
 
     def n_base(self, degree):
@@ -253,9 +234,8 @@ class SeedPolynomial(AbstractFamily):
 
     linear = True
 
-    def __init__(self, name, degree, cls, file_params, shape_cost):
-        self.name, self._degree, self.cls = name, degree, cls
-        self.file_params, self.shape_cost = file_params, shape_cost
+    def __init__(self, name, degree, cls, shape_cost):
+        self.name, self._degree, self.cls, self.shape_cost = name, degree, cls, shape_cost
         self.canonical_natural = (1.0 / (degree + 1),) * (degree + 1)
 
     def n_base(self, degree):
@@ -319,10 +299,6 @@ class CutoffPolynomial(AbstractFamily):
     monotone: bool
     has_degree: bool = True
     linear: bool = True
-
-    @property
-    def file_params(self):
-        return (("cutoff",), ("coeffs",), () if self.monotone else ("masking",))
 
     def spec_term(self, lobe):
         return f"{self.name}{np.shape(lobe.coeffs)[-1] - 1}"
@@ -425,10 +401,9 @@ FAMILIES: dict[str, AbstractFamily] = {
     "phong": Exponent("phong", Phong, EXPONENT_RANGE["phong"], 85, per_blinn=0.25),  # reflect, dot, clamp, powf
     "blinn": Exponent("blinn", BlinnPhong, EXPONENT_RANGE["blinn"], 79),  # clamp, powf
     "schlick": Exponent("schlick", Schlick, EXPONENT_RANGE["schlick"], 10),  # u / (n − n u + u): one division
-    "lyon": Exponent("lyon", Lyon, EXPONENT_RANGE["lyon"], 80, file_params=(("n",), (), ("gamma",)),
-                     file_integers={"gamma": (1, MAX_GAMMA)}),  # clamp, powf
-    "cosquad": SeedPolynomial("cosquad", 2, CosQuadratic, (("x", "y", "z"), (), ()), 6),
-    "coscubic": SeedPolynomial("coscubic", 3, CosCubic, (("a", "b", "c", "d"), (), ()), 8),
+    "lyon": Exponent("lyon", Lyon, EXPONENT_RANGE["lyon"], 80),  # clamp, powf
+    "cosquad": SeedPolynomial("cosquad", 2, CosQuadratic, 6),
+    "coscubic": SeedPolynomial("coscubic", 3, CosCubic, 8),
     "ggx": Microfacet("ggx", GGX, GGX_MASKINGS, 65),  # D and the height-correlated Smith term: sqrt, divisions
     "beckmann": Microfacet("beckmann", Beckmann, BECKMANN_MASKINGS, 238),  # three expf, two sqrtf, divisions
     "poly": CutoffPolynomial("poly", PolyLobe, monotone=True),

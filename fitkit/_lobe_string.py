@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import re
 
+from ._door.spec_text import check_lobe_text
 from ._families import FAMILIES
 from ._lobes import SchlickFresnel
 
@@ -74,8 +75,7 @@ def lobe_from_string(text: str):
     >>> lobe_from_string("blinn(100)")
     BlinnPhong(n=f64[])
     """
-    if not isinstance(text, str) or not text.strip():
-        raise ValueError("lobe string must be a non-empty string such as 'blinn(100)'")
+    check_lobe_text(text)
     body, fresnel = text, None
     m = re.search(r":\s*fresnel\s*(?:\(([^()]*)\))?\s*$", text)
     if m:

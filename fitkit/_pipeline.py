@@ -2,22 +2,22 @@
 
 from __future__ import annotations
 
-import os
 import pathlib
 import time
 
 import numpy as np
 
 from . import io
-from ._atomic import OutputError, Staged, check_target
+from ._atomic import Staged
+from ._door.names import name_from_path
+from ._door.paths import check_fit_outputs
 from ._energy_report import record_dense
 from ._fit import FitOptions, fit
 from ._fit._options import fit_options
 from ._model_file import save_model
-from ._scene.report import is_report_folder, stage_report
+from ._scene.report import stage_report
 from ._spec import parse_spec
-from .export import EXTENSIONS, FORMATS, write
-from .export._dialect import check_name, name_from_path
+from .export import write
 
 
 def _summary(result) -> dict:
@@ -35,18 +35,6 @@ def _summary(result) -> dict:
         "channels": list(result.model.channels),
         "quality_warning": result.quality_warning,
     }
-
-
-def parse_export_target(text: str) -> tuple[str, pathlib.Path]:
-    """``"c:paint.h"`` → ("c", Path("paint.h")); a bare path takes its format from the extension."""
-    fmt, sep, path = text.partition(":")
-    if sep and fmt in {*FORMATS, "exr", "json"}:
-        return fmt, pathlib.Path(path)
-    path = pathlib.Path(text)
-    if path.suffix.lower() not in EXTENSIONS:
-        raise ValueError(f"--export {text!r}: expected FORMAT:PATH (FORMAT one of "
-                         f"{sorted({*FORMATS, 'exr', 'json'})}) or a path ending in {sorted(EXTENSIONS)}")
-    return EXTENSIONS[path.suffix.lower()], path
 
 
 def read_samples(data, *, rgb: bool = False, like=None):
@@ -91,25 +79,8 @@ def fit_file(data, spec: str, output, *, options: FitOptions | None = None, rgb:
     """
     parse_spec(spec)  # a bad spec fails before any work
     opts = fit_options("fit_file", options, keywords)
-    targets = [parse_export_target(t) for t in (export or [])]
+    targets = check_fit_outputs(output, export, export_name, report)  # before the fit: a bad one costs nothing
     output = pathlib.Path(output)
-    # every output checked before the fit: a bad one must not cost the fit nor replace the model file
-    if not output.parent.is_dir():
-        raise FileNotFoundError(f"{output}: output folder '{output.parent}' does not exist")
-    for fmt, path in targets:
-        if not path.parent.is_dir():
-            raise FileNotFoundError(f"{path}: --export folder '{path.parent}' does not exist")
-        if fmt in ("c", "glsl", "hlsl"):
-            check_name(name_from_path(path) if export_name is None else export_name)
-    if report is not None and not pathlib.Path(report).resolve().parent.is_dir():
-        raise FileNotFoundError(f"{report}: --report parent folder '{pathlib.Path(report).parent}' does not exist")
-    for path in [output] + [p for _, p in targets]:
-        check_target(path)  # not a device, FIFO, folder or link
-    if report is not None and os.path.lexists(report):
-        rp = pathlib.Path(report)
-        if rp.is_symlink() or not rp.is_dir() or not is_report_folder(rp):
-            raise OutputError(rp, "--report folder exists and is not a fitkit report (nor empty); refusing to "
-                                  "replace it (choose a new folder)")
     t0 = time.perf_counter()
     samples = read_samples(data, rgb=rgb)
     t_read = time.perf_counter() - t0

@@ -48,6 +48,7 @@ import re
 import jax
 import jax.numpy as jnp
 
+from ._door.spec_text import check_spec_text
 from ._families import ALPHA_RANGE as ALPHA_RANGE
 from ._families import EXPONENT_RANGE as EXPONENT_RANGE
 from ._families import FAMILIES, MAX_DEGREE
@@ -59,7 +60,6 @@ from ._params import model_from_params
 
 _FIXED_NAMES = tuple(name for name, fam in FAMILIES.items() if not fam.has_degree)
 VALID_NAMES = _FIXED_NAMES + tuple(f"{name}N" for name, fam in FAMILIES.items() if fam.has_degree)
-MAX_TERMS = 8
 _F0_START = 0.1
 
 
@@ -225,18 +225,11 @@ def parse_spec(spec) -> ModelSpec:
     """
     if isinstance(spec, ModelSpec):
         return spec
-    if not isinstance(spec, str):
-        raise TypeError(f"parse_spec(spec=...) must be a string, got {type(spec).__name__}")
-    if len(spec) > 64 * MAX_TERMS:
-        raise ValueError(f"parse_spec(spec=...): {len(spec)} characters; a spec has at most {MAX_TERMS} terms")
-    if not spec.isascii():
-        raise ValueError(f"parse_spec(spec={spec!r}): only ASCII letters, digits, ':' and '+' are allowed")
+    check_spec_text(spec)  # length, characters, number of terms
     text = spec.replace(" ", "").lower()
     if not text:
         raise ValueError(f"parse_spec(spec={spec!r}): empty spec; valid lobe names: {', '.join(VALID_NAMES)}")
     parts = text.split("+")
-    if len(parts) > MAX_TERMS:
-        raise ValueError(f"parse_spec(spec=...): {len(parts)} terms; a spec has at most {MAX_TERMS}")
     terms = []
     for raw in parts:
         m = _TERM.match(raw)

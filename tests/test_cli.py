@@ -62,6 +62,10 @@ class TestGlobal:
         library = {"loss": LOSS_METHODS, "robust": [m for m in ROBUST_METHODS if m is not None],
                    "solver": SOLVER_METHODS, "energy": ENERGY_MODES, "metric": METRICS, "target": TARGET_LOBES,
                    "scene": fitkit.SCENES, "export": [*fitkit.export.FORMATS, "exr", "json"]}
+        from fitkit._door.paths import EXPORT_FORMATS, SOURCE_FORMATS  # the door's copy, read before JAX
+
+        assert list(fitkit.export.FORMATS) == list(SOURCE_FORMATS)
+        assert sorted(EXPORT_FORMATS) == sorted(library["export"])
         for family, names in CHOICES.items():
             assert sorted(names) == sorted(library[family]), family
         with pytest.raises(SystemExit):

@@ -19,6 +19,7 @@ resource.setrlimit(resource.RLIMIT_CPU, (120, 120))
 resource.setrlimit(resource.RLIMIT_FSIZE, (64 * 2**20, 64 * 2**20))
 from fitkit_cli.main import main
 out = []
+jax_loaded_by = []  # the cases after which JAX is loaded (a case that needs no JAX must not load it)
 for name, argv in json.loads(sys.argv[1]):
     err = io.StringIO()
     t = time.perf_counter()
@@ -28,10 +29,12 @@ for name, argv in json.loads(sys.argv[1]):
         except SystemExit as e:
             code = e.code
     out.append([name, code, time.perf_counter() - t, err.getvalue()])
+    if "jax" in sys.modules and not jax_loaded_by:
+        jax_loaded_by.append(name)
 # this process's own peak resident memory (VmHWM restarts at exec; wait4's ru_maxrss would count the
 # pytest worker this child was forked from)
 peak = next(int(line.split()[1]) * 1024 for line in open("/proc/self/status") if line.startswith("VmHWM:"))
-print(json.dumps({"cases": out, "peak_bytes": peak}))
+print(json.dumps({"cases": out, "peak_bytes": peak, "jax_loaded_by": jax_loaded_by}))
 """
 
 
@@ -64,8 +67,8 @@ def folder(tmp_path):
     return tmp_path
 
 
-CASES = [  # (name, argv); every one must exit 1 with one line on stderr
-    ("warm-up: a malformed model (imports the loader)", ["export", "poly.json", "-o", "w.h"]),
+#: Refused at the door (``fitkit._door``), before JAX is loaded
+DOOR_CASES = [  # (name, argv); every one must exit 1 with one line on stderr
     ("1 Lyon γ = 10⁹ export", ["export", "lyon.json", "-o", "x.h"]),
     ("1 Lyon γ = 10⁹ albedo", ["albedo", "lyon.json"]),
     ("1 polynomial of 10⁵ coefficients", ["export", "poly.json", "-o", "y.h"]),
@@ -80,15 +83,20 @@ CASES = [  # (name, argv); every one must exit 1 with one line on stderr
                                             "c:e.h", "--name", "a b"]),
     ("5 --report in a missing folder", ["fit", "clean.csv", "-m", "lambert", "-o", "old.json", "--report",
                                         "nope/r"]),
-    ("6 max albedo 3.6", ["export", "bright.json", "-o", "b.h"]),
     ("6 a negative weight (export)", ["export", "negative.json", "-o", "n.h"]),
     ("6 a negative weight (albedo)", ["albedo", "negative.json"]),
     ("6 GGX α = 1e-300", ["export", "tiny_alpha.json", "-o", "t.h"]),
-    ("7 UTF-16 text named .csv", ["fit", "utf16.csv", "-m", "lambert", "-o", "u.json"]),
     ("7 a folder as the data file", ["fit", "adir", "-m", "lambert", "-o", "u.json"]),
     ("7 a 5000-character symbol name", ["export", "blinn(20)", "-o", "g.glsl", "--name", "a" * 5000]),
     ("7 a Unicode digit in a spec", ["export", "poly\u0663", "-o", "p.h"]),
 ]
+#: Refused once the lobes are built (the physics check) or the data read (the readers load JAX)
+BUILT_CASES = [
+    ("warm-up: a lobe string of a negative exponent (loads JAX)", ["export", "blinn(-3)", "-o", "w.h"]),
+    ("6 max albedo 3.6", ["export", "bright.json", "-o", "b.h"]),
+    ("7 UTF-16 text named .csv", ["fit", "utf16.csv", "-m", "lambert", "-o", "u.json"]),
+]
+CASES = DOOR_CASES + BUILT_CASES
 
 
 def _snapshot(folder):
@@ -124,5 +132,7 @@ def test_each_hostile_input_is_one_line_within_bounds(folder, tmp_path_factory):
         elif not name.startswith("warm-up") and seconds > 2.0:
             problems.append(f"{name}: {seconds:.2f} s")
     assert not problems, "\n".join(problems)
+    # the door cases answered without loading JAX: the first case after which it is loaded is the warm-up
+    assert report["jax_loaded_by"] == [BUILT_CASES[0][0]], report["jax_loaded_by"]
     assert _snapshot(folder) == before  # no output written, replaced or removed
     assert report["peak_bytes"] <= 500 * 2**20, f"peak resident memory {report['peak_bytes'] / 2**20:.0f} MB"

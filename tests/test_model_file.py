@@ -108,3 +108,19 @@ def test_deep_and_huge_files_fail_in_one_line(tmp_path):
     path.write_text(" " * (2 << 20) + "{}")
     with pytest.raises(ValueError, match="at most 1048576 bytes"):
         fitkit.load_model(path)
+
+
+def test_the_door_knows_every_lobe_type_and_its_fields():
+    """The door's file forms (checked before JAX is loaded) name exactly the lobe types the loader builds, and
+    each form's fields are the constructor's: every type written and read back from a canonical instance."""
+    from fitkit._door.model_file import FILE_FORMS
+    from fitkit._families import FAMILIES
+
+    assert set(FILE_FORMS) == {f.cls.__name__ for f in FAMILIES.values()} | {"SchlickFresnel", "Scaled"}
+    for fam in FAMILIES.values():
+        degree = 3 if fam.has_degree else None
+        lobe = fam.lobe(jnp.asarray(fam.canonical(degree)), degree)
+        for wrapped in (lobe, fitkit.SchlickFresnel(lobe, 0.04), fitkit.Scaled(lobe, 2.0)):
+            model = fitkit.Model([wrapped], np.ones((1, 1)))
+            back = fitkit.model_from_dict(fitkit.model_to_dict(model))
+            assert fitkit.model_to_dict(back)["lobes"] == fitkit.model_to_dict(model)["lobes"], fam.name

@@ -24,7 +24,7 @@ from .._lobes import PolyLobe, Scaled
 from .._validate import validate_method
 from ..export import read_exr_table, write_exr_table
 from ..export._c import C99
-from ..export._dialect import check_name
+from .._door.names import check_name
 from ..export._glsl import GLSL
 from ..export._hlsl import HLSL
 

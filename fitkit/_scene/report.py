@@ -28,6 +28,7 @@ import pathlib
 import numpy as np
 
 from .._atomic import Staged, write_text
+from .._door.paths import is_report_folder
 from .._fit import FitResult
 from .._lobes import AbstractLobe
 from .colour import rgb_matrix_for, rgb_view
@@ -104,19 +105,6 @@ def stage_report(stage, model, samples, out_dir, *, scene="studio", title: str |
     out = stage.folder(target, replaceable=is_report_folder)
     _write_into(out, model, samples, env_scene, title, fit_result, size, m_channels, truth)
     return target / "index.html"
-
-
-#: the files a report folder holds (``write_report``); a folder with anything else is not replaced
-REPORT_FILES = ("index.html", "report.json")
-
-
-def is_report_folder(path) -> bool:
-    """True for an empty folder or one fitkit's ``write_report`` wrote (its index.html, report.json, PNG and EXR
-    files, nothing else): the only folders a new report may replace."""
-    names = [p.name for p in pathlib.Path(path).iterdir()]
-    if not names:
-        return True
-    return all(n in REPORT_FILES or n.endswith((".png", ".exr")) for n in names) and "report.json" in names
 
 
 def _write_into(out, model, samples, env_scene, title, fit_result, size, m_channels, truth=None):

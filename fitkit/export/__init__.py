@@ -19,26 +19,25 @@ import pathlib
 import warnings
 
 from .._atomic import write_text
+from .._door.names import check_name, name_from_path
+from .._door.paths import EXTENSIONS as EXTENSIONS  # file extension → format name, for write()
+from .._door.paths import export_format
 from .._energy_report import physical_violation
 from .._model_file import save_model
 from .._validate import validate_method
 from ._c import export_c as export_c
-from ._dialect import as_model, check_name, name_from_path
 from ._cost import instruction_count as instruction_count
-from ._exr import (
-    read_exr_table as read_exr_table,
-    read_model_exr as read_model_exr,
-    write_exr_table as write_exr_table,
-    write_model_exr as write_model_exr,
-)
+from ._dialect import as_model
+from ._exr import read_exr_table as read_exr_table
+from ._exr import read_model_exr as read_model_exr
+from ._exr import write_exr_table as write_exr_table
+from ._exr import write_model_exr as write_model_exr
 from ._glsl import export_glsl as export_glsl
 from ._hlsl import export_hlsl as export_hlsl
 
 #: Source formats: name → exporter(model, name) -> str.
 FORMATS = {"c": export_c, "glsl": export_glsl, "hlsl": export_hlsl}
 
-#: File extension → format name, for :func:`write`.
-EXTENSIONS = {".h": "c", ".glsl": "glsl", ".hlsl": "hlsl", ".exr": "exr", ".json": "json"}
 
 
 def export(model, format: str, *, name: str = "fitkit_brdf") -> str:
@@ -93,13 +92,7 @@ def write(model, path, format: str | None = None, *, name: str | None = None,
     path = pathlib.Path(path)
     name = name_from_path(path) if name is None else name
     check_name(name)
-    if format is None:
-        if path.suffix.lower() not in EXTENSIONS:
-            raise ValueError(
-                f"{path}: cannot infer the export format from extension {path.suffix!r}; "
-                f"use one of {sorted(EXTENSIONS)} or pass format= (one of {sorted(FORMATS) + ['exr', 'json']})"
-            )
-        format = EXTENSIONS[path.suffix.lower()]
+    format = export_format(path, format)
     shown = path if shown_path is None else shown_path
     reason = physical_violation(as_model(model))
     if reason is not None:
@@ -113,7 +106,6 @@ def write(model, path, format: str | None = None, *, name: str | None = None,
 
         save_model(as_model(model), path, unphysical=reason)
         return path
-    validate_method(format, [*FORMATS, "exr", "json"], "write", "format")
     text = FORMATS[format](model, name=name)  # generate fully before touching the file
     if reason is not None:
         text = f"/* fitkit: NOT PHYSICAL, exported with allow_unphysical: {reason} */\n" + text

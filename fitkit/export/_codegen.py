@@ -31,6 +31,7 @@ import math
 
 import numpy as np
 
+from .._door.names import check_name
 from .._lobes import (
     GGX,
     AbstractLobe,
@@ -49,7 +50,7 @@ from .._lobes._polynomial import poly_ndf_normalization
 from .._lobes.poly_ndf import _T as _LAMBDA_T
 from .._lobes.poly_ndf import _WT as _LAMBDA_W
 from .._lobes.poly_ndf import LAMBDA_NODES as _LAMBDA_NODES
-from ._dialect import Dialect, Emitter, as_model, check_name, f64, rgb_weights
+from ._dialect import Dialect, Emitter, as_model, f64, rgb_weights
 
 
 def _horner(arr: str, n: int, s: str) -> str:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import inspect
 import pathlib
 
+from .._door.paths import existing_data_file
 from .._validate import validate_method
 from ._alta import read_alta
 from ._astm import looks_like_astm, read_astm
@@ -47,16 +48,6 @@ def _by_extension(path: pathlib.Path):
     return None
 
 
-def _existing_file(path) -> pathlib.Path:
-    """The path, or a one-line error: a folder, or nothing there."""
-    path = pathlib.Path(path)
-    if path.is_dir():
-        raise IsADirectoryError(f"{path}: is a folder, not a data file")
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file")
-    return path
-
-
 def detect_format(path) -> str:
     """The format name of a file: from its first bytes, the extension deciding ties.
 
@@ -74,7 +65,7 @@ def detect_format(path) -> str:
     ValueError
         Naming the file and listing the formats, when neither content nor extension tells.
     """
-    path = _existing_file(path)
+    path = existing_data_file(path)
     with open(path, "rb") as fh:
         head = fh.read(_SNIFF_BYTES)
     by_ext = _by_extension(path)
@@ -159,7 +150,7 @@ def read(path, format: str | None = None, **options):
     FileNotFoundError, FormatError (a ValueError) naming the file and location, or
     ValueError listing the formats when the format is unknown.
     """
-    path = _existing_file(path)
+    path = existing_data_file(path)
     fmt = detect_format(path) if format is None else format
     _check_format("read", fmt)
     return _call("read", fmt, FORMATS[fmt][0], (path,), options)
