@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import os
 import re
+import time
 
 from ._output import FitFailed, table
 
@@ -211,10 +212,15 @@ def _fit_run(args, out):
     import fitkit
 
     check_specs([args.spec], "-m/--model")
-    summary = fitkit.fit_file(args.data, args.spec, args.output, rgb=args.rgb, loss=args.loss,
+    # read before the fit machinery is imported: a malformed data file answers without loading it
+    t0 = time.perf_counter()
+    samples = fitkit.read_samples(args.data, rgb=args.rgb)
+    t_read = time.perf_counter() - t0
+    summary = fitkit.fit_file(samples, args.spec, args.output, rgb=args.rgb, loss=args.loss,
                               robust=args.robust, solver=args.solver, restarts=args.restarts, energy=args.energy,
                               export=args.export, export_name=args.name, report=args.report,
                               on_start=lambda: out.info(f"fitting {args.spec} to {args.data} ..."))
+    summary.update({"data": args.data, "read_time": t_read, "times": {**summary["times"], "read": t_read}})
     out.info(table([[summary["spec"], summary["loss"], f"{summary['rel_rmse']:.4g}",
                      _fmt([round(a, 6) for a in summary["max_albedo"]]), summary["iterations"],
                      f"{summary['wall_time']:.2f}s", summary["result"]]],

@@ -7,7 +7,6 @@ import time
 
 import numpy as np
 
-from . import io
 from ._atomic import Staged
 from ._door.names import name_from_path
 from ._door.paths import check_fit_outputs
@@ -15,9 +14,11 @@ from ._energy_report import record_dense
 from ._fit import FitOptions, fit
 from ._fit._options import fit_options
 from ._model_file import save_model
+from ._samples import Samples
 from ._scene.report import stage_report
 from ._spec import parse_spec
 from .export import write
+from .io._detect import read_samples
 
 
 def _summary(result) -> dict:
@@ -37,34 +38,11 @@ def _summary(result) -> dict:
     }
 
 
-def read_samples(data, *, rgb: bool = False, like=None):
-    """Samples from a file (any format ``fitkit.io.read`` knows); ``rgb`` converts spectral data to RGB.
-
-    A file that is RGB already (an RGL ``rgb`` table, an ASTM file with R, G, B columns) reads
-    the same with or without ``rgb``; a file with other channels and no spectral→RGB
-    conversion (one ALTA output, a CSV) is an error naming the file and its channels.
-    ``like``: a model the samples will be compared with; when its channels are ``r, g, b`` and
-    the file is spectral, the samples are converted as the model's were (``fitkit fit --rgb``
-    is remembered by the model it wrote).
-    """
-    import inspect
-
-    fmt = io.detect_format(data)  # once: the file's head is read one time
-    converts = "rgb" in inspect.signature(io.FORMATS[fmt][0]).parameters
-    if not rgb and like is not None and converts and tuple(getattr(like, "channels", ())) == ("r", "g", "b"):
-        rgb = True
-    if rgb and converts:
-        return io.read(data, format=fmt, rgb=True)
-    samples = io.read(data, format=fmt)
-    if rgb and tuple(samples.channels) != ("r", "g", "b"):
-        raise ValueError(f"{data}: --rgb converts spectral data to RGB; this {fmt} file holds "
-                         f"channels {list(samples.channels)}, which are not wavelengths (leave out --rgb)")
-    return samples
-
-
 def fit_file(data, spec: str, output, *, options: FitOptions | None = None, rgb: bool = False, export=None,
              export_name: str | None = None, report=None, on_start=None, **keywords) -> dict:
     """Fit ``spec`` to the samples in ``data``, save the model to ``output`` and optionally export and report.
+
+    ``data``: a file (any format :func:`fitkit.read_samples` reads, with ``rgb``), or Samples already read.
 
     ``options`` and ``keywords``: the fit's options (:class:`fitkit.FitOptions`, as for :func:`fitkit.fit`),
     checked before anything is read.
@@ -82,7 +60,7 @@ def fit_file(data, spec: str, output, *, options: FitOptions | None = None, rgb:
     targets = check_fit_outputs(output, export, export_name, report)  # before the fit: a bad one costs nothing
     output = pathlib.Path(output)
     t0 = time.perf_counter()
-    samples = read_samples(data, rgb=rgb)
+    samples = data if isinstance(data, Samples) else read_samples(data, rgb=rgb)
     t_read = time.perf_counter() - t0
     if on_start is not None:
         on_start()
@@ -108,6 +86,6 @@ def fit_file(data, spec: str, output, *, options: FitOptions | None = None, rgb:
     summary = _summary(result)
     # where the command's time went (the fit's own wall_time includes compiling its programs)
     times = {"read": t_read, "fit": t_fit, "write": time.perf_counter() - t0}
-    summary.update({"data": str(data), "n_samples": int(samples.n_samples), "read_time": t_read,
+    summary.update({"data": samples.provenance.source if isinstance(data, Samples) else str(data), "n_samples": int(samples.n_samples), "read_time": t_read,
                     "outputs": outputs, "times": times})
     return summary

@@ -247,6 +247,19 @@ def test_option_errors_name_the_function_called(blinn100, tmp_path, owner):
     assert not (tmp_path / "m.json").exists()
 
 
+def test_fit_file_takes_a_file_or_samples_already_read(blinn100, tmp_path):
+    """``fit_file(Samples)`` (the command line reads first, before the fit machinery is imported) fits and
+    saves what ``fit_file(path)`` does."""
+    fitkit.io.write_csv(tmp_path / "b.csv", blinn100)
+    by_path = fitkit.fit_file(tmp_path / "b.csv", "lambert", tmp_path / "a.json")
+    samples = fitkit.read_samples(tmp_path / "b.csv")
+    by_samples = fitkit.fit_file(samples, "lambert", tmp_path / "b.json")
+    assert by_samples["data"] == str(tmp_path / "b.csv") and by_path["data"] == str(tmp_path / "b.csv")
+    assert by_samples["rel_rmse"] == by_path["rel_rmse"] and by_samples["n_samples"] == by_path["n_samples"]
+    assert fitkit.load_model(tmp_path / "a.json").weights.tolist() == \
+        fitkit.load_model(tmp_path / "b.json").weights.tolist()
+
+
 def test_float32(blinn100):
     s32 = fitkit.Samples(blinn100.wi, blinn100.wo, blinn100.values, dtype=jnp.float32)
     r = fitkit.fit("lambert+blinn", s32, precision="float32")

@@ -15,7 +15,7 @@ from ._merl import read_merl, write_merl
 from ._rgl import read_rgl
 from ._tensorfile import MAGIC as _TENSOR_MAGIC
 
-__all__ = ["FORMATS", "detect_format", "read", "write"]
+__all__ = ["FORMATS", "detect_format", "read", "write"]  # read_samples: public as fitkit.read_samples
 
 #: Format name → (reader, writer or None for a read-only format, extensions, one-line description).
 FORMATS = {
@@ -177,3 +177,25 @@ def write(path, samples, format: str | None = None, **options):
         options.setdefault("delimiter", "\t")
     return _call("write", fmt, FORMATS[fmt][1], (path, samples), options)
 
+
+def read_samples(data, *, rgb: bool = False, like=None):
+    """Samples from a file (any format ``fitkit.io.read`` knows); ``rgb`` converts spectral data to RGB.
+
+    A file that is RGB already (an RGL ``rgb`` table, an ASTM file with R, G, B columns) reads
+    the same with or without ``rgb``; a file with other channels and no spectral→RGB
+    conversion (one ALTA output, a CSV) is an error naming the file and its channels.
+    ``like``: a model the samples will be compared with; when its channels are ``r, g, b`` and
+    the file is spectral, the samples are converted as the model's were (``fitkit fit --rgb``
+    is remembered by the model it wrote).
+    """
+    fmt = detect_format(data)  # once: the file's head is read one time
+    converts = "rgb" in inspect.signature(FORMATS[fmt][0]).parameters
+    if not rgb and like is not None and converts and tuple(getattr(like, "channels", ())) == ("r", "g", "b"):
+        rgb = True
+    if rgb and converts:
+        return read(data, format=fmt, rgb=True)
+    samples = read(data, format=fmt)
+    if rgb and tuple(samples.channels) != ("r", "g", "b"):
+        raise ValueError(f"{data}: --rgb converts spectral data to RGB; this {fmt} file holds "
+                         f"channels {list(samples.channels)}, which are not wavelengths (leave out --rgb)")
+    return samples
