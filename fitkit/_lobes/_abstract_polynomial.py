@@ -1,6 +1,7 @@
 """The abstract cut-off polynomial lobe shared by PolyLobe, CosQuadratic and CosCubic."""
 
 import abc
+import math
 
 import jax.numpy as jnp
 import numpy as np
@@ -8,6 +9,7 @@ import numpy as np
 from .._geometry import cos_theta, halfway
 from ._base import AbstractLobe, QuadratureHint, is_concrete
 from ._polynomial import horner, poly_normal_albedo
+from ._sampling import halfway_to_outgoing_pdf, invert_polynomial_cdf, mirror, spherical, upper_halfway
 
 
 class AbstractPolynomialLobe(AbstractLobe):
@@ -43,6 +45,32 @@ class AbstractPolynomialLobe(AbstractLobe):
     def quadrature_hint(self):
         theta0 = jnp.arccos(self.support_cutoff())
         return QuadratureHint(frame="halfway", width=theta0 / 3, kinks=(theta0,))
+
+    def _profile_integral(self):
+        """∫₀¹ p(s) ds, the lobe's integral over its support in s."""
+        c = jnp.asarray(self.power_coeffs())
+        return jnp.sum(c / jnp.arange(1, c.shape[-1] + 1, dtype=c.dtype))
+
+    def sample(self, wi, u):
+        """Half-vector sampling of the polynomial itself: pdf_h ∝ p(s) on u ≥ u0, so s solves
+        P(s) = u₀ P(1) for the polynomial integral P (``_sampling.invert_polynomial_cdf``, bisection to
+        2⁻⁵⁰). Needs p ≥ 0 on the support (every fitted lobe has it; docs/fitting.md)."""
+        wi, u = jnp.asarray(wi), jnp.asarray(u)
+        c = jnp.asarray(self.power_coeffs())
+        u0 = self.support_cutoff()
+        s = invert_polynomial_cdf(c, u[..., 0] * self._profile_integral())
+        h = spherical(u0 + (1.0 - u0) * s, 2.0 * math.pi * u[..., 1])
+        wo = mirror(wi, jnp.broadcast_to(h, jnp.broadcast_shapes(h.shape, wi.shape)))
+        return wo, self.pdf(wi, wo)
+
+    def pdf(self, wi, wo):
+        wi, wo = jnp.asarray(wi), jnp.asarray(wo)
+        h = upper_halfway(wi, wo)
+        u0 = self.support_cutoff()
+        total = 2.0 * math.pi * (1.0 - u0) * self._profile_integral()
+        value = jnp.maximum(self.shade(h[..., 2]), 0.0)
+        pdf_h = jnp.where(total > 0.0, value / jnp.where(total > 0.0, total, 1.0), 0.0)
+        return halfway_to_outgoing_pdf(pdf_h, wi, wo, h)
 
     def min_on_support(self, samples: int = 4097):
         """Minimum of p(s) over s ∈ [0, 1] (a dense grid plus the polynomial's critical points)."""

@@ -122,6 +122,27 @@ class AbstractLobe(eqx.Module):
             "use fitkit.albedo(lobe, 0.0) (numerical quadrature) instead"
         )
 
+    def sample(self, wi: Direction, u):
+        """``(wo, pdf)``: a direction drawn for ``wi`` from ``u`` (uniform in [0, 1)², shape ``(..., 2)``) with a
+        density close to the lobe's shape, and that density in solid angle (:meth:`pdf`). Conventions in
+        ``fitkit._lobes._sampling``: the density covers the whole sphere, directions below the horizon
+        included (the BRDF is zero there). jit/vmap-safe."""
+        raise TypeError(f"{type(self).__name__} has no sampler; lobes with one: {', '.join(sampled_lobes())}")
+
+    def pdf(self, wi: Direction, wo: Direction) -> Values:
+        """The density in solid angle with which :meth:`sample` draws ``wo`` for ``wi``."""
+        raise TypeError(f"{type(self).__name__} has no sampler; lobes with one: {', '.join(sampled_lobes())}")
+
+    def sampling_weight(self, wi: Direction) -> Values:
+        """An estimate of the lobe's directional albedo at ``wi``, by which a model's sampler chooses among
+        its lobes (any positive value keeps that sampler unbiased; a closer one lowers its variance): the
+        closed-form normal albedo where there is one, else 1."""
+        try:
+            value = self.normal_albedo()
+        except TypeError:
+            value = 1.0
+        return jnp.broadcast_to(jnp.asarray(value, jnp.result_type(float)), jnp.shape(wi)[:-1])
+
     @classmethod
     def geometry(cls, wi: Direction, wo: Direction):
         """The parameter-free quantities the formula needs (a pytree of per-sample arrays).
@@ -160,3 +181,15 @@ class AbstractLobe(eqx.Module):
 
 
 PI = math.pi
+
+
+def sampled_lobes() -> list:
+    """The names of the lobe classes with a sampler (they override :meth:`AbstractLobe.sample`)."""
+
+    def walk(cls):
+        for sub in cls.__subclasses__():
+            yield sub
+            yield from walk(sub)
+
+    return sorted({c.__name__ for c in walk(AbstractLobe)
+                   if c.sample is not AbstractLobe.sample and not getattr(c, "__abstractmethods__", None)})

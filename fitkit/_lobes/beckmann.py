@@ -9,6 +9,7 @@ from jax.scipy.special import erfc
 from .._geometry import cos_theta, halfway
 from .._validate import validate_method
 from ._base import AbstractLobe, QuadratureHint, as_float, check_scalar
+from ._sampling import halfway_to_outgoing_pdf, mirror, spherical, upper_halfway
 from ._microfacet import MASKINGS, masking_term, microfacet
 
 #: Shadowing–masking functions of :class:`Beckmann` (the first is the default).
@@ -73,3 +74,19 @@ class Beckmann(AbstractLobe):
 
     def quadrature_hint(self):
         return QuadratureHint(frame="halfway", width=jnp.arctan(self.alpha) / 2)
+
+    def sample(self, wi, u):
+        """Half vectors with density D(h) cos θh: tan²θh = −α² log(1 − u₀), φh = 2π u₁ (Walter et al. 2007,
+        eqs. 28–29); wo their mirror of wi."""
+        wi, u = jnp.asarray(wi), jnp.asarray(u)
+        tan2 = -self.alpha * self.alpha * jnp.log1p(-u[..., 0])
+        h = spherical(1.0 / jnp.sqrt(1.0 + tan2), 2.0 * math.pi * u[..., 1])
+        wo = mirror(wi, jnp.broadcast_to(h, jnp.broadcast_shapes(h.shape, wi.shape)))
+        return wo, self.pdf(wi, wo)
+
+    def pdf(self, wi, wo):
+        wi, wo = jnp.asarray(wi), jnp.asarray(wo)
+        h = upper_halfway(wi, wo)
+        c = jnp.maximum(h[..., 2], 1e-12)
+        pdf_h = jnp.where(h[..., 2] > 0.0, beckmann_ndf(c, self.alpha) * c, 0.0)
+        return halfway_to_outgoing_pdf(pdf_h, wi, wo, h)

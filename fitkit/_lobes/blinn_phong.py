@@ -5,6 +5,7 @@ import jax.numpy as jnp
 from .._geometry import cos_theta, halfway
 from ._base import AbstractLobe, QuadratureHint, as_float, check_scalar, pow_from_log, safe_log
 from ._polynomial import blinn_normal_albedo
+from ._sampling import power_halfway_pdf, power_halfway_sample
 
 
 class BlinnPhong(AbstractLobe):
@@ -44,3 +45,10 @@ class BlinnPhong(AbstractLobe):
 
     def quadrature_hint(self):
         return QuadratureHint(frame="halfway", width=1.0 / jnp.sqrt(self.n + 1.0))
+
+    def sample(self, wi, u):
+        """Half-vector sampling of (N·H)ⁿ (``_sampling.power_halfway_sample``)."""
+        return power_halfway_sample(jnp.asarray(wi), jnp.asarray(u), self.n)
+
+    def pdf(self, wi, wo):
+        return power_halfway_pdf(jnp.asarray(wi), jnp.asarray(wo), self.n)

@@ -43,3 +43,14 @@ class SchlickFresnel(AbstractLobe):
 
     def quadrature_hint(self):
         return self.lobe.quadrature_hint()
+
+    def sample(self, wi, u):
+        """The wrapped lobe's sampler (F varies slowly next to the lobe)."""
+        return self.lobe.sample(wi, u)
+
+    def pdf(self, wi, wo):
+        return self.lobe.pdf(wi, wo)
+
+    def sampling_weight(self, wi):
+        """The wrapped lobe's estimate times F at the incidence angle."""
+        return schlick_fresnel(jnp.asarray(wi)[..., 2], self.f0) * self.lobe.sampling_weight(wi)

@@ -9,6 +9,7 @@ from .._geometry import cos_theta, halfway
 from .._validate import validate_method
 from ._base import AbstractLobe, QuadratureHint, as_float, check_scalar
 from ._microfacet import MASKINGS, masking_term, microfacet
+from ._sampling import halfway_to_outgoing_pdf, mirror, upper_halfway
 
 #: Shadowing–masking functions of :class:`GGX` (the first is the default).
 GGX_MASKINGS = MASKINGS
@@ -62,3 +63,41 @@ class GGX(AbstractLobe):
 
     def quadrature_hint(self):
         return QuadratureHint(frame="halfway", width=jnp.arctan(self.alpha) / 2)
+
+    def sample(self, wi, u):
+        """Visible-normal sampling (Heitz 2018, "Sampling the GGX Distribution of Visible Normals", JCGT 7(4),
+        listing 1): h drawn with D_wi(h) = G₁(wi) max(0, wi·h) D(h) / cos θi (eq. 3), wo its mirror of wi,
+        so pdf = G₁(wi) D(h) / (4 cos θi) whatever the masking variant of the lobe (G₁ the Smith term)."""
+        wi, u = jnp.asarray(wi), jnp.asarray(u)
+        a = self.alpha
+        z = jnp.maximum(wi[..., 2], 1e-7)  # the view direction above the horizon
+        vh = jnp.stack([a * wi[..., 0], a * wi[..., 1], z], axis=-1)
+        vh = vh / jnp.linalg.norm(vh, axis=-1, keepdims=True)
+        lensq = vh[..., 0] ** 2 + vh[..., 1] ** 2
+        has = lensq > 0.0
+        inv = jnp.where(has, 1.0 / jnp.sqrt(jnp.where(has, lensq, 1.0)), 0.0)
+        t1 = jnp.where(has[..., None], jnp.stack([-vh[..., 1] * inv, vh[..., 0] * inv, jnp.zeros_like(z)], -1),
+                       jnp.stack([jnp.ones_like(z), jnp.zeros_like(z), jnp.zeros_like(z)], -1))
+        t2 = jnp.cross(vh, t1)
+        r = jnp.sqrt(u[..., 0])
+        phi = 2.0 * math.pi * u[..., 1]
+        p1, p2 = r * jnp.cos(phi), r * jnp.sin(phi)
+        s = 0.5 * (1.0 + vh[..., 2])
+        p2 = (1.0 - s) * jnp.sqrt(jnp.maximum(1.0 - p1 * p1, 0.0)) + s * p2
+        nh = p1[..., None] * t1 + p2[..., None] * t2 + \
+            jnp.sqrt(jnp.maximum(1.0 - p1 * p1 - p2 * p2, 0.0))[..., None] * vh
+        h = jnp.stack([a * nh[..., 0], a * nh[..., 1], jnp.maximum(nh[..., 2], 0.0)], axis=-1)
+        h = h / jnp.linalg.norm(h, axis=-1, keepdims=True)
+        wo = mirror(wi, h)
+        return wo, self.pdf(wi, wo)
+
+    def pdf(self, wi, wo):
+        wi, wo = jnp.asarray(wi), jnp.asarray(wo)
+        h = upper_halfway(wi, wo)
+        z = wi[..., 2]
+        up = z > 0.0
+        g1 = 1.0 / (1.0 + smith_lambda(jnp.where(up, z, 1.0), self.alpha))
+        visible = up & (jnp.sum(wi * h, axis=-1) > 0.0)
+        pdf_h = jnp.where(visible, g1 * ggx_ndf(h[..., 2], self.alpha) * jnp.sum(wi * h, axis=-1)
+                          / jnp.where(up, z, 1.0), 0.0)
+        return halfway_to_outgoing_pdf(pdf_h, wi, wo, h)

@@ -6,6 +6,7 @@ import jax.numpy as jnp
 
 from .._geometry import cos_theta
 from ._base import AbstractLobe, QuadratureHint
+from ._sampling import cosine_hemisphere, cosine_hemisphere_pdf
 
 
 class Lambert(AbstractLobe):
@@ -31,3 +32,12 @@ class Lambert(AbstractLobe):
 
     def quadrature_hint(self):
         return QuadratureHint(frame="reflect", width=jnp.asarray(math.pi / 4))
+
+    def sample(self, wi, u):
+        """Cosine-weighted directions: pdf = cos θo / π, exactly the lobe's shape times cos θo."""
+        wo = cosine_hemisphere(jnp.asarray(u))
+        wo = jnp.broadcast_to(wo, jnp.broadcast_shapes(wo.shape, jnp.shape(wi)))
+        return wo, cosine_hemisphere_pdf(wo)
+
+    def pdf(self, wi, wo):
+        return cosine_hemisphere_pdf(jnp.asarray(wo))

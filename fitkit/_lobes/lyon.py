@@ -4,6 +4,7 @@ import jax.numpy as jnp
 
 from .._geometry import cos_theta, halfway
 from ._base import AbstractLobe, QuadratureHint, as_float, check_scalar
+from ._sampling import power_halfway_pdf, power_halfway_sample
 from ._polynomial import poly_normal_albedo
 
 
@@ -56,3 +57,10 @@ class Lyon(AbstractLobe):
         u0 = jnp.clip(self.cutoff, 0.0, 1.0)
         theta0 = jnp.arccos(u0)
         return QuadratureHint(frame="halfway", width=theta0 / 2, kinks=(theta0,))
+
+    def sample(self, wi, u):
+        """Half-vector sampling of (N·H)ⁿ, the lobe Lyon's substitute for (N·H)ⁿ approximates (``_sampling.power_halfway_sample``)."""
+        return power_halfway_sample(jnp.asarray(wi), jnp.asarray(u), self.n)
+
+    def pdf(self, wi, wo):
+        return power_halfway_pdf(jnp.asarray(wi), jnp.asarray(wo), self.n)

@@ -6,6 +6,7 @@ import jax.numpy as jnp
 
 from .._geometry import dot, reflect
 from ._base import AbstractLobe, QuadratureHint, as_float, check_scalar, pow_from_log, safe_log
+from ._sampling import around, spherical
 
 
 class Phong(AbstractLobe):
@@ -43,3 +44,18 @@ class Phong(AbstractLobe):
 
     def quadrature_hint(self):
         return QuadratureHint(frame="reflect", width=1.0 / jnp.sqrt(self.n + 1.0))
+
+    def sample(self, wi, u):
+        """Directions about the mirror direction R with pdf = (n + 1)/(2π) max(0, R·wo)ⁿ: cos α = u₀^(1/(n + 1))
+        (Lafortune & Willems 1994, "Using the modified Phong reflectance model for physically based
+        rendering", eq. 7)."""
+        wi, u = jnp.asarray(wi), jnp.asarray(u)
+        local = spherical(jnp.power(u[..., 0], 1.0 / (self.n + 1.0)), 2.0 * math.pi * u[..., 1])
+        r = reflect(wi)
+        wo = around(jnp.broadcast_to(local, jnp.broadcast_shapes(local.shape, r.shape)), r)
+        return wo, self.pdf(wi, wo)
+
+    def pdf(self, wi, wo):
+        wo = jnp.asarray(wo)
+        c = jnp.maximum(dot(reflect(jnp.asarray(wi)), wo), 0.0)
+        return jnp.where(wo[..., 2] > 0.0, (self.n + 1.0) / (2.0 * math.pi) * jnp.power(c, self.n), 0.0)

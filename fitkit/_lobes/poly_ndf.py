@@ -12,6 +12,7 @@ from ._abstract_polynomial import check_coeffs
 from ._base import AbstractLobe, QuadratureHint, as_float, check_scalar
 from ._microfacet import MASKINGS, masking_term, microfacet
 from ._polynomial import horner, poly_ndf_normalization
+from ._sampling import halfway_to_outgoing_pdf, invert_polynomial_cdf, mirror, spherical, upper_halfway
 
 #: Shadowing–masking functions of :class:`PolyNDF` (the first is the default).
 POLY_NDF_MASKINGS = MASKINGS
@@ -128,3 +129,23 @@ class PolyNDF(AbstractLobe):
     def quadrature_hint(self):
         theta0 = jnp.arccos(self.cutoff)
         return QuadratureHint(frame="halfway", width=theta0 / 3, kinks=(theta0,))
+
+    def sample(self, wi, u):
+        """Half vectors with density D(h) cos θh, the normalised NDF's projected density: in s the density is
+        q(s) = p(s)(u0 + (1 − u0)s), a polynomial, inverted by ``_sampling.invert_polynomial_cdf``
+        (bisection to 2⁻⁵⁰); wo the mirror of wi."""
+        wi, u = jnp.asarray(wi), jnp.asarray(u)
+        c, u0 = self.coeffs, self.cutoff
+        zero = jnp.zeros_like(c[..., :1])
+        q = u0 * jnp.concatenate([c, zero], -1) + (1.0 - u0) * jnp.concatenate([zero, c], -1)
+        total = jnp.sum(q / jnp.arange(1, q.shape[-1] + 1, dtype=q.dtype))
+        s = invert_polynomial_cdf(q, u[..., 0] * total)
+        h = spherical(u0 + (1.0 - u0) * s, 2.0 * math.pi * u[..., 1])
+        wo = mirror(wi, jnp.broadcast_to(h, jnp.broadcast_shapes(h.shape, wi.shape)))
+        return wo, self.pdf(wi, wo)
+
+    def pdf(self, wi, wo):
+        wi, wo = jnp.asarray(wi), jnp.asarray(wo)
+        h = upper_halfway(wi, wo)
+        pdf_h = jnp.maximum(self.ndf(h[..., 2]), 0.0) * jnp.maximum(h[..., 2], 0.0)
+        return halfway_to_outgoing_pdf(pdf_h, wi, wo, h)

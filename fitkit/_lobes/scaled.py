@@ -23,3 +23,12 @@ class Scaled(AbstractLobe):
 
     def quadrature_hint(self):
         return self.lobe.quadrature_hint()
+
+    def sample(self, wi, u):
+        return self.lobe.sample(wi, u)
+
+    def pdf(self, wi, wo):
+        return self.lobe.pdf(wi, wo)
+
+    def sampling_weight(self, wi):
+        return self.scale * self.lobe.sampling_weight(wi)

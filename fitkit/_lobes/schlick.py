@@ -6,6 +6,7 @@ import jax.numpy as jnp
 
 from .._geometry import cos_theta, halfway
 from ._base import AbstractLobe, QuadratureHint, as_float, check_scalar
+from ._sampling import power_halfway_pdf, power_halfway_sample
 from ._polynomial import INV_SQRT2
 
 # q(x) = u²(2u² − 1) with u = 1 − x, ascending powers of x.
@@ -71,3 +72,10 @@ class Schlick(AbstractLobe):
 
     def quadrature_hint(self):
         return QuadratureHint(frame="halfway", width=1.0 / jnp.sqrt(self.n + 1.0))
+
+    def sample(self, wi, u):
+        """Half-vector sampling of (N·H)ⁿ, the lobe Schlick's substitute for (N·H)ⁿ approximates (``_sampling.power_halfway_sample``)."""
+        return power_halfway_sample(jnp.asarray(wi), jnp.asarray(u), self.n)
+
+    def pdf(self, wi, wo):
+        return power_halfway_pdf(jnp.asarray(wi), jnp.asarray(wo), self.n)

@@ -1,0 +1,183 @@
+"""Importance sampling of every lobe and of a model: Mitsuba 3's own χ² goodness-of-fit test on the sampler
+and its pdf, and the model sampler's weights against fitkit's albedo quadrature.
+
+The χ² test (``mitsuba.chi2.ChiSquareTest``, default significance 1 %) histograms 10⁶ directions drawn by
+``lobe.sample`` on the sphere and compares them with ``lobe.pdf`` integrated over each cell; directions the
+sampler sends below the horizon get weight 0, as a Mitsuba BSDF discards them. It needs Mitsuba's LLVM
+variant (``llvm_ad_rgb``), whose JIT needs an LLVM it supports (Debian 12's default LLVM 15 aborts the
+process: .ci/run installs libllvm19); the module probes it in a child process and skips with the reason
+when it does not work.
+"""
+
+import glob
+import math
+import os
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import fitkit
+
+
+def _llvm_library():
+    """The newest libLLVM on the system (Dr.Jit's JIT needs one it supports; it picks LLVM 15 by itself)."""
+    found = sorted(glob.glob("/usr/lib/*/libLLVM.so.1[6-9]*") + glob.glob("/usr/lib/*/libLLVM-1[6-9].so")
+                   + glob.glob("/usr/lib/llvm-1[6-9]/lib/libLLVM*.so*"))
+    return found[-1] if found else None
+
+
+if "DRJIT_LIBLLVM_PATH" not in os.environ and _llvm_library():
+    os.environ["DRJIT_LIBLLVM_PATH"] = _llvm_library()
+
+_PROBE = ("import mitsuba as mi, drjit as dr; mi.set_variant('llvm_ad_rgb'); "
+          "x = dr.maximum(mi.Float([1.0, -2.0]), 0.5); print(float(dr.sum(x)[0] if hasattr(dr.sum(x), '__len__') "
+          "else dr.sum(x)))")
+
+
+def _mitsuba_llvm():
+    try:
+        import mitsuba  # noqa: F401
+    except ImportError:
+        return "mitsuba is not installed (pip install -e '.[test]')"
+    probe = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True, timeout=120,
+                           env=os.environ.copy())
+    if probe.returncode != 0 or probe.stdout.strip() != "1.5":
+        tail = (probe.stderr.strip().splitlines() or ["no output"])[-1][:200]
+        return f"Mitsuba's llvm_ad_rgb variant does not run here (its LLVM JIT: {tail}); install libllvm19"
+    return None
+
+
+_SKIP = _mitsuba_llvm()
+needs_mitsuba = pytest.mark.skipif(_SKIP is not None, reason=_SKIP or "")
+
+
+def chi2_passes(sample, pdf, wi, *, res=101, ires=16):
+    """Mitsuba's χ² test of ``sample(wi, u) -> wo`` against ``pdf(wi, wo)``: (passed, p-value, messages)."""
+    import mitsuba as mi
+
+    mi.set_variant("llvm_ad_rgb")
+    from mitsuba.chi2 import ChiSquareTest, SphericalDomain
+
+    wi = jnp.asarray(wi, jnp.float64)[None]
+    sample_j, pdf_j = jax.jit(lambda w, u: sample(w, u)), jax.jit(lambda w, o: pdf(w, o))
+
+    def sample_func(u):
+        uu = np.stack([np.asarray(u.x), np.asarray(u.y)], -1).astype(np.float64)
+        wo = np.asarray(sample_j(wi, jnp.asarray(uu)))
+        return mi.Vector3f(wo[:, 0], wo[:, 1], wo[:, 2]), mi.Float((wo[:, 2] > 0).astype(np.float32))
+
+    def pdf_func(w):
+        wo = np.stack([np.asarray(w.x), np.asarray(w.y), np.asarray(w.z)], -1).astype(np.float64)
+        wo /= np.linalg.norm(wo, axis=-1, keepdims=True)
+        return mi.Float(np.asarray(pdf_j(wi, jnp.asarray(wo)), np.float32))
+
+    test = ChiSquareTest(domain=SphericalDomain(), sample_func=sample_func, pdf_func=pdf_func, sample_dim=2,
+                         res=res, ires=ires)
+    passed = test.run()
+    return passed, test.p_value, test.messages
+
+
+def _incidence(deg):
+    t = math.radians(deg)
+    return [math.sin(t), 0.0, math.cos(t)]
+
+
+LOBES = {
+    "lambert": fitkit.Lambert(),
+    "phong": fitkit.Phong(30.0),
+    "blinn": fitkit.BlinnPhong(20.0),
+    "blinn-sharp": fitkit.BlinnPhong(300.0),
+    "schlick": fitkit.Schlick(40.0),
+    "lyon": fitkit.Lyon(40.0, 4),
+    "cosquad": fitkit.CosQuadratic(0.2, 0.3, 0.5),
+    "coscubic": fitkit.CosCubic(0.1, 0.2, 0.3, 0.4),
+    **{f"poly{n}": fitkit.PolyLobe(jnp.linspace(0.0, 1.0, n + 1) ** 2, 0.5) for n in range(2, 7)},
+    "poly4-full": fitkit.PolyLobe(jnp.array([0.0, 0.1, 0.3, 0.6, 1.0]), 0.0),
+    "ndfpoly4": fitkit.PolyNDF(jnp.array([0.0, 0.2, 0.1, 0.5, 1.0]), 0.7),
+    "ggx": fitkit.GGX(0.3),
+    "ggx-sharp": fitkit.GGX(0.05),
+    "beckmann": fitkit.Beckmann(0.2),
+    "ggx:fresnel": fitkit.SchlickFresnel(fitkit.GGX(0.2), 0.04),
+    "blinn:fresnel": fitkit.SchlickFresnel(fitkit.BlinnPhong(50.0), 0.5),
+    "poly4:fresnel": fitkit.SchlickFresnel(fitkit.PolyLobe(jnp.linspace(0.0, 1.0, 5) ** 3, 0.8), 0.04),
+}
+#: finer histograms for the sharpest lobes (their pdf integral over a cell needs it)
+_RES = {"ggx-sharp": 201, "blinn-sharp": 201}
+
+
+@needs_mitsuba
+@pytest.mark.parametrize("name", list(LOBES))
+def test_chi2_of_every_lobe_sampler(name):
+    lobe = LOBES[name]
+    failed = []
+    for deg in (0, 30, 60, 85):
+        passed, p, messages = chi2_passes(lambda wi, u: lobe.sample(wi, u)[0], lobe.pdf, _incidence(deg),
+                                          res=_RES.get(name, 101))
+        if not passed:
+            failed.append(f"θi = {deg}°: p = {p:.3g}; " + " | ".join(messages.strip().splitlines()[-3:]))
+    assert not failed, f"{name}: " + "\n".join(failed)
+
+
+TWO_LOBES = fitkit.Model([fitkit.Lambert(), fitkit.SchlickFresnel(fitkit.GGX(0.2), 0.04)],
+                         np.array([[0.3, 0.2, 0.1], [0.5, 0.5, 0.5]]))
+COAT = fitkit.Model([fitkit.Lambert(), fitkit.PolyLobe(jnp.linspace(0.0, 1.0, 5) ** 2, 0.6),
+                     fitkit.BlinnPhong(400.0)], np.array([[0.2], [0.3], [0.05]]))
+
+
+@needs_mitsuba
+@pytest.mark.parametrize("name, model", [("lambert+ggx:fresnel", TWO_LOBES), ("lambert+poly4+blinn", COAT)])
+def test_chi2_of_a_model_sampler(name, model):
+    """The mixture: one uniform number picks the lobe (fixed per test: the χ² test gives two), the other two
+    draw the direction; its pdf is the mixture's."""
+    failed = []
+    for deg in (0, 30, 60, 85):
+        def sample(wi, u):
+            u1 = jnp.asarray(np.random.default_rng(deg).random(u.shape[0]))
+            return model.sample(jnp.broadcast_to(wi, (u.shape[0], 3)), u1, u)[0]
+
+        passed, p, messages = chi2_passes(sample, model.pdf, _incidence(deg), res=201)
+        if not passed:
+            failed.append(f"θi = {deg}°: p = {p:.3g}; " + " | ".join(messages.strip().splitlines()[-3:]))
+    assert not failed, f"{name}: " + "\n".join(failed)
+
+
+@pytest.mark.parametrize("name, model", [("lambert+ggx:fresnel", TWO_LOBES), ("lambert+poly4+blinn", COAT)])
+@pytest.mark.parametrize("deg", [0.0, 45.0, 80.0])
+def test_model_sampler_weights_estimate_the_albedo(name, model, deg):
+    """E[weight] = ∫ f cos θo dωo, the directional albedo: the sampler's Monte Carlo estimate against fitkit's
+    albedo quadrature, within 4 standard errors (and 2 % of the albedo)."""
+    n = 200_000
+    key = jax.random.PRNGKey(int(deg))
+    u = jax.random.uniform(key, (n, 3), jnp.float64)
+    wi = jnp.broadcast_to(jnp.asarray(_incidence(deg)), (n, 3))
+    wo, pdf, weight = jax.jit(lambda *a: model.sample(*a))(wi, u[:, 0], u[:, 1:])
+    assert np.all(np.isfinite(np.asarray(weight))) and np.all(np.asarray(pdf) >= 0)
+    est = np.asarray(jnp.mean(weight, axis=0))
+    err = np.asarray(jnp.std(weight, axis=0)) / math.sqrt(n)
+    exact = np.asarray(fitkit.albedo(model, math.radians(deg))).reshape(-1)
+    assert np.all(np.abs(est - exact) <= np.maximum(4 * err, 0.0)) or np.all(np.abs(est - exact) <= 0.02 * exact), \
+        (est, exact, err)
+
+
+def test_samplers_are_jit_vmap_and_grad_safe():
+    """No NaN at normal or grazing incidence, under jit and vmap, and a finite derivative of the pdf in a
+    lobe parameter."""
+    u = jnp.asarray(np.random.default_rng(0).random((64, 2)))
+    for name, lobe in LOBES.items():
+        for wi in ([0.0, 0.0, 1.0], _incidence(89.9)):
+            wi = jnp.broadcast_to(jnp.asarray(wi), (64, 3))
+            wo, pdf = jax.jit(lambda w, x: lobe.sample(w, x))(wi, u)
+            assert np.all(np.isfinite(np.asarray(wo))) and np.all(np.isfinite(np.asarray(pdf))), name
+            np.testing.assert_allclose(np.linalg.norm(np.asarray(wo), axis=-1), 1.0, atol=1e-9, err_msg=name)
+            np.testing.assert_allclose(np.asarray(jax.vmap(lambda w, o: lobe.pdf(w, o))(wi, wo)), np.asarray(pdf), rtol=1e-9,
+                                       err_msg=name)
+    wi = jnp.asarray(_incidence(40.0))
+    wo = jnp.asarray([-0.5, 0.1, 0.86]) / jnp.linalg.norm(jnp.asarray([-0.5, 0.1, 0.86]))
+    for make in (fitkit.GGX, fitkit.Beckmann, fitkit.BlinnPhong, fitkit.Phong):
+        g = jax.grad(lambda p: make(p).pdf(wi, wo))(jnp.asarray(0.3 if make in (fitkit.GGX, fitkit.Beckmann)
+                                                                   else 20.0))
+        assert np.isfinite(float(g)), make.__name__
