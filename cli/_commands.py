@@ -244,6 +244,77 @@ COMMANDS["fit"] = (
     _fit_args, _fit_run)
 
 
+# --- fit-many -----------------------------------------------------------------------------------------------
+
+def _fit_many_args(p):
+    p.add_argument("data", nargs="+", help=f"the data files ({_READ_FORMATS})")
+    p.add_argument("-m", "--model", dest="spec", required=True, help="model spec, e.g. 'lambert+ggx:fresnel'")
+    p.add_argument("-o", "--output", required=True,
+                   help="output folder (created; its parent must exist): one model per file, results.csv/.jsonl")
+    p.add_argument("--loss", default="l2", help=_names("loss"))
+    p.add_argument("--robust", default=None, help=f"{_names('robust')} (outlier weighting)")
+    p.add_argument("--solver", default="levenberg_marquardt", help=_names("solver"))
+    p.add_argument("--restarts", type=int, default=0, help="extra starting points (multi-start)")
+    p.add_argument("--energy", default="strict", help=f"{_names('energy')} (strict: max albedo ≤ 1 per channel)")
+    p.add_argument("--rgb", action="store_true", help="convert spectral data to RGB (colour-science, D65) first")
+    p.add_argument("--redo", action="store_true",
+                   help="fit every file again (default: files already fitted with the same spec and options are skipped)")
+
+
+def _fit_many_check(args):
+    from fitkit._door.spec_text import check_spec_text
+
+    _option_error(check_spec_text, args.spec, "-m/--model")
+    out = os.path.abspath(args.output)
+    if os.path.lexists(out) and (os.path.islink(out) or not os.path.isdir(out)):
+        raise ValueError(f"{args.output}: -o/--output must be a folder (it is created when absent)")
+    if not os.path.isdir(os.path.dirname(out)):
+        raise FileNotFoundError(f"{args.output}: the parent folder '{os.path.dirname(out)}' does not exist")
+
+
+def _fit_many_run(args, out):
+    import fitkit
+
+    check_specs([args.spec], "-m/--model")
+    total = len(args.data)
+    count = [0]
+
+    def progress(row):
+        count[0] += 1
+        if row.get("skipped"):
+            out.info(f"fit-many: [{count[0]}/{total}] {row['file']}: already fitted ({row['result']}), skipped")
+        elif row["result"] == "error":
+            out.info(f"fit-many: [{count[0]}/{total}] {row['file']}: error: {row['message']}")
+        else:
+            out.info(f"fit-many: [{count[0]}/{total}] {row['file']}: rel-RMSE {row['rel_rmse']:.4g}, "
+                     f"{row['result']} ({row['time_s']:.1f} s)")
+
+    rows = fitkit.fit_many(args.data, args.spec, args.output, rgb=args.rgb, redo=args.redo, on_file=progress,
+                           loss=args.loss, robust=args.robust, solver=args.solver, restarts=args.restarts,
+                           energy=args.energy)
+    out.info(table([[os.path.basename(r["file"]), r["result"],
+                     "-" if r["rel_rmse"] is None else f"{r['rel_rmse']:.4g}",
+                     "-" if not r["max_albedo"] else _fmt4(max(a for a in r["max_albedo"] if a is not None)),
+                     f"{r['time_s']:.1f}s"] for r in rows],
+                   ["file", "result", "rel-RMSE", "max albedo", "time"]))
+    out.info(f"wrote {os.path.join(args.output, 'results.csv')} and results.jsonl")
+    out.result(rows)
+    failed = [r for r in rows if r["result"] == "error"]
+    if failed:
+        raise ValueError(f"{len(failed)} of {len(rows)} files could not be fitted (see the table; first: "
+                         f"{failed[0]['message']})")
+    if not all(r["converged"] for r in rows):
+        raise FitFailed(f"{sum(not r['converged'] for r in rows)} of {len(rows)} fits did not converge (see the table)")
+    return 0
+
+
+COMMANDS["fit-many"] = (
+    "Fit one spec to many files (a material library): one model per file and a results table; failures isolated, "
+    "resumable.",
+    "fitkit fit-many ../shared/data/cornell/*.brdf --rgb -m lambert+ggx:fresnel --loss cosine -o library",
+    _fit_many_args, _fit_many_run)
+
+
 # --- synth --------------------------------------------------------------------------------------------------
 
 def _synth_args(p):
@@ -631,5 +702,5 @@ COMMANDS["cache"] = (
 #: The checks a command runs before JAX is loaded (``fitkit._door``: standard library only): a refused file,
 #: spec, name or output answers within a fraction of a second, and the command's own run repeats none of
 #: the work (the library runs the same checks again, for its own callers).
-CHECKS = {"albedo": _albedo_check, "export": _export_check, "fit": _fit_check, "report": _report_check,
-          "select": _select_check}
+CHECKS = {"albedo": _albedo_check, "export": _export_check, "fit": _fit_check, "fit-many": _fit_many_check,
+          "report": _report_check, "select": _select_check}

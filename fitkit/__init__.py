@@ -28,6 +28,7 @@ _PUBLIC = {
     '._lobe_string': ('lobe_from_string',),
     '._model': ('Model',),
     '._pipeline': ('fit_file',),
+    '._many': ('fit_many', 'read_results'),
     '.io._detect': ('read_samples',),
     '._solver_chart': ('chart_solvers', 'solver_timings'),
     '._fit': ('RESULTS', 'BatchFitResult', 'FitOptions', 'FitResult', 'fit', 'fit_batch'),

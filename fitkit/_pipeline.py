@@ -86,6 +86,6 @@ def fit_file(data, spec: str, output, *, options: FitOptions | None = None, rgb:
     summary = _summary(result)
     # where the command's time went (the fit's own wall_time includes compiling its programs)
     times = {"read": t_read, "fit": t_fit, "write": time.perf_counter() - t0}
-    summary.update({"data": samples.provenance.source if isinstance(data, Samples) else str(data), "n_samples": int(samples.n_samples), "read_time": t_read,
-                    "outputs": outputs, "times": times})
+    summary.update({"data": samples.provenance.source if isinstance(data, Samples) else str(data),
+                    "n_samples": int(samples.n_samples), "read_time": t_read, "outputs": outputs, "times": times})
     return summary
