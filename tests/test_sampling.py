@@ -12,6 +12,7 @@ when it does not work.
 import glob
 import math
 import os
+import re
 import subprocess
 import sys
 
@@ -78,6 +79,11 @@ def chi2_passes(sample, pdf, wi, *, res=101, ires=16):
     test = ChiSquareTest(domain=SphericalDomain(), sample_func=sample_func, pdf_func=pdf_func, sample_dim=2,
                          res=res, ires=ires)
     passed = test.run()
+    # the pdf's integral over the sphere (0 below the horizon) against the fraction of samples above it
+    sums = re.search(r"Histogram sum = ([0-9.]+).*PDF sum = ([0-9.]+)", test.messages)
+    if passed and sums and abs(float(sums.group(2)) - float(sums.group(1))) > 0.005:
+        passed = False
+        test.messages += f"\npdf integral {sums.group(2)} against {sums.group(1)} of the samples above the horizon"
     return passed, test.p_value, test.messages
 
 
@@ -181,3 +187,122 @@ def test_samplers_are_jit_vmap_and_grad_safe():
         g = jax.grad(lambda p: make(p).pdf(wi, wo))(jnp.asarray(0.3 if make in (fitkit.GGX, fitkit.Beckmann)
                                                                    else 20.0))
         assert np.isfinite(float(g)), make.__name__
+
+
+# --- the exported samplers against the JAX ones -------------------------------------------------------------
+
+_SAMPLE_DRIVER = r"""
+#include <stdio.h>
+{includes}
+int main(int argc, char **argv)
+{{
+    FILE *f;
+    float d[6], wo[3], weight[3], pdf, pdf2;
+    if (argc < 3 || !(f = fopen(argv[2], "rb"))) return 2;
+    int which = argv[1][0] - 'a';
+    while (fread(d, sizeof(float), 6, f) == 6) {{
+        switch (which) {{
+{cases}
+        default: return 3;
+        }}
+        printf("%.9g %.9g %.9g %.9g %.9g %.9g %.9g %.9g\n", (double)wo[0], (double)wo[1], (double)wo[2],
+               (double)pdf, (double)weight[0], (double)weight[1], (double)weight[2], (double)pdf2);
+    }}
+    fclose(f);
+    return 0;
+}}
+"""
+
+SAMPLED = {**{k: LOBES[k] for k in ("lambert", "phong", "blinn", "schlick", "lyon", "cosquad", "coscubic", "poly4",
+                                    "ndfpoly4", "ggx", "beckmann", "ggx:fresnel", "poly4:fresnel")},
+           "lambert+ggx:fresnel": TWO_LOBES, "lambert+poly4+blinn": COAT}
+
+
+def test_exported_c_sampler_matches_jax(tmp_path):
+    """``NAME_sample`` and ``NAME_pdf``, compiled with gcc -Werror, against ``Model.sample`` / ``Model.pdf`` on
+    10⁴ random (wi, u): the same lobe, direction to 1e-5, pdf and weight to float32 accuracy."""
+    import fitkit.export as fe
+    from tests.test_export import GCC, CFLAGS
+
+    if GCC is None:
+        pytest.skip("gcc not found on PATH")
+    names = list(SAMPLED)
+    includes, cases = [], []
+    for k, name in enumerate(names):
+        (tmp_path / f"m{k}.h").write_text(fe.export(SAMPLED[name], "c", name=f"m{k}"))
+        includes.append(f'#include "m{k}.h"')
+        cases.append(f"        case {k}: pdf = m{k}_sample(d, d[3], d[4], d[5], wo, weight); "
+                     f"pdf2 = m{k}_pdf(d, wo); break;")
+    (tmp_path / "main.c").write_text(_SAMPLE_DRIVER.format(includes="\n".join(includes), cases="\n".join(cases)))
+    exe = tmp_path / "main"
+    proc = subprocess.run([GCC, *CFLAGS, str(tmp_path / "main.c"), "-o", str(exe), "-lm"], capture_output=True,
+                          text=True)
+    assert proc.returncode == 0, proc.stderr
+    n = 10_000
+    rng = np.random.default_rng(3)
+    theta = np.arccos(rng.random(n) * 0.999 + 0.001)
+    phi = rng.random(n) * 2 * np.pi
+    wi = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], -1).astype(np.float32)
+    u = rng.random((n, 3)).astype(np.float32)
+    path = tmp_path / "in.bin"
+    np.concatenate([wi, u], 1).astype("<f4").tofile(path)
+    problems = []
+    for k, name in enumerate(names):
+        run = subprocess.run([str(exe), chr(ord("a") + k), str(path)], capture_output=True, text=True, check=True)
+        got = np.loadtxt(run.stdout.splitlines())
+        model = SAMPLED[name] if isinstance(SAMPLED[name], fitkit.Model) else fitkit.Model([SAMPLED[name]], [1.0])
+        w64, u64 = jnp.asarray(wi, jnp.float64), jnp.asarray(u, jnp.float64)
+        wo = np.asarray(jax.jit(lambda a, b, c: model.sample(a, b, c)[0])(w64, u64[:, 0], u64[:, 1:]))
+        # the lobe choice can differ only where u0 sits on a boundary of the cumulative probabilities
+        cdf = np.cumsum(np.asarray(model.lobe_probabilities(w64)), axis=0)[:-1]
+        clear = np.all(np.abs(u[:, :1].T.astype(np.float64) - cdf) > 1e-5, axis=0) if cdf.size else np.ones(n, bool)
+        d_wo = np.abs(got[clear, :3] - wo[clear]).max(axis=1)
+        # the pdf and weight functions at the C code's own directions, against float64 at the same directions
+        wo_c = jnp.asarray(got[:, :3])
+        pdf = np.asarray(jax.jit(lambda a, b: model.pdf(a, b))(w64, wo_c))
+        f = np.asarray(jax.jit(lambda a, b: model(a, b))(w64, wo_c))
+        f = np.repeat(f, 3, axis=1) if f.shape[1] == 1 else f
+        up = (got[:, 2] > 0) & (pdf > 0)
+        weight = np.where(up[:, None], f * got[:, 2:3] / np.where(up, pdf, 1.0)[:, None], 0.0)
+        peak = pdf.max()
+        bad_pdf = np.abs(got[:, 3] - pdf) > 1e-4 * pdf + 1e-6 * peak
+        bad_pdf2 = np.abs(got[:, 7] - pdf) > 1e-4 * pdf + 1e-6 * peak
+        keep = up & (pdf > 1e-3 * peak)  # the weight where the pdf is not in its float32 floor
+        d_w = np.abs(got[keep, 4:7] / weight[keep] - 1).max() if keep.any() else 0.0
+        if not (np.quantile(d_wo, 0.999) <= 1e-5 and d_wo.max() <= 1e-4 and not bad_pdf.any()
+                and not bad_pdf2.any() and d_w <= 2e-4):
+            problems.append(f"{name}: |Δwo| 99.9 % {np.quantile(d_wo, 0.999):.2e} max {d_wo.max():.2e}; pdf off "
+                            f"on {bad_pdf.sum()} / {bad_pdf2.sum()} (worst rel "
+                            f"{np.max(np.abs(got[:, 3] - pdf) / (pdf + 1e-6 * peak)):.2e}); weight {d_w:.2e}")
+    assert not problems, "\n".join(problems)
+
+
+def test_exported_shader_samplers_compile(tmp_path):
+    """The GLSL and HLSL ``NAME_sample`` / ``NAME_pdf`` of every lobe, called from a shader, pass glslang."""
+    import fitkit.export as fe
+    from tests.test_export import ALL_LOBES, GLSLANG, glslang
+
+    if GLSLANG is None:
+        pytest.skip("glslangValidator not found (apt-get install glslang-tools; CI installs it)")
+    glsl = fe.export(ALL_LOBES, "glsl", name="m") + """
+layout(location = 0) in vec3 wi_in;
+layout(location = 1) in vec3 u_in;
+layout(location = 0) out vec4 colour;
+void main() {
+    vec3 wo, weight;
+    float pdf = m_sample(normalize(wi_in), u_in, wo, weight);
+    colour = vec4(weight * m_pdf(normalize(wi_in), wo), pdf);
+}
+"""
+    proc = glslang(tmp_path, "t.frag", "#version 450\n" + glsl, "-V", "-S", "frag")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    hlsl = fe.export(ALL_LOBES, "hlsl", name="m") + """
+float4 main(float3 wi : TEXCOORD0, float3 u : TEXCOORD1) : SV_Target
+{
+    float3 wo, weight;
+    float pdf = m_sample(normalize(wi), u, wo, weight);
+    return float4(weight * m_pdf(normalize(wi), wo), pdf);
+}
+"""
+    proc = glslang(tmp_path, "t.hlsl", hlsl, "-D", "-V", "-e", "main", "-S", "frag")
+    assert proc.returncode == 0, proc.stdout + proc.stderr

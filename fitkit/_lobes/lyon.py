@@ -1,10 +1,12 @@
 """Lyon's chord-length reformulation of cosⁿ."""
 
+import math
+
 import jax.numpy as jnp
 
 from .._geometry import cos_theta, halfway
 from ._base import AbstractLobe, QuadratureHint, as_float, check_scalar
-from ._sampling import power_halfway_pdf, power_halfway_sample
+from ._sampling import halfway_to_outgoing_pdf, invert_polynomial_cdf, mirror, spherical, upper_halfway
 from ._polynomial import poly_normal_albedo
 
 
@@ -58,9 +60,30 @@ class Lyon(AbstractLobe):
         theta0 = jnp.arccos(u0)
         return QuadratureHint(frame="halfway", width=theta0 / 2, kinks=(theta0,))
 
+    def _support(self):
+        """(u0, s_lo, P(s_lo), P(1)): the cutoff, the support's lower end in s (u ≥ max(u0, 0)) and the
+        integral P(s) = s^(γ+1)/(γ+1) of the lobe's profile s^γ at both ends."""
+        u0 = self.cutoff
+        s_lo = jnp.maximum(-u0, 0.0) / (1.0 - u0)
+        g1 = self.gamma + 1.0
+        return u0, s_lo, s_lo**g1 / g1, 1.0 / g1
+
     def sample(self, wi, u):
-        """Half-vector sampling of (N·H)ⁿ, the lobe Lyon's substitute for (N·H)ⁿ approximates (``_sampling.power_halfway_sample``)."""
-        return power_halfway_sample(jnp.asarray(wi), jnp.asarray(u), self.n)
+        """Half vectors with density ∝ the lobe's own profile s^γ on its support (it is the polynomial lobe
+        of one monomial): the CDF in s is s^(γ+1) up to constants, inverted by bisection
+        (``_sampling.invert_polynomial_cdf``) so that the exported code needs no ``pow`` either."""
+        wi, u = jnp.asarray(wi), jnp.asarray(u)
+        u0, s_lo, p_lo, p_hi = self._support()
+        s = invert_polynomial_cdf(self._coeffs(), p_lo + u[..., 0] * (p_hi - p_lo))
+        h = spherical(u0 + (1.0 - u0) * s, 2.0 * math.pi * u[..., 1])
+        wo = mirror(wi, jnp.broadcast_to(h, jnp.broadcast_shapes(h.shape, wi.shape)))
+        return wo, self.pdf(wi, wo)
 
     def pdf(self, wi, wo):
-        return power_halfway_pdf(jnp.asarray(wi), jnp.asarray(wo), self.n)
+        wi, wo = jnp.asarray(wi), jnp.asarray(wo)
+        h = upper_halfway(wi, wo)
+        u0, s_lo, p_lo, p_hi = self._support()
+        s = (h[..., 2] - u0) / (1.0 - u0)
+        pdf_h = jnp.where(s >= s_lo, jnp.maximum(s, 0.0) ** self.gamma, 0.0) / (2.0 * math.pi * (1.0 - u0)
+                                                                              * (p_hi - p_lo))
+        return halfway_to_outgoing_pdf(pdf_h, wi, wo, h)

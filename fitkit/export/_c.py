@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 from ._codegen import generate
-from ._dialect import Dialect, version_text
+from ._dialect import Dialect, declare_used, version_text
+from ._sampling_code import generate_sampling
 
 C99 = Dialect(
     language="C99",
     functions={"pow": "powf", "sqrt": "sqrtf", "min": "fminf", "max": "fmaxf", "acos": "acosf", "cos": "cosf",
-               "sin": "sinf", "exp": "expf"},
+               "sin": "sinf", "exp": "expf", "log": "logf", "abs": "fabsf"},
     literal_suffix="f",
     array="static const float {name}[{n}] = {{ {values} }};",
     read_component="{vec}[{index}]",
@@ -16,12 +17,15 @@ C99 = Dialect(
 
 
 def export_c(model, name: str = "fitkit_brdf") -> str:
-    """C99 header: ``static inline void NAME_eval(const float wi[3], const float wo[3], float out[3])``.
+    """C99 header: ``static inline void NAME_eval(const float wi[3], const float wo[3], float out[3])``, and
+    the importance sampler ``NAME_pdf(wi, wo)`` / ``NAME_sample(wi, u0, u1, u2, wo, weight)`` (returns the pdf).
 
     Compiles with ``gcc -std=c99 -Wall -Wextra -Werror -O2`` (link with ``-lm``).
     Conventions in docs/export.md.
     """
     consts, body, outs, desc = generate(model, C99, name)
+    s_consts, pdf_lines, pdf_expr, sample_lines = generate_sampling(model, C99, name)
+    comps = {"ix": "wi[0]", "iy": "wi[1]", "iz": "wi[2]", "ox": "wo[0]", "oy": "wo[1]", "oz": "wo[2]"}
     guard = f"{name.upper()}_H"
     ind = "    "
     text = [
@@ -50,6 +54,32 @@ def export_c(model, name: str = "fitkit_brdf") -> str:
         f"{ind}}}",
         *(ind + line for line in body),
         *(f"{ind}out[{c}] = {o};" for c, o in enumerate(outs)),
+        "}",
+        "",
+        *s_consts,
+        "",
+        f"static inline float {name}_pdf(const float wi[3], const float wo[3])",
+        "{",
+        *(ind + line for line in declare_used(comps, pdf_lines + [pdf_expr], ("iz", "oz"))),
+        f"{ind}if (!(iz > 0.0f && oz > 0.0f)) return 0.0f;",
+        *(ind + line for line in pdf_lines),
+        f"{ind}return {pdf_expr};",
+        "}",
+        "",
+        f"static inline float {name}_sample(const float wi[3], float u0, float u1, float u2, float wo[3], "
+        "float weight[3])",
+        "{",
+        *(ind + line for line in declare_used({k: v for k, v in comps.items() if k[0] == "i"}, sample_lines)),
+        *([] if any("u0" in line for line in sample_lines) else [f"{ind}(void)u0; /* one lobe: nothing to choose */"]),
+        *(ind + line for line in sample_lines),
+        f"{ind}wo[0] = ox;",
+        f"{ind}wo[1] = oy;",
+        f"{ind}wo[2] = oz;",
+        f"{ind}float pdf = {name}_pdf(wi, wo);",
+        f"{ind}float f[3];",
+        f"{ind}{name}_eval(wi, wo, f);",
+        *(f"{ind}weight[{c}] = (pdf > 0.0f && oz > 0.0f) ? f[{c}] * oz / pdf : 0.0f;" for c in range(3)),
+        f"{ind}return pdf;",
         "}",
         "",
         f"#endif /* {guard} */",

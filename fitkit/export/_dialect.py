@@ -38,6 +38,13 @@ class Dialect:
         return text + self.literal_suffix
 
 
+def declare_used(components: dict, lines, always=()) -> list[str]:
+    """``float NAME = EXPR;`` for each component the lines read (or in ``always``), in the given order: a value
+    nothing reads is left out (an unused variable fails ``gcc -Wall -Werror``)."""
+    text = "\n".join(lines)
+    return [f"float {n} = {v};" for n, v in components.items() if n in always or re.search(rf"\b{n}\b", text)]
+
+
 def version_text() -> str:
     """The installed fitkit version, for generated comments."""
     return __version__

@@ -5,10 +5,12 @@ from __future__ import annotations
 from ._codegen import generate
 from ._dialect import Dialect
 from ._glsl import _shader_text
+from ._sampling_code import generate_sampling
 
 HLSL = Dialect(
     language="HLSL",
-    functions={"pow": "pow", "sqrt": "sqrt", "min": "min", "max": "max", "acos": "acos", "cos": "cos", "sin": "sin", "exp": "exp"},
+    functions={"pow": "pow", "sqrt": "sqrt", "min": "min", "max": "max", "acos": "acos", "cos": "cos", "sin": "sin", "exp": "exp",
+               "log": "log", "abs": "abs"},
     literal_suffix="f",
     array="static const float {name}[{n}] = {{ {values} }};",
     read_component="{vec}.{axis}",
@@ -18,4 +20,4 @@ HLSL = Dialect(
 def export_hlsl(model, name: str = "fitkit_brdf") -> str:
     """HLSL snippet (no entry point; SM 4+), any stage."""
     consts, body, outs, desc = generate(model, HLSL, name)
-    return _shader_text(name, consts, body, outs, desc, "float3", "HLSL")
+    return _shader_text(name, consts, body, outs, desc, "float3", "HLSL", generate_sampling(model, HLSL, name))
