@@ -105,8 +105,8 @@ def invert_polynomial_cdf(coeffs, target):
 
 
 def power_halfway_sample(wi, u, n):
-    """Half-vector sampling of (N·H)ⁿ: pdf_h = (n + 1)/(2π) (N·H)ⁿ, so cos θh = u₀^(1/(n + 1)) (Walter 2005,
-    "Notes on the Ward BRDF", eq. 6's Blinn–Phong analogue; Pharr, Jakob & Humphreys, PBRT 3rd ed., §14.1)."""
+    """Half-vector sampling of (N·H)ⁿ: pdf_h = (n + 1)/(2π) (N·H)ⁿ, so cos θh = u₀^(1/(n + 1)) (the Blinn
+    microfacet distribution's sampler: Pharr & Humphreys, Physically Based Rendering, 2nd ed., §14.5)."""
     h = spherical(jnp.power(u[..., 0], 1.0 / (n + 1.0)), 2.0 * math.pi * u[..., 1])
     h = jnp.broadcast_to(h, jnp.broadcast_shapes(h.shape, jnp.shape(wi)))
     wo = mirror(wi, h)

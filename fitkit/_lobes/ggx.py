@@ -66,8 +66,10 @@ class GGX(AbstractLobe):
 
     def sample(self, wi, u):
         """Visible-normal sampling (Heitz 2018, "Sampling the GGX Distribution of Visible Normals", JCGT 7(4),
-        listing 1): h drawn with D_wi(h) = G₁(wi) max(0, wi·h) D(h) / cos θi (eq. 3), wo its mirror of wi,
-        so pdf = G₁(wi) D(h) / (4 cos θi) whatever the masking variant of the lobe (G₁ the Smith term)."""
+        listing 1): h drawn with the density of visible normals D_wi(h) = G₁(wi) max(0, wi·h) D(h) / cos θi
+        (Heitz & d'Eon 2014, "Importance Sampling Microfacet-Based BSDFs using the Distribution of Visible
+        Normals"), wo its mirror of wi, so pdf = G₁(wi) D(h) / (4 cos θi) whatever the masking variant of
+        the lobe (G₁ the Smith term)."""
         wi, u = jnp.asarray(wi), jnp.asarray(u)
         a = self.alpha
         z = jnp.maximum(wi[..., 2], 1e-7)  # the view direction above the horizon

@@ -48,7 +48,7 @@ class Phong(AbstractLobe):
     def sample(self, wi, u):
         """Directions about the mirror direction R with pdf = (n + 1)/(2π) max(0, R·wo)ⁿ: cos α = u₀^(1/(n + 1))
         (Lafortune & Willems 1994, "Using the modified Phong reflectance model for physically based
-        rendering", eq. 7)."""
+        rendering", KU Leuven CW 197)."""
         wi, u = jnp.asarray(wi), jnp.asarray(u)
         local = spherical(jnp.power(u[..., 0], 1.0 / (self.n + 1.0)), 2.0 * math.pi * u[..., 1])
         r = reflect(wi)

@@ -12,9 +12,9 @@ The generated code is the float32 transcription of fitkit's JAX samplers (``fitk
   returns it and writes the weight f · cos θo / pdf per channel (0 for a direction below the horizon, which a
   renderer discards).
 
-References: Walter et al. (2007) eqs. 14, 28–29; Heitz (2018), JCGT 7(4) listing 1; Duff et al. (2017),
-JCGT 6(1) listing 3; Lafortune & Willems (1994); Veach (1997) §9.2.4; Pharr, Jakob & Humphreys, PBRT 4th
-ed. §A.5.3.
+References: Walter et al. (2007) eqs. 14, 28–29; Heitz (2018), JCGT 7(4) listing 1; Heitz & d'Eon (2014);
+Duff et al. (2017), JCGT 6(1) listing 3; Lafortune & Willems (1994); Veach (1997) §9.2.4; Pharr & Humphreys,
+PBRT 2nd ed. §14.5; Pharr, Jakob & Humphreys, PBRT 4th ed. §A.5.3.
 """
 
 from __future__ import annotations
