@@ -287,7 +287,7 @@ def _fit_many_run(args, out):
             out.info(f"fit-many: [{count[0]}/{total}] {row['file']}: error: {row['message']}")
         else:
             out.info(f"fit-many: [{count[0]}/{total}] {row['file']}: rel-RMSE {row['rel_rmse']:.4g}, "
-                     f"{row['result']} ({row['time_s']:.1f} s)")
+                     f"{row['result']} ({row['time_s']:.1f} s)" + (" — explains little" if row.get("warning") else ""))
 
     rows = fitkit.fit_many(args.data, args.spec, args.output, rgb=args.rgb, redo=args.redo, on_file=progress,
                            loss=args.loss, robust=args.robust, solver=args.solver, restarts=args.restarts,

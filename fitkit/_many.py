@@ -5,8 +5,9 @@ knows) and keeps, in ``outdir``:
 
 - ``<stem>.json``: the model of each file that could be fitted (``<stem>-2.json`` … where two files share a
   stem);
-- ``results.jsonl``: one JSON object per file (``RESULT_FIELDS``), rewritten atomically after every file,
-  so an interrupted run leaves a table of what was done;
+- ``results.jsonl``: one JSON object per file (``RESULT_FIELDS``; ``warning`` is the fit's quality warning,
+  as ``fitkit fit`` prints it, when a converged fit still explains little), rewritten atomically after every
+  file, so an interrupted run leaves a table of what was done;
 - ``results.csv``: the same table for a spreadsheet (the max albedo as the largest over channels).
 
 A file that cannot be read or fitted (a missing or corrupted file, too few samples) fails alone: its row holds
@@ -32,7 +33,7 @@ from ._spec import parse_spec
 
 #: the columns of the results table
 RESULT_FIELDS = ("file", "spec", "loss", "energy", "rgb", "result", "converged", "rel_rmse", "max_albedo",
-                 "n_samples", "time_s", "model", "message")
+                 "n_samples", "time_s", "model", "message", "warning")
 TABLE_JSONL = "results.jsonl"
 TABLE_CSV = "results.csv"
 
@@ -128,12 +129,13 @@ def fit_many(files, spec: str, outdir, *, rgb: bool = False, redo: bool = False,
             if isinstance(err, OSError) and err.filename and str(err.filename) not in text:
                 text = f"{err.filename}: {text}"
             row.update(result="error", converged=False, rel_rmse=None, max_albedo=None, n_samples=None,
-                       time_s=time.perf_counter() - t0, model=None, message=text)
+                       time_s=time.perf_counter() - t0, model=None, message=text, warning=None)
         else:
             row.update(result=summary["result"], converged=summary["converged"],
                        rel_rmse=_finite(summary["rel_rmse"]), max_albedo=[_finite(a) for a in summary["max_albedo"]],
                        n_samples=summary["n_samples"],
-                       time_s=time.perf_counter() - t0, model=str(model), message=summary["message"])
+                       time_s=time.perf_counter() - t0, model=str(model), message=summary["message"],
+                       warning=summary["quality_warning"])
         rows[key] = row
         _write_tables(outdir, [rows[k] for k in order] + [r for k, r in rows.items() if k not in order])
         if on_file is not None:

@@ -39,7 +39,7 @@ def test_each_file_is_fitted_alone_and_tabled(tmp_path):
                                                              "missing.csv"]
     ok = [r for r in rows if r["result"] != "error"]
     failed = [r for r in rows if r["result"] == "error"]
-    assert len(ok) == 3 and all(r["converged"] and r["rel_rmse"] < 0.05 for r in ok)
+    assert len(ok) == 3 and all(r["converged"] and r["rel_rmse"] < 0.05 and r["warning"] is None for r in ok)
     assert [pathlib.Path(r["model"]).name for r in ok] == ["m.json", "other.json", "m-2.json"]
     # the failures fail alone, each with its one-line reason naming the file
     assert "broken.csv" in failed[0]["message"] and "line" in failed[0]["message"]
@@ -114,6 +114,9 @@ def test_real_files_and_a_corrupted_one(tmp_path):
     rows = fitkit.fit_many(files, "lambert+blinn", tmp_path / "lib", rgb=True, loss="cosine")
     assert [r["result"] == "error" for r in rows] == [False, False, False, True]
     assert "corrupt.brdf" in rows[3]["message"] and "record" in rows[3]["message"]
+    # a fit that converges but explains little says so in the table, as fitkit fit does
+    assert any(r["rel_rmse"] >= 0.5 for r in rows[:3])  # lambert+blinn cannot follow the Cornell highlights
+    assert all(r["warning"] for r in rows[:3] if r["rel_rmse"] >= 0.5)
     for r in rows[:3]:
         model = fitkit.load_model(r["model"])
         assert model.channels == ("r", "g", "b") and max(r["max_albedo"]) <= 1 + 1e-6
