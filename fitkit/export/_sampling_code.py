@@ -26,7 +26,6 @@ import numpy as np
 
 from .._lobes import (
     GGX,
-    AbstractLobe,
     AbstractPolynomialLobe,
     Beckmann,
     BlinnPhong,
