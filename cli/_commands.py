@@ -292,9 +292,12 @@ def _fit_many_run(args, out):
     rows = fitkit.fit_many(args.data, args.spec, args.output, rgb=args.rgb, redo=args.redo, on_file=progress,
                            loss=args.loss, robust=args.robust, solver=args.solver, restarts=args.restarts,
                            energy=args.energy)
+    def largest(values):  # the max albedo over channels; "-" for a failed file or a non-finite value
+        finite = [a for a in values or [] if a is not None]
+        return _fmt4(max(finite)) if finite else "-"
+
     out.info(table([[os.path.basename(r["file"]), r["result"],
-                     "-" if r["rel_rmse"] is None else f"{r['rel_rmse']:.4g}",
-                     "-" if not r["max_albedo"] else _fmt4(max(a for a in r["max_albedo"] if a is not None)),
+                     "-" if r["rel_rmse"] is None else f"{r['rel_rmse']:.4g}", largest(r["max_albedo"]),
                      f"{r['time_s']:.1f}s"] for r in rows],
                    ["file", "result", "rel-RMSE", "max albedo", "time"]))
     out.info(f"wrote {os.path.join(args.output, 'results.csv')} and results.jsonl")
@@ -700,7 +703,7 @@ COMMANDS["cache"] = (
 
 
 #: The checks a command runs before JAX is loaded (``fitkit._door``: standard library only): a refused file,
-#: spec, name or output answers within a fraction of a second, and the command's own run repeats none of
-#: the work (the library runs the same checks again, for its own callers).
+#: spec, name or output answers within a fraction of a second. The library runs the same checks again for its
+#: own callers when the command calls it (milliseconds).
 CHECKS = {"albedo": _albedo_check, "export": _export_check, "fit": _fit_check, "fit-many": _fit_many_check,
           "report": _report_check, "select": _select_check}
