@@ -182,17 +182,26 @@ COMMANDS["export"] = (
 
 # --- fit ----------------------------------------------------------------------------------------------------
 
-def _fit_args(p):
-    p.add_argument("data", help=f"measured or synthetic samples: {_READ_FORMATS}")
-    p.add_argument("-m", "--model", dest="spec", required=True, help="model spec, e.g. 'lambert+poly4' "
-                   "or 'lambert+ndfpoly4:fresnel' (grammar: docs/fitting.md)")
-    p.add_argument("-o", "--output", required=True, help="fitted model file (.json)")
+def _fit_option_args(p):
+    """The fit's options, shared by ``fit`` and ``fit-many``."""
     p.add_argument("--loss", default="l2", help=_names("loss"))
     p.add_argument("--robust", default=None, help=f"{_names('robust')} (outlier weighting)")
     p.add_argument("--solver", default="levenberg_marquardt", help=_names("solver"))
     p.add_argument("--restarts", type=int, default=0, help="extra starting points (multi-start)")
     p.add_argument("--energy", default="strict", help=f"{_names('energy')} (strict: max albedo ≤ 1 per channel)")
     p.add_argument("--rgb", action="store_true", help="convert spectral data to RGB (colour-science, D65) first")
+
+
+def _fit_options(args) -> dict:
+    return dict(loss=args.loss, robust=args.robust, solver=args.solver, restarts=args.restarts, energy=args.energy)
+
+
+def _fit_args(p):
+    p.add_argument("data", help=f"measured or synthetic samples: {_READ_FORMATS}")
+    p.add_argument("-m", "--model", dest="spec", required=True, help="model spec, e.g. 'lambert+poly4' "
+                   "or 'lambert+ndfpoly4:fresnel' (grammar: docs/fitting.md)")
+    p.add_argument("-o", "--output", required=True, help="fitted model file (.json)")
+    _fit_option_args(p)
     p.add_argument("--export", action="append", metavar="FORMAT:PATH",
                    help="also export, e.g. c:paint.h or glsl:paint.glsl (repeatable)")
     p.add_argument("--name", default=None, help="symbol prefix for --export (default: each file's stem)")
@@ -216,8 +225,7 @@ def _fit_run(args, out):
     t0 = time.perf_counter()
     samples = fitkit.read_samples(args.data, rgb=args.rgb)
     t_read = time.perf_counter() - t0
-    summary = fitkit.fit_file(samples, args.spec, args.output, rgb=args.rgb, loss=args.loss,
-                              robust=args.robust, solver=args.solver, restarts=args.restarts, energy=args.energy,
+    summary = fitkit.fit_file(samples, args.spec, args.output, rgb=args.rgb, **_fit_options(args),
                               export=args.export, export_name=args.name, report=args.report,
                               on_start=lambda: out.info(f"fitting {args.spec} to {args.data} ..."))
     summary.update({"data": args.data, "read_time": t_read, "times": {**summary["times"], "read": t_read}})
@@ -251,12 +259,7 @@ def _fit_many_args(p):
     p.add_argument("-m", "--model", dest="spec", required=True, help="model spec, e.g. 'lambert+ggx:fresnel'")
     p.add_argument("-o", "--output", required=True,
                    help="output folder (created; its parent must exist): one model per file, results.csv/.jsonl")
-    p.add_argument("--loss", default="l2", help=_names("loss"))
-    p.add_argument("--robust", default=None, help=f"{_names('robust')} (outlier weighting)")
-    p.add_argument("--solver", default="levenberg_marquardt", help=_names("solver"))
-    p.add_argument("--restarts", type=int, default=0, help="extra starting points (multi-start)")
-    p.add_argument("--energy", default="strict", help=f"{_names('energy')} (strict: max albedo ≤ 1 per channel)")
-    p.add_argument("--rgb", action="store_true", help="convert spectral data to RGB (colour-science, D65) first")
+    _fit_option_args(p)
     p.add_argument("--redo", action="store_true",
                    help="fit every file again (default: files already fitted with the same spec and options are skipped)")
 
@@ -290,8 +293,7 @@ def _fit_many_run(args, out):
                      f"{row['result']} ({row['time_s']:.1f} s)" + (" — explains little" if row.get("warning") else ""))
 
     rows = fitkit.fit_many(args.data, args.spec, args.output, rgb=args.rgb, redo=args.redo, on_file=progress,
-                           loss=args.loss, robust=args.robust, solver=args.solver, restarts=args.restarts,
-                           energy=args.energy)
+                           **_fit_options(args))
     def largest(values):  # the max albedo over channels; "-" for a failed file or a non-finite value
         finite = [a for a in values or [] if a is not None]
         return _fmt4(max(finite)) if finite else "-"

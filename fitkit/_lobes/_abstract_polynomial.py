@@ -9,7 +9,7 @@ import numpy as np
 from .._geometry import cos_theta, halfway
 from ._base import AbstractLobe, QuadratureHint, is_concrete
 from ._polynomial import horner, poly_normal_albedo
-from ._sampling import halfway_to_outgoing_pdf, invert_polynomial_cdf, mirror, spherical, upper_halfway
+from ._sampling import halfway_to_outgoing_pdf, profile_halfway_sample, upper_halfway
 
 
 class AbstractPolynomialLobe(AbstractLobe):
@@ -55,12 +55,8 @@ class AbstractPolynomialLobe(AbstractLobe):
         """Half-vector sampling of the polynomial itself: pdf_h ∝ p(s) on u ≥ u0, so s solves
         P(s) = u₀ P(1) for the polynomial integral P (``_sampling.invert_polynomial_cdf``, bisection to
         2⁻⁵⁰). Needs p ≥ 0 on the support (every fitted lobe has it; docs/fitting.md)."""
-        wi, u = jnp.asarray(wi), jnp.asarray(u)
-        c = jnp.asarray(self.power_coeffs())
-        u0 = self.support_cutoff()
-        s = invert_polynomial_cdf(c, u[..., 0] * self._profile_integral())
-        h = spherical(u0 + (1.0 - u0) * s, 2.0 * math.pi * u[..., 1])
-        wo = mirror(wi, jnp.broadcast_to(h, jnp.broadcast_shapes(h.shape, wi.shape)))
+        wi = jnp.asarray(wi)
+        wo = profile_halfway_sample(wi, jnp.asarray(u), jnp.asarray(self.power_coeffs()), self.support_cutoff())
         return wo, self.pdf(wi, wo)
 
     def pdf(self, wi, wo):

@@ -104,12 +104,27 @@ def invert_polynomial_cdf(coeffs, target):
     return 0.5 * (lo + hi)
 
 
+def mirror_of_halfway(wi, cos_h, u1):
+    """wo = mirror(wi, h) for the half vector h of polar cosine ``cos_h`` and azimuth 2π ``u1``."""
+    h = spherical(cos_h, 2.0 * math.pi * u1)
+    return mirror(wi, jnp.broadcast_to(h, jnp.broadcast_shapes(h.shape, jnp.shape(wi))))
+
+
+def profile_halfway_sample(wi, u, coeffs, cutoff, s_lo=0.0):
+    """wo for a half vector drawn with density ∝ p(s) on s ∈ [s_lo, 1], p the polynomial of ascending
+    ``coeffs`` in s = (N·H − cutoff)/(1 − cutoff): s solves P(s) = P(s_lo) + u₀ (P(1) − P(s_lo)) for the
+    integral P of p (:func:`invert_polynomial_cdf`)."""
+    k = jnp.arange(coeffs.shape[-1], dtype=coeffs.dtype)
+    icoeffs = (coeffs / (k + 1.0))[::-1]
+    p_lo, p_hi = s_lo * jnp.polyval(icoeffs, s_lo), jnp.polyval(icoeffs, 1.0)
+    s = invert_polynomial_cdf(coeffs, p_lo + u[..., 0] * (p_hi - p_lo))
+    return mirror_of_halfway(wi, cutoff + (1.0 - cutoff) * s, u[..., 1])
+
+
 def power_halfway_sample(wi, u, n):
     """Half-vector sampling of (N·H)ⁿ: pdf_h = (n + 1)/(2π) (N·H)ⁿ, so cos θh = u₀^(1/(n + 1)) (the Blinn
     microfacet distribution's sampler: Pharr & Humphreys, Physically Based Rendering, 2nd ed., §14.5)."""
-    h = spherical(jnp.power(u[..., 0], 1.0 / (n + 1.0)), 2.0 * math.pi * u[..., 1])
-    h = jnp.broadcast_to(h, jnp.broadcast_shapes(h.shape, jnp.shape(wi)))
-    wo = mirror(wi, h)
+    wo = mirror_of_halfway(wi, jnp.power(u[..., 0], 1.0 / (n + 1.0)), u[..., 1])
     return wo, power_halfway_pdf(wi, wo, n)
 
 

@@ -9,7 +9,7 @@ from jax.scipy.special import erfc
 from .._geometry import cos_theta, halfway
 from .._validate import validate_method
 from ._base import AbstractLobe, QuadratureHint, as_float, check_scalar
-from ._sampling import halfway_to_outgoing_pdf, mirror, spherical, upper_halfway
+from ._sampling import halfway_to_outgoing_pdf, mirror_of_halfway, upper_halfway
 from ._microfacet import MASKINGS, masking_term, microfacet
 
 #: Shadowing–masking functions of :class:`Beckmann` (the first is the default).
@@ -80,8 +80,7 @@ class Beckmann(AbstractLobe):
         eqs. 28–29); wo their mirror of wi."""
         wi, u = jnp.asarray(wi), jnp.asarray(u)
         tan2 = -self.alpha * self.alpha * jnp.log1p(-u[..., 0])
-        h = spherical(1.0 / jnp.sqrt(1.0 + tan2), 2.0 * math.pi * u[..., 1])
-        wo = mirror(wi, jnp.broadcast_to(h, jnp.broadcast_shapes(h.shape, wi.shape)))
+        wo = mirror_of_halfway(wi, 1.0 / jnp.sqrt(1.0 + tan2), u[..., 1])
         return wo, self.pdf(wi, wo)
 
     def pdf(self, wi, wo):

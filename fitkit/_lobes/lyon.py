@@ -6,7 +6,7 @@ import jax.numpy as jnp
 
 from .._geometry import cos_theta, halfway
 from ._base import AbstractLobe, QuadratureHint, as_float, check_scalar
-from ._sampling import halfway_to_outgoing_pdf, invert_polynomial_cdf, mirror, spherical, upper_halfway
+from ._sampling import halfway_to_outgoing_pdf, profile_halfway_sample, upper_halfway
 from ._polynomial import poly_normal_albedo
 
 
@@ -72,11 +72,9 @@ class Lyon(AbstractLobe):
         """Half vectors with density ∝ the lobe's own profile s^γ on its support (it is the polynomial lobe
         of one monomial): the CDF in s is s^(γ+1) up to constants, inverted by bisection
         (``_sampling.invert_polynomial_cdf``) so that the exported code needs no ``pow`` either."""
-        wi, u = jnp.asarray(wi), jnp.asarray(u)
-        u0, s_lo, p_lo, p_hi = self._support()
-        s = invert_polynomial_cdf(self._coeffs(), p_lo + u[..., 0] * (p_hi - p_lo))
-        h = spherical(u0 + (1.0 - u0) * s, 2.0 * math.pi * u[..., 1])
-        wo = mirror(wi, jnp.broadcast_to(h, jnp.broadcast_shapes(h.shape, wi.shape)))
+        wi = jnp.asarray(wi)
+        u0, s_lo, _, _ = self._support()
+        wo = profile_halfway_sample(wi, jnp.asarray(u), self._coeffs(), u0, s_lo)
         return wo, self.pdf(wi, wo)
 
     def pdf(self, wi, wo):

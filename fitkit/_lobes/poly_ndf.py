@@ -12,7 +12,7 @@ from ._abstract_polynomial import check_coeffs
 from ._base import AbstractLobe, QuadratureHint, as_float, check_scalar
 from ._microfacet import MASKINGS, masking_term, microfacet
 from ._polynomial import horner, poly_ndf_normalization
-from ._sampling import halfway_to_outgoing_pdf, invert_polynomial_cdf, mirror, spherical, upper_halfway
+from ._sampling import halfway_to_outgoing_pdf, profile_halfway_sample, upper_halfway
 
 #: Shadowing–masking functions of :class:`PolyNDF` (the first is the default).
 POLY_NDF_MASKINGS = MASKINGS
@@ -134,14 +134,11 @@ class PolyNDF(AbstractLobe):
         """Half vectors with density D(h) cos θh, the normalised NDF's projected density: in s the density is
         q(s) = p(s)(u0 + (1 − u0)s), a polynomial, inverted by ``_sampling.invert_polynomial_cdf``
         (bisection to 2⁻⁵⁰); wo the mirror of wi."""
-        wi, u = jnp.asarray(wi), jnp.asarray(u)
+        wi = jnp.asarray(wi)
         c, u0 = self.coeffs, self.cutoff
         zero = jnp.zeros_like(c[..., :1])
         q = u0 * jnp.concatenate([c, zero], -1) + (1.0 - u0) * jnp.concatenate([zero, c], -1)
-        total = jnp.sum(q / jnp.arange(1, q.shape[-1] + 1, dtype=q.dtype))
-        s = invert_polynomial_cdf(q, u[..., 0] * total)
-        h = spherical(u0 + (1.0 - u0) * s, 2.0 * math.pi * u[..., 1])
-        wo = mirror(wi, jnp.broadcast_to(h, jnp.broadcast_shapes(h.shape, wi.shape)))
+        wo = profile_halfway_sample(wi, jnp.asarray(u), q, u0)
         return wo, self.pdf(wi, wo)
 
     def pdf(self, wi, wo):
