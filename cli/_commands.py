@@ -27,7 +27,8 @@ CHOICES = {
     "metric": ("delta_e_mean", "delta_e_p95", "delta_e_max", "dssim"),
     "target": ("blinn", "phong"),
     "scene": ("point", "front", "studio", "sun", "overcast", "grazing", "furnace"),
-    "export": ("c", "glsl", "hlsl", "json", "exr"),
+    "export": ("c", "glsl", "hlsl", "mitsuba", "json", "exr"),
+    "variant": ("llvm_ad_rgb", "scalar_rgb"),
 }
 
 
@@ -144,7 +145,8 @@ def _export_args(p):
                    help="output format (default: from the output file's extension)")
     p.add_argument("--name", default=None,
                    help="prefix of the generated symbols, a C identifier (default: the output file's stem)")
-    p.add_argument("-o", "--output", required=True, help="output file (.h, .glsl, .hlsl, .json, .exr)")
+    p.add_argument("-o", "--output", required=True,
+                   help="output file (.h, .glsl, .hlsl, .py: a Mitsuba 3 BSDF plugin, .json, .exr)")
     p.add_argument("--allow-unphysical", action="store_true",
                    help="export a model whose max albedo exceeds 1 (or with a negative or non-finite part) anyway, "
                         "with a warning and the output marked NOT PHYSICAL")
@@ -175,9 +177,60 @@ def _export_run(args, out):
 
 
 COMMANDS["export"] = (
-    "Export a fitted model as a C header, GLSL/HLSL snippet, EXR coefficient table or JSON model file.",
+    "Export a fitted model as a C header, GLSL/HLSL snippet, Mitsuba 3 BSDF plugin, EXR coefficient table or JSON "
+    "model file.",
     "fitkit export model.json --format c --name paint -o paint.h",
     _export_args, _export_run)
+
+
+# --- render -------------------------------------------------------------------------------------------------
+
+def _render_args(p):
+    p.add_argument("model", help="a fitted model file (.json), or a lobe string such as 'ggx(0.3):fresnel(0.04)'")
+    p.add_argument("--scene", default="studio", help=f"a preset ({_names('scene')}) or a JSON scene file")
+    p.add_argument("--size", type=int, default=128, help="image width and height in pixels (8-4096)")
+    p.add_argument("--spp", type=int, default=256, help="samples per pixel (1-65536)")
+    p.add_argument("--variant", default="llvm_ad_rgb", choices=CHOICES["variant"],
+                   help="Mitsuba variant (scalar_rgb runs the plugin in Python once per ray: slow)")
+    p.add_argument("-o", "--output", required=True, help="linear OpenEXR render (.exr); a PNG preview is written "
+                                                         "beside it with the same stem")
+
+
+def _render_check(args):
+    from fitkit._door.model_file import check_brdf_argument
+    from fitkit._door.paths import check_output_file
+
+    if not args.output.lower().endswith(".exr"):
+        raise ValueError(f"-o/--output {args.output!r}: a render is written as OpenEXR; expected a path ending in .exr")
+    if not 8 <= args.size <= 4096:
+        raise ValueError(f"--size {args.size}: expected an integer in [8, 4096]")
+    if not 1 <= args.spp <= 1 << 16:
+        raise ValueError(f"--spp {args.spp}: expected an integer in [1, 65536]")
+    if args.scene not in CHOICES["scene"] and not os.path.isfile(args.scene):
+        raise ValueError(f"--scene {args.scene!r}: expected one of {', '.join(CHOICES['scene'])} or an existing "
+                         "JSON scene file")
+    check_output_file(args.output)
+    check_output_file(os.path.splitext(args.output)[0] + ".png", "the PNG preview beside -o/--output")
+    check_brdf_argument(args.model)
+
+
+def _render_run(args, out):
+    import fitkit
+
+    model = fitkit.load_brdf(args.model)
+    scene = fitkit.load_scene(args.scene)
+    image, mask, _ = fitkit.render_mitsuba(model, scene, size=args.size, spp=args.spp, variant=args.variant)
+    exr, png = fitkit.write_render(args.output, image, mask, exposure=scene.exposure)
+    out.info(f"wrote {exr} and {png} (Mitsuba {args.variant}, scene {scene.name}, {args.size} px, {args.spp} spp)")
+    out.result({"output": str(exr), "preview": str(png), "scene": scene.name, "size": args.size, "spp": args.spp,
+                "variant": args.variant})
+    return 0
+
+
+COMMANDS["render"] = (
+    "Render a model's sphere under a scene in Mitsuba 3, through the exported BSDF plugin (EXR and PNG).",
+    "fitkit render model.json --scene studio -o sphere.exr",
+    _render_args, _render_run)
 
 
 # --- fit ----------------------------------------------------------------------------------------------------
@@ -707,5 +760,5 @@ COMMANDS["cache"] = (
 #: The checks a command runs before JAX is loaded (``fitkit._door``: standard library only): a refused file,
 #: spec, name or output answers within a fraction of a second. The library runs the same checks again for its
 #: own callers when the command calls it (milliseconds).
-CHECKS = {"albedo": _albedo_check, "export": _export_check, "fit": _fit_check, "fit-many": _fit_many_check,
+CHECKS = {"albedo": _albedo_check, "export": _export_check, "fit": _fit_check, "fit-many": _fit_many_check, "render": _render_check,
           "report": _report_check, "select": _select_check}

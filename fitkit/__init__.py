@@ -37,6 +37,7 @@ _PUBLIC = {
     '._spec': ('LobeSpec', 'ModelSpec', 'parse_spec'),
     '._samples': ('Provenance', 'Samples'),
     '._scene.scene': ('SCENES', 'Scene', 'load_scene'),
+    '._scene.mitsuba_render': ('render_mitsuba', 'write_render'),
     '._scene.render': ('ReferenceRender', 'render_sphere', 'render_sphere_from_samples', 'sphere_alpha'),
     '._scene.tabulate': ('DEFAULT_TABULATION', 'TABULATION_METHODS', 'TabulatedBRDF', 'tabulate_samples'),
     '._scene.imagemetrics': ('image_difference',),

@@ -17,11 +17,11 @@ from .._validate import validate_method
 from .names import check_name, name_from_path
 
 #: the source formats of ``fitkit.export`` (generated code; each takes a symbol prefix)
-SOURCE_FORMATS = ("c", "glsl", "hlsl")
+SOURCE_FORMATS = ("c", "glsl", "hlsl", "mitsuba")
 #: every format an export can write
 EXPORT_FORMATS = (*SOURCE_FORMATS, "exr", "json")
 #: file extension → export format
-EXTENSIONS = {".h": "c", ".glsl": "glsl", ".hlsl": "hlsl", ".exr": "exr", ".json": "json"}
+EXTENSIONS = {".h": "c", ".glsl": "glsl", ".hlsl": "hlsl", ".py": "mitsuba", ".exr": "exr", ".json": "json"}
 #: the files a report folder holds (``write_report``, besides its PNG and EXR images); a folder with anything
 #: else is not replaced
 REPORT_FILES = ("index.html", "report.json")

@@ -3,7 +3,8 @@
 Public surface:
 
 * :func:`export` (source text) and :func:`write` (atomic file write, format from the
-  extension) — formats selected by name from :data:`FORMATS`;
+  extension) — formats selected by name from :data:`FORMATS`: C, GLSL, HLSL, and a Mitsuba 3 BSDF plugin
+  (a Python module, ``.py``);
 * :func:`write_exr_table` / :func:`read_exr_table` — named-channel EXR lookup tables;
 * :func:`write_model_exr` / :func:`read_model_exr` — a model's coefficients as an EXR table;
 * :func:`instruction_count` — instructions per evaluation of the exported C (callgrind).
@@ -34,10 +35,10 @@ from ._exr import write_exr_table as write_exr_table
 from ._exr import write_model_exr as write_model_exr
 from ._glsl import export_glsl as export_glsl
 from ._hlsl import export_hlsl as export_hlsl
+from ._mitsuba import export_mitsuba as export_mitsuba
 
 #: Source formats: name → exporter(model, name) -> str.
-FORMATS = {"c": export_c, "glsl": export_glsl, "hlsl": export_hlsl}
-
+FORMATS = {"c": export_c, "glsl": export_glsl, "hlsl": export_hlsl, "mitsuba": export_mitsuba}
 
 
 def export(model, format: str, *, name: str = "fitkit_brdf") -> str:
@@ -48,15 +49,16 @@ def export(model, format: str, *, name: str = "fitkit_brdf") -> str:
     model : fitkit.Model or fitkit.AbstractLobe
         A lobe is exported as a one-channel model of weight 1. Models must have 3
         channels (RGB) or 1 (replicated to RGB).
-    format : {"c", "glsl", "hlsl"}
+    format : {"c", "glsl", "hlsl", "mitsuba"}
     name : str
-        Prefix of every generated symbol (``NAME_eval``, ``NAME_weights``, ...); must
-        be a C identifier.
+        Prefix of every generated symbol (``NAME_eval``, ``NAME_weights``, ...), and the
+        plugin's name for ``"mitsuba"``; must be a C identifier.
 
     Returns
     -------
     str
-        C99 header / GLSL snippet / HLSL snippet.
+        C99 header / GLSL snippet / HLSL snippet / Python module registering a Mitsuba 3
+        BSDF plugin (``register()``; :func:`export_mitsuba`).
 
     Examples
     --------
@@ -78,7 +80,7 @@ def write(model, path, format: str | None = None, *, name: str | None = None,
     defaults to the file's stem made an identifier (``garnet.h`` → ``garnet_eval``), so two exported
     headers included in one file do not collide.
 
-    Extensions: ``.h`` → C, ``.glsl`` → GLSL, ``.hlsl`` → HLSL, ``.exr`` → the model's
+    Extensions: ``.h`` → C, ``.glsl`` → GLSL, ``.hlsl`` → HLSL, ``.py`` → Mitsuba 3 plugin, ``.exr`` → the model's
     coefficient table (:func:`write_model_exr`), ``.json`` → the versioned model file. Nothing is written when generation
     fails, and an existing file is left untouched.
 
@@ -108,5 +110,6 @@ def write(model, path, format: str | None = None, *, name: str | None = None,
         return path
     text = FORMATS[format](model, name=name)  # generate fully before touching the file
     if reason is not None:
-        text = f"/* fitkit: NOT PHYSICAL, exported with allow_unphysical: {reason} */\n" + text
+        mark = f"fitkit: NOT PHYSICAL, exported with allow_unphysical: {reason}"
+        text = (f"# {mark}\n" if format == "mitsuba" else f"/* {mark} */\n") + text
     return write_text(path, text)
