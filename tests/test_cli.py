@@ -56,12 +56,13 @@ class TestGlobal:
         from fitkit._fit._solvers import SOLVER_METHODS
         from fitkit._params import ENERGY_MODES
         from fitkit._approx._table_files import TARGET_LOBES
+        from fitkit._scene.mitsuba_render import VARIANTS
         from fitkit._scene.select import METRICS
         from fitkit_cli._commands import CHOICES
 
         library = {"loss": LOSS_METHODS, "robust": [m for m in ROBUST_METHODS if m is not None],
                    "solver": SOLVER_METHODS, "energy": ENERGY_MODES, "metric": METRICS, "target": TARGET_LOBES,
-                   "scene": fitkit.SCENES, "export": [*fitkit.export.FORMATS, "exr", "json"]}
+                   "scene": fitkit.SCENES, "export": [*fitkit.export.FORMATS, "exr", "json"], "variant": VARIANTS}
         from fitkit._door.paths import EXPORT_FORMATS, SOURCE_FORMATS  # the door's copy, read before JAX
 
         assert list(fitkit.export.FORMATS) == list(SOURCE_FORMATS)
@@ -611,7 +612,7 @@ class TestCommandLineVocabulary:
 
     def test_unknown_extension_names_the_format_option(self, capsys, tmp_path):
         code, _, err = run(capsys, "export", "blinn(100)", "-o", str(tmp_path / "x.txt"))
-        assert code == 1 and "--format {c,glsl,hlsl,exr,json}" in err and "format=" not in err
+        assert code == 1 and "--format {c,glsl,hlsl,mitsuba,exr,json}" in err and "format=" not in err
         assert list(tmp_path.iterdir()) == []
 
 

@@ -72,7 +72,7 @@ def test_shell_snippets_run_as_written(five_minutes):
     assert "garnet_eval" in (five_minutes / "garnet.hlsl").read_text()
     for block in snippets("sh"):
         script = _without_install(block)
-        if script is None or "fitkit fit $M" in block:
+        if script is None or "fitkit fit $M" in block or "fitkit render" in block:
             continue
         proc = _bash(script, five_minutes)
         assert proc.returncode == 0, (script, proc.stderr[-2000:])
@@ -94,3 +94,16 @@ def test_python_snippet_runs_as_written(work):
     proc = subprocess.run([sys.executable, "-c", src], cwd=work, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert (work / "cayman.json").is_file() and "cayman_eval" in (work / "cayman.h").read_text()
+
+
+def test_mitsuba_snippet_runs_as_written(five_minutes):
+    """The Mitsuba block (export the plugin, render the sphere, load the plugin in Mitsuba), as written."""
+    from tests.test_mitsuba import _SKIP
+
+    if _SKIP is not None:
+        pytest.skip(_SKIP)
+    (block,) = [b for b in snippets("sh") if "fitkit render" in b]
+    proc = _bash(block, five_minutes)
+    assert proc.returncode == 0, (block, proc.stderr[-2000:])
+    assert (five_minutes / "garnet-sphere.exr").is_file() and (five_minutes / "garnet-sphere.png").is_file()
+    assert "FitkitBSDF[garnet_bsdf]" in proc.stdout
