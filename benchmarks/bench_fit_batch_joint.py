@@ -104,10 +104,12 @@ def main():
     data = problems(np.random.default_rng(0), args.B, args.N)
     samples = [fitkit.Samples(wi, wo, y) for wi, wo, y in data]
 
+    # the same call once before the timed one: every program it needs (the free chunk, the strict chunk of
+    # fit_batch's strict_chunk for this batch) compiled or loaded from the cache
     t = time.perf_counter()
-    fitkit.fit_batch(args.spec, samples[: args.chunk], chunk_size=args.chunk, loss="cosine")
+    fitkit.fit_batch(args.spec, samples, chunk_size=args.chunk, loss="cosine")
     compile_s = time.perf_counter() - t
-    print(f"fitkit first call on {args.chunk} materials (compile or cache load + run): {compile_s:.2f} s", flush=True)
+    print(f"fitkit first call on the {args.B} materials (compile or cache load + run): {compile_s:.2f} s", flush=True)
 
     base = {}
     for method in ("trf", "lm"):

@@ -46,7 +46,7 @@ def models():
     if garnet.is_file():
         samples = fitkit.read_samples(garnet, rgb=True)
         for spec in ("lambert+ggx:fresnel", "lambert+poly4"):
-            out[f"garnet_red {spec}"] = fitkit.fit(spec, samples, loss="cosine").model
+            out[f"garnet_red {spec}"] = fitkit.fit(spec, samples, loss="cosine", throw=False).model
     truth = fitkit.Model([fitkit.Lambert(), fitkit.SchlickFresnel(fitkit.GGX(0.25), 0.9)],
                          jnp.array([[0.95, 0.9, 0.8], [0.9, 0.9, 0.9]]))
     bright = data_synth.synthesize(truth, "hemisphere:n=600", seed=4)

@@ -7,7 +7,7 @@ elements held on the host (NumPy) and sent to the device one chunk at a time, so
 bounded for 10⁶ fits; the last chunk is padded by repeating its first element, so a single
 compiled function serves them all. Under ``energy="strict"`` the elements whose free optimum
 breaks the energy bound (closed form, unit bound or reduced quadrature) are solved again by the
-strict phase, in chunks of their own.
+strict phase, in chunks of their own (:func:`strict_chunk`: no larger than they need).
 """
 
 from __future__ import annotations
@@ -38,6 +38,15 @@ def _as_arrays(batch):
         return (np.asarray(batch.wi), np.asarray(batch.wo), np.asarray(batch.values),
                 np.asarray(batch.weights), batch.channels)
     raise TypeError(f"fit_batch(batch=...) must be a batched Samples or a list of Samples, got {type(batch).__name__}")
+
+
+def strict_chunk(count: int, chunk: int) -> int:
+    """The chunk of the strict re-run of ``count`` elements: the smallest power of two that holds them, at
+    most the free phase's ``chunk``. A chunk is padded by repeating an element, and every padded lane costs a
+    full strict solve (the Fresnel albedo bound inside every residual): one element beyond the budget in a
+    chunk of 128 cost 128 strict solves, 25 s instead of 0.12 s. Powers of two keep the compiled strict
+    programs few (log₂ chunk + 1 at most; each is cached like the free one)."""
+    return min(chunk, 1 << max(count - 1, 0).bit_length())
 
 
 def _chunked(program, spec, opts, arrays, index, chunk):
@@ -91,8 +100,8 @@ def fit_batch(spec, batch, *, options: FitOptions | None = None, chunk_size: int
         finite = np.all(np.isfinite(out["params"]), axis=1)
         redo = np.flatnonzero(finite & np.any(out["energy"] > 1.0, axis=1))
         if redo.size:
-            # the chunk size of the free phase (padded by repetition): one compiled strict program whatever the count
-            strict = _chunked(_strict_vmapped, spec, opts, arrays + (out["params"],), redo, chunk)
+            strict = _chunked(_strict_vmapped, spec, opts, arrays + (out["params"],), redo,
+                              strict_chunk(redo.size, chunk))
             for k in out:
                 out[k][redo] = strict[k]
             active[redo] = True

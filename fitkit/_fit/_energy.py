@@ -18,8 +18,10 @@ an upper bound of the lobe's maximum directional albedo over incidence.
   version of fitkit's peak-following quadrature (``fitkit._albedo``) evaluated inside jit on
   ``_THETA_GRID`` incidence angles (0–89.9°) and ``REFINE_POINTS`` more inside the bracket of
   their maximum, maximised and inflated by ``MARGIN``; it is
-  differentiable in the lobe parameters. ``fitkit.fit`` re-checks the final model with the dense
-  ``fitkit.max_albedo``.
+  differentiable in the lobe parameters. For GGX with Fresnel (the default ladder's microfacet
+  lobe) the maximum comes from a table in α instead (``_albedo_table``: the albedo is linear in f0,
+  so two curves per α suffice; as accurate as the quadrature and 10³ times cheaper). ``fitkit.fit``
+  re-checks the final model with the dense ``fitkit.max_albedo``.
 
 :func:`albedo_estimate_and_bound` also returns the same figure without ``MARGIN``: the value ``fit_batch``
 reports.
@@ -34,6 +36,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._albedo import _lobe_albedo_one
+from .._lobes import GGX, SchlickFresnel
+from ._albedo_table import table_max_albedo
 
 MARGIN = 1.02
 RADIAL_ORDER = 4
@@ -99,7 +103,10 @@ def albedo_estimate_and_bound(term, lobe, dtype, nat=None):
     if term.unit_bound:
         one = jnp.ones((), dtype)
         return one, one
-    value = quadrature_max_albedo(lobe, dtype)
+    if isinstance(lobe, SchlickFresnel) and type(lobe.lobe) is GGX:  # the table in α (``_albedo_table``)
+        value = table_max_albedo(lobe.lobe.alpha, lobe.f0, lobe.lobe.masking, dtype)
+    else:
+        value = quadrature_max_albedo(lobe, dtype)
     bound = MARGIN * value
     if nat is not None:
         free = _fresnel_free_bound(term, nat, dtype)
