@@ -12,8 +12,6 @@ import dataclasses
 import importlib.util
 import json
 import math
-import subprocess
-import sys
 
 import jax
 import jax.numpy as jnp
@@ -23,31 +21,12 @@ import pytest
 import data_synth
 import fitkit
 import fitkit.export as fe
-from fitkit._scene.mitsuba_render import environment_bitmap, render_mitsuba, use_supported_llvm
+from fitkit._scene.mitsuba_render import environment_bitmap, render_mitsuba
 from fitkit._scene.imagemetrics import image_difference
 from fitkit._scene.render import sphere_normals
 
-from .test_sampling import _PROBE, COAT, LOBES, TWO_LOBES
+from .test_sampling import _SKIP, COAT, LOBES, TWO_LOBES  # _SKIP: why Mitsuba's LLVM variant cannot run here
 
-use_supported_llvm()
-
-
-def _mitsuba_llvm():
-    try:
-        import mitsuba  # noqa: F401
-    except ImportError:
-        return "mitsuba is not installed (pip install -e '.[test]')"
-    import os
-
-    probe = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True, timeout=120,
-                           env=os.environ.copy())
-    if probe.returncode != 0 or probe.stdout.strip() != "1.5":
-        tail = (probe.stderr.strip().splitlines() or ["no output"])[-1][:200]
-        return f"Mitsuba's llvm_ad_rgb variant does not run here (its LLVM JIT: {tail}); install libllvm19"
-    return None
-
-
-_SKIP = _mitsuba_llvm()
 pytestmark = pytest.mark.skipif(_SKIP is not None, reason=_SKIP or "")
 
 MODELS = {**LOBES, "lambert+ggx:fresnel": TWO_LOBES, "lambert+poly4+blinn": COAT}
@@ -250,7 +229,7 @@ def fitted():
 def test_white_furnace_in_mitsuba(fitted):
     """Mitsuba renders each fitted model in a white furnace (constant radiance 1): the mean over each ring of
     pixels at one view angle is the directional albedo a(θo) — at most 1 + 1e-2 per channel, and equal to
-    fitkit's albedo quadrature there within 1.5 %."""
+    fitkit's albedo over the ring's pixels within 1.5 %."""
     size, spp = 32, 1024
     n, _ = sphere_normals(size)
     theta = np.degrees(np.arccos(np.clip(n[..., 2], -1, 1)))
@@ -260,22 +239,24 @@ def test_white_furnace_in_mitsuba(fitted):
         img, mask, cov = render_mitsuba(model, "furnace", size=size, spp=spp, seed=1)
         full = mask & (cov > 0.999)
         assert img[mask].max() < 1.1, name  # per pixel, within the noise of 1024 samples
+        grid = np.linspace(0.0, 80.0, 161)
+        curve = np.asarray(fitkit.albedo(model, jnp.asarray(np.radians(grid)))).reshape(len(grid), -1)
         for lo in edges:
             ring = full & (theta >= lo) & (theta < lo + 10)
             a = img[ring].mean(axis=0)
-            ref = np.asarray(fitkit.albedo(model, jnp.array([math.radians(theta[ring].mean())])))[0]
-            ref = np.broadcast_to(ref, (3,))
+            # fitkit's albedo averaged over the ring's own pixels (the curve is not linear across a ring)
+            ref = np.broadcast_to(np.stack([np.interp(theta[ring], grid, c) for c in curve.T]).mean(axis=1), (3,))
             if a.max() > 1 + 1e-2 or np.any(np.abs(a - ref) > 0.015 * np.maximum(ref, 0.05)):
                 problems.append(f"{name} θo {lo:g}-{lo + 10:g}°: Mitsuba {a.round(4)} fitkit {ref.round(4)}")
     assert not problems, "\n".join(problems)
 
 
-@pytest.mark.parametrize("scene,samples", [("point", None), ("sun", 512), ("grazing", None), ("studio", 4096)])
+@pytest.mark.parametrize("scene,samples", [("point", None), ("sun", 512), ("grazing", None), ("studio", 512)])
 def test_fitkit_sphere_agrees_with_mitsuba(fitted, scene, samples):
     """fitkit's sphere render and Mitsuba's, same model, same scene, equal sample counts per pixel (fitkit's
-    environment directions = Mitsuba's samples): CIEDE2000 mean ≤ 1 over the pixels the sphere covers whole.
-    The studio's small soft boxes need 4096 samples for either renderer to converge (at 512, fitkit's
-    deterministic mixture is ΔE ≈ 1.6 from Mitsuba's converged render: docs/report.md)."""
+    environment directions = Mitsuba's samples; 512, the scenes' default): CIEDE2000 mean ≤ 1 over the pixels
+    the sphere covers whole. (The studio needs fitkit's cones about its soft boxes: with the BRDF-side
+    mixture alone its 512 directions were ΔE 1.2–2.0 from Mitsuba's converged render.)"""
     from fitkit._scene.scene import load_scene
 
     sc = load_scene(scene)

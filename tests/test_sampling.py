@@ -9,7 +9,6 @@ process: .ci/run installs libllvm19); the module probes it in a child process an
 when it does not work.
 """
 
-import glob
 import math
 import os
 import re
@@ -22,17 +21,9 @@ import numpy as np
 import pytest
 
 import fitkit
+from fitkit._scene.mitsuba_render import use_supported_llvm
 
-
-def _llvm_library():
-    """The newest libLLVM on the system (Dr.Jit's JIT needs one it supports; it picks LLVM 15 by itself)."""
-    found = sorted(glob.glob("/usr/lib/*/libLLVM.so.1[6-9]*") + glob.glob("/usr/lib/*/libLLVM-1[6-9].so")
-                   + glob.glob("/usr/lib/llvm-1[6-9]/lib/libLLVM*.so*"))
-    return found[-1] if found else None
-
-
-if "DRJIT_LIBLLVM_PATH" not in os.environ and _llvm_library():
-    os.environ["DRJIT_LIBLLVM_PATH"] = _llvm_library()
+use_supported_llvm()  # DRJIT_LIBLLVM_PATH → the newest libLLVM ≥ 16, unless set
 
 _PROBE = ("import mitsuba as mi, drjit as dr; mi.set_variant('llvm_ad_rgb'); "
           "x = dr.maximum(mi.Float([1.0, -2.0]), 0.5); print(float(dr.sum(x)[0] if hasattr(dr.sum(x), '__len__') "

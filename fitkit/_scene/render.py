@@ -7,8 +7,9 @@ frame at n (Duff et al. 2017), and the reflected radiance
     L(wo) = Σ_lights f(wi, wo) cos θi E_light  +  ∫ f(wi, wo) L_env(wi) cos θi dωi.
 
 The environment integral uses one fixed, deterministic set of directions per pixel
-(a rank-1 R2 lattice, Roberts 2018), drawn from a mixture of a cosine lobe about n and
-power-cosine lobes cos^k about the mirror direction (k = 8, 64, 512, 4096), combined
+(a rank-1 R2 lattice, Roberts 2018), drawn from a mixture of a cosine lobe about n,
+power-cosine lobes cos^k about the mirror direction (k = 8, 64, 512, 4096) and, for the
+studio, a cone about each soft box (emitter sampling: half the directions), combined
 with the balance heuristic over the whole mixture (Veach & Guibas 1995, the
 "deterministic mixture" estimator) — unbiased for any lobe; a white furnace reproduces
 the directional albedo to about 1% (tests/test_render.py). No
@@ -100,26 +101,71 @@ def _r2(count: int, offset: int) -> np.ndarray:
     return np.stack([(0.5 + k / g) % 1.0, (0.5 + k / g**2) % 1.0], axis=-1)
 
 
-def _sampler_plan(total: int):
-    """Per-component unit-square points, (kind, k, points) with counts summing to ``total``."""
-    counts = [int(round(frac * total)) for _, _, frac in _MIXTURE]
+#: the share of the environment samples drawn towards the studio's soft boxes (emitter sampling)
+_LIGHT_SHARE = 0.5
+
+
+def _mixture(env):
+    """(kind, parameter, fraction) of the environment sampler: the BRDF-side mixture (``_MIXTURE``), and for an
+    environment of small bright regions (the studio's soft boxes) a cone about each box, uniform over its
+    solid angle (emitter sampling), taking ``_LIGHT_SHARE`` of the samples in proportion to each box's power.
+    Without the cones the studio's 512 directions left fitkit's sphere ΔE2000 ≈ 1.2–2.0 from Mitsuba's
+    converged render (benchmarks/mitsuba_spheres.py): the boxes are 10–16° wide, and a BRDF-driven direction
+    rarely hits one."""
+    boxes = getattr(env, "softboxes", ()) if env is not None and env.type == "studio" else ()
+    if not boxes:
+        return _MIXTURE
+    cones = []
+    for box in boxes:
+        cos_r = math.cos(min(box.radius * 1.15, math.pi / 2))  # the soft edge ends at 1.15 × the radius
+        cones.append((tuple(box.direction), cos_r, float(np.mean(box.rgb)) * (1.0 - cos_r)))
+    power = sum(c[2] for c in cones)
+    if not power > 0:
+        return _MIXTURE
+    return tuple((kind, k, frac * (1.0 - _LIGHT_SHARE)) for kind, k, frac in _MIXTURE) + tuple(
+        ("cone", (d, cos_r), _LIGHT_SHARE * p / power) for d, cos_r, p in cones)
+
+
+def _sampler_plan(total: int, env=None):
+    """Per-component unit-square points, (kind, parameter, count, points) with counts summing to ``total``."""
+    mixture = _mixture(env)
+    counts = [int(round(frac * total)) for _, _, frac in mixture]
     counts[0] += total - sum(counts)
     plan, offset = [], 0
-    for (kind, k, _), cnt in zip(_MIXTURE, counts):
+    for (kind, k, _), cnt in zip(mixture, counts):
         plan.append((kind, k, cnt, _r2(cnt, offset)))
         offset += cnt
     return plan
 
 
-def _sampler_local(total: int):
-    """Fixed local directions of each component (NumPy): [(kind, k, (cnt, 3) unit vectors)]."""
+def _basis_np(d):
+    """(t, b) of a unit vector d (NumPy, Duff et al. 2017, listing 3)."""
+    sign = 1.0 if d[2] >= 0 else -1.0
+    a = -1.0 / (sign + d[2])
+    b = d[0] * d[1] * a
+    return (np.array([1.0 + sign * d[0] ** 2 * a, sign * b, -sign * d[0]]),
+            np.array([b, sign + d[1] ** 2 * a, -d[1]]))
+
+
+def _sampler_local(total: int, env=None):
+    """Fixed directions of each component (NumPy): [(kind, parameter, count, (count, 3) unit vectors)] — local
+    to the pixel's frame (cosine: about n; power: about the mirror direction), in the camera frame for a
+    cone (about a soft box)."""
     out = []
-    for kind, k, cnt, pts in _sampler_plan(total):
+    for kind, k, cnt, pts in _sampler_plan(total, env):
         u, v = pts[:, 0], pts[:, 1]
-        cos_a = np.sqrt(1.0 - u) if kind == "cosine" else (1.0 - u) ** (1.0 / (k + 1.0))
+        if kind == "cone":
+            d, cos_r = np.asarray(k[0], float), k[1]
+            cos_a = 1.0 - u * (1.0 - cos_r)
+        else:
+            cos_a = np.sqrt(1.0 - u) if kind == "cosine" else (1.0 - u) ** (1.0 / (k + 1.0))
         sin_a = np.sqrt(np.clip(1.0 - cos_a**2, 0.0, 1.0))
         phi = 2.0 * math.pi * v
-        out.append((kind, k, cnt, np.stack([sin_a * np.cos(phi), sin_a * np.sin(phi), cos_a], axis=-1)))
+        local = np.stack([sin_a * np.cos(phi), sin_a * np.sin(phi), cos_a], axis=-1)
+        if kind == "cone":
+            t, b = _basis_np(d)
+            local = local @ np.stack([t, b, d])
+        out.append((kind, k, cnt, local))
     return out
 
 
@@ -131,6 +177,9 @@ def _env_pixel(brdf, env, plan, total, n, wo):
     tr, br = _frame(r)
     dirs = []
     for kind, k, cnt, loc in plan:
+        if kind == "cone":  # already in the camera frame
+            dirs.append(jnp.asarray(loc, dt))
+            continue
         basis = jnp.stack([t, b, n]) if kind == "cosine" else jnp.stack([tr, br, r])
         dirs.append(jnp.asarray(loc, dt) @ basis)
     w = jnp.concatenate(dirs, axis=0)  # (total, 3)
@@ -141,6 +190,9 @@ def _env_pixel(brdf, env, plan, total, n, wo):
         frac = cnt / total
         if kind == "cosine":
             pdf = pdf + frac * jnp.clip(cos_i, 0.0, None) / math.pi
+        elif kind == "cone":
+            inside = (w @ jnp.asarray(k[0], dt)) >= k[1]
+            pdf = pdf + frac * jnp.where(inside, 1.0 / (2.0 * math.pi * (1.0 - k[1])), 0.0)
         else:
             pdf = pdf + frac * (k + 1.0) / (2.0 * math.pi) * cos_r**k
     ok = (cos_i > 0) & (pdf > 0)
@@ -174,7 +226,7 @@ def _lights_pixel(brdf, lights, n, wo):
 @eqx.filter_jit
 def _shade(brdf, scene: Scene, normals):
     wo = jnp.asarray([0.0, 0.0, 1.0], normals.dtype)
-    plan = None if scene.environment is None else _sampler_local(scene.environment.samples)
+    plan = None if scene.environment is None else _sampler_local(scene.environment.samples, scene.environment)
 
     def one(n):
         out = _lights_pixel(brdf, scene.lights, n, wo)
