@@ -70,6 +70,30 @@ class TestFurnace:
         assert err.max() < 0.015 and err.mean() < 0.005, (err.max(), err.mean())
 
 
+class TestStudio:
+    def test_studio_converges_at_its_default_directions(self):
+        """Under the studio (small bright soft boxes) the 512 default directions, a cone about each box among
+        them, give the render of 16384 directions within ΔE2000 0.5 mean (the BRDF-side mixture alone was
+        1.2–2.0 from Mitsuba's converged render at 512: tests/test_mitsuba.py, docs/mitsuba_spheres.md), for a
+        glossy and a diffuse model; and the cones are in the plan."""
+        import dataclasses
+
+        from fitkit._scene.render import _sampler_plan
+        from fitkit._scene.scene import SCENES
+
+        studio = SCENES["studio"]
+        kinds = [kind for kind, *_ in _sampler_plan(512, studio.environment)]
+        assert kinds.count("cone") == len(studio.environment.softboxes)
+        dense = dataclasses.replace(studio, environment=dataclasses.replace(studio.environment, samples=16384))
+        glossy = fitkit.Model([fitkit.Lambert(), fitkit.SchlickFresnel(fitkit.GGX(0.15), 0.04)],
+                              [[0.3, 0.2, 0.1], [0.6, 0.6, 0.6]])
+        for model in (glossy, fitkit.Model([fitkit.Lambert()], [[0.5, 0.4, 0.3]])):
+            a = fitkit.render_sphere(model, studio, size=32)
+            b = fitkit.render_sphere(model, dense, size=32)
+            d = fitkit.image_difference(a, b, fitkit.sphere_alpha(32, studio), studio.exposure)
+            assert d["delta_e_mean"] < 0.5, d
+
+
 class TestReference:
     def test_reference_matches_model_where_covered(self):
         model = fitkit.Model([fitkit.Lambert(), fitkit.normalized(fitkit.BlinnPhong(20.0))],
