@@ -11,7 +11,7 @@ strict fit ends on the bound, max albedo 1). For each preset scene and each numb
 pixels the sphere covers whole (48 px), after the scene's exposure and tone mapping (``fitkit.image_difference``),
 and both renderers' wall times. Then Mitsuba's own convergence: its render at 512 spp against 16384 spp, which
 tells how much of a difference is Mitsuba's noise. The furnace table: ring means of Mitsuba's white-furnace
-render (32 px, 4096 spp) against ``fitkit.albedo`` averaged over the ring's pixels.
+render (32 px, 4096 spp) against ``fitkit.albedo`` averaged over the ring's pixels' footprints (Mitsuba's box filter).
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ import numpy as np  # noqa: E402
 import data_synth  # noqa: E402
 import fitkit  # noqa: E402
 from fitkit._scene.imagemetrics import image_difference  # noqa: E402
-from fitkit._scene.mitsuba_render import render_mitsuba  # noqa: E402
+from fitkit._scene.mitsuba_render import footprint_view_angles, render_mitsuba  # noqa: E402
 from fitkit._scene.render import sphere_normals  # noqa: E402
 from fitkit._scene.scene import SCENES  # noqa: E402
 
@@ -96,13 +96,15 @@ def furnace(ms):
         img, mask, cov = render_mitsuba(model, "furnace", size=size, spp=spp, seed=1)
         full = mask & (cov > 0.999)
         worst, top = 0.0, 0.0
-        grid = np.linspace(0.0, 80.0, 161)
+        grid = np.linspace(0.0, 89.9, 900)
         curve = np.asarray(fitkit.albedo(model, jnp.asarray(np.radians(grid)))).reshape(len(grid), -1)
+        foot = footprint_view_angles(size)
         for lo in range(0, 80, 10):
             ring = full & (theta >= lo) & (theta < lo + 10)
             a = img[ring].mean(axis=0)
-            # fitkit's albedo averaged over the ring's own pixels (the curve is not linear across a ring)
-            ref = np.broadcast_to(np.stack([np.interp(theta[ring], grid, c) for c in curve.T]).mean(axis=1), (3,))
+            # fitkit's albedo over each pixel's footprint (the box filter's), averaged over the ring's pixels
+            ref = np.broadcast_to(np.stack([np.nanmean(np.interp(foot[ring], grid, c), axis=1) for c in curve.T])
+                                  .mean(axis=1), (3,))
             worst = max(worst, float(np.max(np.abs(a - ref) / np.maximum(ref, 0.05))))
             top = max(top, float(a.max()))
         rows.append((name, top, float(np.asarray(fitkit.max_albedo(model).value).max()), worst))
@@ -128,7 +130,7 @@ def main():
         lines.append(f"| {r[0]} | {r[1]} | {r[2]} | {r[3]} | {r[4]:.3f} | {r[5]:.3f} | {r[6]} | {r[7]:.1f} | {r[8]:.1f} |")
     lines += ["", "White furnace in Mitsuba (32 px, 4096 spp): the largest ring mean (directional albedo at the ring's "
               "view angle, any channel), fitkit's dense max albedo, and the worst relative difference of a ring "
-              "mean from `fitkit.albedo` averaged over the ring's pixels.", "",
+              "mean from `fitkit.albedo` averaged over the ring's pixels' footprints (the box filter).", "",
               "| model | Mitsuba max ring mean | fitkit max albedo | worst ring vs fitkit.albedo |",
               "| --- | ---: | ---: | ---: |"]
     for r in f_rows:

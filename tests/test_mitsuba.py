@@ -21,7 +21,7 @@ import pytest
 import data_synth
 import fitkit
 import fitkit.export as fe
-from fitkit._scene.mitsuba_render import environment_bitmap, render_mitsuba
+from fitkit._scene.mitsuba_render import environment_bitmap, footprint_view_angles, render_mitsuba
 from fitkit._scene.imagemetrics import image_difference
 from fitkit._scene.render import sphere_normals
 
@@ -229,7 +229,8 @@ def fitted():
 def test_white_furnace_in_mitsuba(fitted):
     """Mitsuba renders each fitted model in a white furnace (constant radiance 1): the mean over each ring of
     pixels at one view angle is the directional albedo a(θo) — at most 1 + 1e-2 per channel, and equal to
-    fitkit's albedo over the ring's pixels within 1.5 %."""
+    fitkit's albedo over the ring's pixels' footprints
+    (Mitsuba's box filter) within 1.5 %."""
     size, spp = 32, 1024
     n, _ = sphere_normals(size)
     theta = np.degrees(np.arccos(np.clip(n[..., 2], -1, 1)))
@@ -239,13 +240,15 @@ def test_white_furnace_in_mitsuba(fitted):
         img, mask, cov = render_mitsuba(model, "furnace", size=size, spp=spp, seed=1)
         full = mask & (cov > 0.999)
         assert img[mask].max() < 1.1, name  # per pixel, within the noise of 1024 samples
-        grid = np.linspace(0.0, 80.0, 161)
+        grid = np.linspace(0.0, 89.9, 900)
         curve = np.asarray(fitkit.albedo(model, jnp.asarray(np.radians(grid)))).reshape(len(grid), -1)
+        foot = footprint_view_angles(size)
         for lo in edges:
             ring = full & (theta >= lo) & (theta < lo + 10)
             a = img[ring].mean(axis=0)
-            # fitkit's albedo averaged over the ring's own pixels (the curve is not linear across a ring)
-            ref = np.broadcast_to(np.stack([np.interp(theta[ring], grid, c) for c in curve.T]).mean(axis=1), (3,))
+            # fitkit's albedo over each pixel's footprint (the box filter's), averaged over the ring's pixels
+            ref = np.broadcast_to(np.stack([np.nanmean(np.interp(foot[ring], grid, c), axis=1) for c in curve.T])
+                                  .mean(axis=1), (3,))
             if a.max() > 1 + 1e-2 or np.any(np.abs(a - ref) > 0.015 * np.maximum(ref, 0.05)):
                 problems.append(f"{name} θo {lo:g}-{lo + 10:g}°: Mitsuba {a.round(4)} fitkit {ref.round(4)}")
     assert not problems, "\n".join(problems)

@@ -34,7 +34,7 @@ import numpy as np
 from .render import sphere_alpha
 from .scene import ENVIRONMENTS, load_scene
 
-__all__ = ["render_mitsuba", "mitsuba_scene", "write_render"]
+__all__ = ["render_mitsuba", "mitsuba_scene", "write_render", "footprint_view_angles"]
 
 VARIANTS = ("llvm_ad_rgb", "scalar_rgb")
 _ENV_SIZE = (1024, 2048)  # (height, width) of the environment bitmap: 0.18° per texel
@@ -78,6 +78,19 @@ def environment_bitmap(env, size=_ENV_SIZE) -> np.ndarray:
     phi, theta = np.meshgrid(2.0 * math.pi * u, math.pi * v)
     d = np.stack([np.sin(theta) * np.sin(phi), np.cos(theta), -np.sin(theta) * np.cos(phi)], axis=-1)
     return np.asarray(ENVIRONMENTS[env.type](env, d, np), dtype=np.float32)
+
+
+def footprint_view_angles(size: int, sub: int = 8) -> np.ndarray:
+    """(size, size, sub²) view angles θo (degrees) at ``sub`` × ``sub`` points spread over each pixel of the
+    orthographic sphere, NaN off the disc: the footprint Mitsuba's box filter averages a pixel over. Near the
+    rim one pixel spans many degrees (14° at θo ≈ 75° for 32 px), so a pixel's value there is the mean of a
+    steep albedo curve over that span, not its value at the pixel centre."""
+    c = (np.arange(size)[:, None] + (np.arange(sub)[None, :] + 0.5) / sub) / size * 2.0 - 1.0  # (size, sub)
+    x = c[None, :, None, :]  # columns
+    y = -c[:, None, :, None]  # rows, +y up
+    r2 = x * x + y * y  # (size, size, sub, sub)
+    theta = np.degrees(np.arcsin(np.sqrt(np.where(r2 < 1.0, r2, np.nan))))
+    return theta.reshape(size, size, sub * sub)
 
 
 def mitsuba_scene(scene, bsdf: dict, *, size: int, spp: int, seed: int = 0) -> dict:
