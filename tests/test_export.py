@@ -288,7 +288,7 @@ class TestWrite:
         assert not any(tmp_path.iterdir())
 
     def test_bad_format(self, tmp_path):
-        with pytest.raises(ValueError, match=r"^export\(format='cuda'\) must be one of: c, glsl, hlsl$"):
+        with pytest.raises(ValueError, match=r"^export\(format='cuda'\) must be one of: c, glsl, hlsl, mitsuba$"):
             fe.export(fk.Lambert(), "cuda")
         with pytest.raises(ValueError, match="extension '.txt'"):
             fe.write(fk.Lambert(), tmp_path / "m.txt")

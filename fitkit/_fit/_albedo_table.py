@@ -30,6 +30,9 @@ import pathlib
 import jax.numpy as jnp
 import numpy as np
 
+from .._albedo import albedo
+from .._lobes import GGX, SchlickFresnel
+
 PATH = pathlib.Path(__file__).with_name("ggx_fresnel_albedo.npz")
 ALPHA_RANGE = (1e-3, 2.0)
 N_ALPHA = 96
@@ -47,9 +50,6 @@ def alpha_nodes() -> np.ndarray:
 def build(masking: str, rows=None) -> np.ndarray:
     """(2, rows, len(THETA)) float64: the curves a₁ (f0 = 1) and a₅ (f0 = 0) by ``fitkit.albedo`` at the
     roughness nodes ``rows`` (default all)."""
-    from .._albedo import albedo
-    from .._lobes import GGX, SchlickFresnel
-
     rows = range(N_ALPHA) if rows is None else rows
     theta = jnp.asarray(THETA, jnp.float64)
     nodes = alpha_nodes()

@@ -31,7 +31,11 @@ import tempfile
 
 import numpy as np
 
+from .._atomic import Staged
+from ..export import export_mitsuba, write_exr_table
+from .imagemetrics import to_srgb8
 from .render import sphere_alpha
+from .report_figures import _png
 from .scene import ENVIRONMENTS, load_scene
 
 __all__ = ["render_mitsuba", "mitsuba_scene", "write_render", "footprint_view_angles"]
@@ -123,8 +127,6 @@ def mitsuba_scene(scene, bsdf: dict, *, size: int, spp: int, seed: int = 0) -> d
 
 
 def _plugin(model, folder: pathlib.Path, name: str):
-    from ..export import export_mitsuba
-
     path = folder / f"{name}.py"
     path.write_text(export_mitsuba(model, name=name), encoding="utf-8")
     spec = importlib.util.spec_from_file_location(name, path)
@@ -176,11 +178,6 @@ def render_mitsuba(model, scene="studio", *, size: int = 128, spp: int = 256, va
 def write_render(path, image, alpha, *, exposure: float = 1.0) -> tuple[pathlib.Path, pathlib.Path]:
     """The render as a linear EXR (R, G, B, A = ``alpha``) at ``path`` and a PNG preview beside it (same stem;
     the scene's exposure, Reinhard tone mapping, sRGB), written as one transaction (both or neither)."""
-    from .._atomic import Staged
-    from ..export import write_exr_table
-    from .imagemetrics import to_srgb8
-    from .report_figures import _png
-
     path = pathlib.Path(path)
     if path.suffix.lower() != ".exr":
         raise ValueError(f"{path}: a render is written as OpenEXR; the output must end in .exr")
