@@ -219,7 +219,10 @@ def _render_run(args, out):
 
     model = fitkit.load_brdf(args.model)
     scene = fitkit.load_scene(args.scene)
-    image, mask, _ = fitkit.render_mitsuba(model, scene, size=args.size, spp=args.spp, variant=args.variant)
+    try:
+        image, mask, _ = fitkit.render_mitsuba(model, scene, size=args.size, spp=args.spp, variant=args.variant)
+    except ImportError as err:  # no mitsuba, or its variant cannot start: one line, like any input error
+        raise ValueError(str(err)) from None
     exr, png = fitkit.write_render(args.output, image, mask, exposure=scene.exposure)
     out.info(f"wrote {exr} and {png} (Mitsuba {args.variant}, scene {scene.name}, {args.size} px, {args.spp} spp)")
     out.result({"output": str(exr), "preview": str(png), "scene": scene.name, "size": args.size, "spp": args.spp,
@@ -760,5 +763,5 @@ COMMANDS["cache"] = (
 #: The checks a command runs before JAX is loaded (``fitkit._door``: standard library only): a refused file,
 #: spec, name or output answers within a fraction of a second. The library runs the same checks again for its
 #: own callers when the command calls it (milliseconds).
-CHECKS = {"albedo": _albedo_check, "export": _export_check, "fit": _fit_check, "fit-many": _fit_many_check, "render": _render_check,
-          "report": _report_check, "select": _select_check}
+CHECKS = {"albedo": _albedo_check, "export": _export_check, "fit": _fit_check, "fit-many": _fit_many_check,
+          "render": _render_check, "report": _report_check, "select": _select_check}

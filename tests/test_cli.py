@@ -634,3 +634,13 @@ def test_physics_check_is_remembered_by_content(tmp_path, monkeypatch):
     assert _energy_report.physical_violation(model) is None and calls == []  # remembered
     brighter = fitkit.Model(model.lobes, np.array([[0.3, 0.2, 0.1], [3.0, 3.0, 3.0]]), channels=("r", "g", "b"))
     assert "max albedo" in _energy_report.physical_violation(brighter) and len(calls) == 1  # measured
+
+
+def test_render_without_mitsuba_is_one_line(tmp_path, capsys, monkeypatch):
+    """``fitkit render`` where Mitsuba cannot be imported: exit 1, one line naming the extra, nothing written."""
+    monkeypatch.setitem(sys.modules, "mitsuba", None)
+    fitkit.save_model(fitkit.Model([fitkit.Lambert()], [[0.5, 0.4, 0.3]]), tmp_path / "m.json")
+    code = main(["render", str(tmp_path / "m.json"), "--size", "16", "--spp", "1", "-o", str(tmp_path / "s.exr")])
+    err = capsys.readouterr().err.strip()
+    assert code == 1 and "fitkit[mitsuba]" in err and len(err.splitlines()) == 1, err
+    assert not (tmp_path / "s.exr").exists() and not (tmp_path / "s.png").exists()

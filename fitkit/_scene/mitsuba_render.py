@@ -70,7 +70,7 @@ def _mitsuba(variant: str):
     try:
         mi.set_variant(variant)
     except Exception as err:  # noqa: BLE001 — an LLVM Dr.Jit cannot load, a variant not built
-        raise RuntimeError(f"Mitsuba's {variant} variant does not run here: {err}") from None
+        raise ImportError(f"Mitsuba's {variant} variant does not run here: {err}") from None
     return mi
 
 
@@ -158,6 +158,11 @@ def render_mitsuba(model, scene="studio", *, size: int = 128, spp: int = 256, va
         ``fitkit.sphere_alpha(size, scene)``.
     coverage : ndarray (size, size) float32
         Mitsuba's alpha (the fraction of the pixel the sphere covers).
+
+    Raises
+    ------
+    ImportError
+        Mitsuba is not installed, or the variant cannot start here.
     """
     if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or not 8 <= size <= 4096:
         raise ValueError(f"render_mitsuba(size={size!r}) must be an integer in [8, 4096]")
