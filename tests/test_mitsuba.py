@@ -9,7 +9,6 @@ process and skips with the reason when it does not run.
 """
 
 import dataclasses
-import importlib.util
 import json
 import math
 
@@ -20,8 +19,7 @@ import pytest
 
 import data_synth
 import fitkit
-import fitkit.export as fe
-from fitkit._scene.mitsuba_render import environment_bitmap, footprint_view_angles, render_mitsuba
+from fitkit._scene.mitsuba_render import environment_bitmap, footprint_view_angles, load_plugin, render_mitsuba
 from fitkit._scene.imagemetrics import image_difference
 from fitkit._scene.render import sphere_normals
 
@@ -34,17 +32,6 @@ MODELS = {**LOBES, "lambert+ggx:fresnel": TWO_LOBES, "lambert+poly4+blinn": COAT
 
 def _model(m):
     return m if isinstance(m, fitkit.Model) else fitkit.Model([m], [1.0])
-
-
-def _plugin(model, tmp_path, name):
-    """Write the exported module, import it and register its plugin in the current variant."""
-    path = tmp_path / f"{name}.py"
-    path.write_text(fe.export(model, "mitsuba", name=name))  # unit-weight lobes need not conserve energy everywhere
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    module.register()
-    return module
 
 
 def _directions(rng, n):
@@ -128,7 +115,7 @@ def test_plugin_matches_fitkit_in_the_jit_variant(tmp_path):
     wi, wo, u = _directions(rng, 4000), _directions(rng, 4000), rng.random((4000, 3)).astype(np.float32)
     problems = []
     for k, (name, model) in enumerate(MODELS.items()):
-        _plugin(model, tmp_path, f"plug{k}")
+        load_plugin(model, tmp_path, f"plug{k}")
         bsdf = mi.load_dict({"type": f"plug{k}"})
         got = _through_mitsuba(mi, dr, bsdf, wi, wo, u, vector=True)
         problems += [f"{name}: {p}" for p in _compare(model, wi, wo, u, *got)]
@@ -147,7 +134,7 @@ def test_plugin_matches_fitkit_in_the_scalar_variant(tmp_path):
         problems = []
         for k, name in enumerate(("lambert+ggx:fresnel", "lambert+poly4+blinn", "ndfpoly4", "lyon", "beckmann",
                                   "poly4:fresnel", "phong")):
-            _plugin(MODELS[name], tmp_path, f"sca{k}")
+            load_plugin(MODELS[name], tmp_path, f"sca{k}")
             bsdf = mi.load_dict({"type": f"sca{k}"})
             got = _through_mitsuba(mi, dr, bsdf, wi, wo, u, vector=False)
             problems += [f"{name}: {p}" for p in _compare(MODELS[name], wi, wo, u, *got)]
@@ -170,7 +157,7 @@ def test_chi2_of_the_plugin(name, tmp_path):
     from mitsuba.chi2 import BSDFAdapter, ChiSquareTest, SphericalDomain
 
     plugin = f"chi{CHI2_MODELS.index(name)}"
-    _plugin(MODELS[name], tmp_path, plugin)
+    load_plugin(MODELS[name], tmp_path, plugin)
     failed = []
     for deg in (0, 30, 60, 85):
         t = math.radians(deg)

@@ -43,9 +43,8 @@ def _as_arrays(batch):
 def strict_chunk(count: int, chunk: int) -> int:
     """The chunk of the strict re-run of ``count`` elements: the smallest power of two that holds them, at
     most the free phase's ``chunk``. A chunk is padded by repeating an element, and every padded lane costs a
-    full strict solve (the Fresnel albedo bound inside every residual): one element beyond the budget in a
-    chunk of 128 cost 128 strict solves, 25 s instead of 0.12 s. Powers of two keep the compiled strict
-    programs few (log₂ chunk + 1 at most; each is cached like the free one)."""
+    full strict solve: one element beyond the budget in a chunk of 128 cost 128 strict solves. Powers of two
+    keep the compiled strict programs few (log₂ chunk + 1 at most; each is cached like the free one)."""
     return min(chunk, 1 << max(count - 1, 0).bit_length())
 
 

@@ -20,7 +20,8 @@ an upper bound of the lobe's maximum directional albedo over incidence.
   their maximum, maximised and inflated by ``MARGIN``; it is
   differentiable in the lobe parameters. For GGX with Fresnel (the default ladder's microfacet
   lobe) the maximum comes from a table in α instead (``_albedo_table``: the albedo is linear in f0,
-  so two curves per α suffice; as accurate as the quadrature and 10³ times cheaper). ``fitkit.fit``
+  so two curves per α suffice; as accurate as the quadrature and over 5000 times cheaper:
+  benchmarks/bench_albedo_bound.py). ``fitkit.fit``
   re-checks the final model with the dense ``fitkit.max_albedo``.
 
 :func:`albedo_estimate_and_bound` also returns the same figure without ``MARGIN``: the value ``fit_batch``

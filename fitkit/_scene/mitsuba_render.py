@@ -126,13 +126,16 @@ def mitsuba_scene(scene, bsdf: dict, *, size: int, spp: int, seed: int = 0) -> d
     return d
 
 
-def _plugin(model, folder: pathlib.Path, name: str):
-    path = folder / f"{name}.py"
+def load_plugin(model, folder, name: str):
+    """Export ``model`` as the plugin module ``folder/name.py``, import it and register the plugin ``name`` in
+    the current Mitsuba variant; returns the module."""
+    path = pathlib.Path(folder) / f"{name}.py"
     path.write_text(export_mitsuba(model, name=name), encoding="utf-8")
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     module.register(name)
+    return module
 
 
 def render_mitsuba(model, scene="studio", *, size: int = 128, spp: int = 256, variant: str = "llvm_ad_rgb",
@@ -172,7 +175,7 @@ def render_mitsuba(model, scene="studio", *, size: int = 128, spp: int = 256, va
     mi = _mitsuba(variant)
     name = f"fitkit_render_{next(_count)}"
     with tempfile.TemporaryDirectory(prefix="fitkit-mitsuba-") as tmp:
-        _plugin(model, pathlib.Path(tmp), name)
+        load_plugin(model, tmp, name)
     sc = mi.load_dict(mitsuba_scene(scene, {"type": name}, size=int(size), spp=int(spp), seed=seed))
     out = np.array(mi.render(sc), dtype=np.float32)
     mask = sphere_alpha(int(size), scene)

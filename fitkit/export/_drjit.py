@@ -13,8 +13,8 @@ are already Python's; :func:`translate` parses that language and prints it as Py
 * ``scalar`` — Python floats (``scalar_rgb``): ternaries are Python's conditional expressions and ``if`` is
   Python's, so an untaken branch is not evaluated (Python raises on a division by zero where C gives inf).
 
-The language is the emitters' own, not C: anything else is a ``SyntaxError`` naming the token, which a test
-(every lobe form through both modes) keeps from happening to a user.
+The language is the emitters' own, not C: anything else is a ``SyntaxError`` naming the token; the tests
+translate every lobe form (both modes for seven of them, tests/test_mitsuba.py) so a user never meets one.
 """
 
 from __future__ import annotations
@@ -262,11 +262,3 @@ def translate(lines, *, vector: bool, indent: str = "    ") -> list[str]:
     p.emit(parse(lines), indent, None, set())
     return p.lines
 
-
-def expression(text: str, *, vector: bool) -> str:
-    """One expression of the emitters' language as Python."""
-    p = _Parser(text)
-    node = p.expr()
-    if p.peek() is not None:
-        raise SyntaxError(f"emitted code: trailing {p.peek()!r} after an expression")
-    return _Printer(vector).ex(node)
