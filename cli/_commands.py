@@ -376,6 +376,82 @@ COMMANDS["fit-many"] = (
     _fit_many_args, _fit_many_run)
 
 
+# --- fit-capture --------------------------------------------------------------------------------------------
+
+def _fit_capture_args(p):
+    p.add_argument("capture", help="capture manifest (capture.json, or its folder; docs/formats.md)")
+    p.add_argument("-m", "--model", dest="spec", required=True, help="model spec, e.g. 'lambert+ggx:fresnel'")
+    p.add_argument("-o", "--output", required=True,
+                   help="output folder (created; its parent must exist): params.exr, fit.exr, model.json, "
+                        "template.json, and the tiles of a resumable run")
+    _fit_option_args(p)
+    p.add_argument("--tile", type=int, default=64, help="texels per tile side (the unit of work and of resumption)")
+    p.add_argument("--warm", default="coarse", choices=("coarse", "none"),
+                   help="coarse: start each texel from a coarse level's solutions (default); none: every texel "
+                        "from the grid of starts")
+    p.add_argument("--stride", type=int, default=8, help="the coarse level's spacing in texels")
+    p.add_argument("--redo", action="store_true", help="fit again from scratch (default: resume from the tiles written)")
+
+
+def _fit_capture_check(args):
+    from fitkit._door.spec_text import check_spec_text
+
+    _option_error(check_spec_text, args.spec, "-m/--model")
+    out = os.path.abspath(args.output)
+    if os.path.lexists(out) and (os.path.islink(out) or not os.path.isdir(out)):
+        raise ValueError(f"{args.output}: -o/--output must be a folder (it is created when absent)")
+    if not os.path.isdir(os.path.dirname(out)):
+        raise FileNotFoundError(f"{args.output}: the parent folder '{os.path.dirname(out)}' does not exist")
+    for name in ("tile", "stride"):
+        if not 1 <= getattr(args, name) <= 1024:
+            raise ValueError(f"--{name} {getattr(args, name)}: expected an integer in 1 … 1024")
+    import fitkit.io  # the manifest and every image header checked before JAX is loaded
+
+    fitkit.io.read_capture(args.capture)
+
+
+def _fit_capture_run(args, out):
+    import fitkit
+
+    check_specs([args.spec], "-m/--model")
+    t0 = time.perf_counter()
+    bar = out.progress("fit-capture", unit="texel")  # texels/s and the ETA
+
+    def progress(stage, done, total):
+        if stage == "stage" and done == total:
+            out.info(f"fit-capture: staged {total} images ({time.perf_counter() - t0:.1f} s)")
+        elif stage == "coarse":
+            out.info(f"fit-capture: coarse level fitted ({time.perf_counter() - t0:.1f} s)")
+        elif stage == "tiles" and bar is not None:
+            bar(done, total)
+
+    result = fitkit.fit_capture(args.capture, args.spec, args.output, tile=args.tile, warm=args.warm,
+                                stride=args.stride, redo=args.redo, progress=progress, **_fit_options(args))
+    out.info(table([[str(result.spec), f"{result.width}×{result.height}", result.n_fitted, result.n_masked,
+                     f"{result.median_rel_rmse:.4g}", f"{result.seconds:.1f}s", f"{result.texels_per_second:.0f}"]],
+                   ["spec", "size", "fitted", "masked", "median rel-RMSE", "time", "texels/s"]))
+    out.info("results: " + ", ".join(f"{k} {v}" for k, v in result.results.items()))
+    for kind, path in result.files.items():
+        out.info(f"wrote {kind}: {path}")
+    out.result({"spec": str(result.spec), "width": result.width, "height": result.height,
+                "n_fitted": result.n_fitted, "n_masked": result.n_masked, "results": result.results,
+                "median_rel_rmse": result.median_rel_rmse, "seconds": result.seconds,
+                "texels_per_second": result.texels_per_second, "tiles_fitted": result.tiles_fitted,
+                "tiles_reused": result.tiles_reused, "files": {k: str(v) for k, v in result.files.items()}})
+    failed = result.n_fitted - result.results.get("successful", 0)
+    if failed:
+        raise FitFailed(f"{failed} of {result.n_fitted} texels did not converge (their codes are in fit.exr's "
+                        "result channel)")
+    return 0
+
+
+COMMANDS["fit-capture"] = (
+    "Fit one model per texel of a spatially varying capture (EXR images + JSON manifest): EXR parameter maps, "
+    "tiled and resumable.",
+    "fitkit fit-capture capture/capture.json -m lambert+ggx:fresnel -o maps",
+    _fit_capture_args, _fit_capture_run)
+
+
 # --- synth --------------------------------------------------------------------------------------------------
 
 def _synth_args(p):
@@ -764,4 +840,5 @@ COMMANDS["cache"] = (
 #: spec, name or output answers within a fraction of a second. The library runs the same checks again for its
 #: own callers when the command calls it (milliseconds).
 CHECKS = {"albedo": _albedo_check, "export": _export_check, "fit": _fit_check, "fit-many": _fit_many_check,
+          "fit-capture": _fit_capture_check,
           "render": _render_check, "report": _report_check, "select": _select_check}

@@ -27,8 +27,9 @@ class Output:
         if self.verbose:
             print(text, file=sys.stderr)
 
-    def progress(self, label: str):
-        """A ``progress(done, total)`` callback drawing a bar on stderr (silent with --quiet or --json)."""
+    def progress(self, label: str, unit: str = "step"):
+        """A ``progress(done, total)`` callback drawing a bar on stderr (rate and ETA in ``unit``s; silent with
+        --quiet or --json)."""
         if self.quiet or self.json_mode:
             return None
         from tqdm import tqdm
@@ -38,7 +39,7 @@ class Output:
         def update(done, total):
             bar = state.get("bar")
             if bar is None:
-                bar = state["bar"] = tqdm(total=total, desc=label, file=sys.stderr, leave=False, unit="step")
+                bar = state["bar"] = tqdm(total=total, desc=label, file=sys.stderr, leave=False, unit=unit)
             bar.update(done - bar.n)
             if done >= total:
                 bar.close()

@@ -29,6 +29,7 @@ _PUBLIC = {
     '._model': ('Model',),
     '._pipeline': ('fit_file',),
     '._many': ('fit_many', 'read_results'),
+    '._capture.fit': ('CaptureFit', 'fit_capture'),
     '.io._detect': ('read_samples',),
     '._solver_chart': ('chart_solvers', 'solver_timings'),
     '._fit': ('RESULTS', 'BatchFitResult', 'FitOptions', 'FitResult', 'fit', 'fit_batch'),

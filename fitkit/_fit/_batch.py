@@ -18,7 +18,7 @@ import numpy as np
 
 from .._params import natural_names
 from .._samples import Samples
-from ._core import fit_free_core, fit_strict_core
+from ._core import fit_free_core, fit_strict_core, fit_warm_core
 from ._fit import free_options, run_program, spec_of
 from ._options import FitOptions, fit_options
 from ._programs import Program
@@ -26,6 +26,10 @@ from ._result import BatchFitResult
 
 _free_vmapped = Program("fit-batch-free", fit_free_core, vmapped=True, n_arrays=4)
 _strict_vmapped = Program("fit-batch-strict", fit_strict_core, vmapped=True, n_arrays=5)
+_warm_vmapped = Program("fit-batch-warm", fit_warm_core, vmapped=True, n_arrays=5)
+
+#: the most starts one element may be given (``fit_batch(starts=...)``)
+MAX_STARTS = 16
 
 
 def _as_arrays(batch):
@@ -38,6 +42,21 @@ def _as_arrays(batch):
         return (np.asarray(batch.wi), np.asarray(batch.wo), np.asarray(batch.values),
                 np.asarray(batch.weights), batch.channels)
     raise TypeError(f"fit_batch(batch=...) must be a batched Samples or a list of Samples, got {type(batch).__name__}")
+
+
+def _starts(spec, starts, B: int, C: int) -> np.ndarray:
+    """``fit_batch(starts=...)`` checked and as a (B, K, P) float64 array."""
+    P = spec.n_shape + len(spec.terms) * C
+    try:
+        a = np.asarray(starts, np.float64)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"fit_batch(starts=...) must be an array of numbers: {err}") from None
+    if a.ndim == 2:
+        a = a[:, None, :]
+    if a.ndim != 3 or a.shape[0] != B or a.shape[2] != P or not 1 <= a.shape[1] <= MAX_STARTS:
+        raise ValueError(f"fit_batch(starts=...) must have shape ({B}, {P}) or ({B}, K, {P}) with K in 1 … "
+                         f"{MAX_STARTS} (B elements, P parameters of {spec} on {C} channels); got {a.shape}")
+    return a
 
 
 def strict_chunk(count: int, chunk: int) -> int:
@@ -61,7 +80,7 @@ def _chunked(program, spec, opts, arrays, index, chunk):
     return {k: np.concatenate([o[k] for o in outs]) for k in outs[0]}
 
 
-def fit_batch(spec, batch, *, options: FitOptions | None = None, chunk_size: int = 32,
+def fit_batch(spec, batch, *, options: FitOptions | None = None, chunk_size: int = 32, starts=None,
               **keywords) -> BatchFitResult:
     """Fit the same spec to B materials; one result code per element (never raises for one element).
 
@@ -73,6 +92,12 @@ def fit_batch(spec, batch, *, options: FitOptions | None = None, chunk_size: int
     chunk_size : int
         Elements per device call (memory ∝ chunk_size × N × parameters). The default 32 was the
         fastest measured on a 2-core CPU (docs/fitting.md); a GPU wants thousands.
+    starts : array (B, P) or (B, K, P), optional
+        Warm starts: K ≤ 16 solutions per element in the layout of ``BatchFitResult.params`` (P values),
+        for example a neighbouring texel's or a coarser level's fit. Each element's free phase then ranks
+        its starts (linear parameters solved again for its data, next to the data-driven start; a
+        non-finite start is replaced by it) and runs one local solve from the best, instead of the grid
+        of starts and ``restarts``: much cheaper where neighbours share a basin (``fitkit.fit_capture``).
     options : fitkit.FitOptions, optional; **keywords
         As for :func:`fitkit.fit` (``throw`` is always False here). Whether the strict
     phase runs is decided by the in-program energy bound (``BatchFitResult.max_albedo`` is the
@@ -88,12 +113,24 @@ def fit_batch(spec, batch, *, options: FitOptions | None = None, chunk_size: int
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
         raise ValueError(f"fit_batch(chunk_size={chunk_size!r}) must be an integer ≥ 1")
     wi, wo, y, w, channels = _as_arrays(batch)
-    B = y.shape[0]
-    if B == 0:
+    if y.shape[0] == 0:
         raise ValueError("fit_batch(batch=...) is empty")
+    if starts is not None:
+        starts = _starts(spec, starts, y.shape[0], y.shape[-1])
+    return fit_arrays(spec, opts, (wi, wo, y, w), channels, chunk_size, starts, t0)
+
+
+def fit_arrays(spec, opts: FitOptions, arrays, channels, chunk_size: int, starts=None, t0=None) -> BatchFitResult:
+    """:func:`fit_batch` on checked arrays (wi, wo, values, weights) with a leading batch axis, and checked
+    ``starts`` (B, K, P) or None: the path of callers that build the arrays themselves (``fit_capture``)."""
+    t0 = time.perf_counter() if t0 is None else t0
+    wi, wo, y, w = arrays
+    B = y.shape[0]
     chunk = min(chunk_size, B)
-    arrays = (wi, wo, y, w)
-    out = _chunked(_free_vmapped, spec, free_options(opts), arrays, np.arange(B), chunk)
+    if starts is None:
+        out = _chunked(_free_vmapped, spec, free_options(opts), arrays, np.arange(B), chunk)
+    else:
+        out = _chunked(_warm_vmapped, spec, free_options(opts), arrays + (starts,), np.arange(B), chunk)
     active = np.zeros(B, bool)
     if opts.energy == "strict":
         finite = np.all(np.isfinite(out["params"]), axis=1)

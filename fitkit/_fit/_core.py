@@ -287,6 +287,25 @@ def fit_free(spec, opts: FitOptions, data: FitData):
     return raws[best], losses[best], codes[best], steps[best], scales[best]
 
 
+def fit_warm(spec, opts: FitOptions, data: FitData, starts):
+    """The free phase from given starts instead of the grid: (raw, loss, code, steps, robust scale).
+
+    ``starts`` (K, P) are solutions in the common layout (a neighbouring texel's, a coarser level's). The
+    scan solves their linear parameters again for this data and ranks them with the data-driven start
+    (so a start that is not finite, or from another material across an edge, loses to a better one); one
+    local solve runs from the best. A spatially varying capture is fitted this way (``fitkit.fit_capture``):
+    neighbours share a basin, and the grid's dozens of linear solves per texel are not needed.
+    """
+    dtype = data.y.dtype
+    k = spec.n_shape
+    given = starts[:, :k]
+    own = grid_starts(spec, data, dtype)[:1]
+    candidates = jnp.concatenate([jnp.where(jnp.isfinite(given), given, own), own])
+    thetas, ts, objs = scan(spec, opts, data, candidates)
+    best = jnp.argmin(objs)
+    return local_solve(spec, opts, data, thetas[best], ts[best])
+
+
 def fit_strict(spec, opts: FitOptions, data: FitData, raw_free):
     """The strict phase from a free solution (module docstring): same outputs as :func:`fit_free`."""
     dtype = data.y.dtype
@@ -324,6 +343,13 @@ def fit_free_core(spec, opts: FitOptions, wi, wo, y, w):
     """Pure, traceable free phase of one material; a dict of arrays (see FitResult)."""
     data = prepare(wi, wo, y, w, opts.dtype)
     raw, loss, code, steps, scale = fit_free(spec, opts, data)
+    return diagnostics(spec, opts, data, raw, loss, code, steps, scale)
+
+
+def fit_warm_core(spec, opts: FitOptions, wi, wo, y, w, starts):
+    """Pure, traceable free phase of one material from given starts (K, P) (:func:`fit_warm`)."""
+    data = prepare(wi, wo, y, w, opts.dtype)
+    raw, loss, code, steps, scale = fit_warm(spec, opts, data, jnp.asarray(starts, opts.dtype))
     return diagnostics(spec, opts, data, raw, loss, code, steps, scale)
 
 

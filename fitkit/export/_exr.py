@@ -138,6 +138,36 @@ def write_exr_table(path, columns: dict, *, pixel_type: str = "float32", attribu
     return path
 
 
+def read_exr_header(path):
+    """(height, width, channel names) of a single-part scanline EXR from its header alone (no pixels read).
+
+    Raises ValueError naming the file as :func:`read_exr_table` does; the caller checks the size it
+    expects before any pixel is allocated.
+    """
+    import OpenEXR
+
+    path = pathlib.Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file")
+    with open(path, "rb") as fh:
+        magic = fh.read(4)
+    if magic != _MAGIC:
+        raise ValueError(f"{path}: not an OpenEXR file (magic bytes {magic!r} at offset 0, expected {_MAGIC!r})")
+    try:
+        with _silenced():
+            head = OpenEXR.File(str(path), separate_channels=True, header_only=True)
+        if len(head.parts) != 1:
+            raise ValueError(f"{path}: expected a single-part EXR, found {len(head.parts)} parts")
+        header = head.header()
+    except RuntimeError as err:
+        raise ValueError(f"{path}: unreadable or truncated OpenEXR file ({err})") from err
+    if header.get("type") != OpenEXR.scanlineimage:
+        raise ValueError(f"{path}: expected a scanline EXR, found storage type {header.get('type')}")
+    lo, hi = header["dataWindow"]
+    width, height = int(hi[0] - lo[0] + 1), int(hi[1] - lo[1] + 1)
+    return height, width, tuple(sorted(str(ch.name) for ch in header["channels"]))
+
+
 def read_exr_table(path):
     """Read an EXR table: returns (columns, attributes).
 

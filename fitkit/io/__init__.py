@@ -1,5 +1,6 @@
 """Readers and writers of measured BRDF data: CSV/TSV, Cornell spectral text, MERL binary;
-readers of RGL (EPFL) ``.bsdf`` tensor files, ASTM E1392 text and ALTA text data.
+readers of RGL (EPFL) ``.bsdf`` tensor files, ASTM E1392 text and ALTA text data; the manifest of a
+spatially varying capture (``read_capture``: EXR images, one per light/view configuration).
 
 ``read(path)`` picks the reader by content and extension and returns
 :class:`fitkit.Samples` with provenance (the file, channel names, notes with units,
@@ -10,6 +11,7 @@ half-loaded. Every writer is atomic. Formats are described in ``docs/formats.md`
 
 from ._alta import ALTA_INPUTS as ALTA_INPUTS, ALTA_OUTPUTS as ALTA_OUTPUTS, read_alta as read_alta
 from ._astm import read_astm as read_astm
+from ._capture import Capture as Capture, CaptureImage as CaptureImage, read_capture as read_capture
 from ._cornell import read_cornell as read_cornell, write_cornell as write_cornell
 from ._csv import read_csv as read_csv, write_csv as write_csv
 from ._detect import FORMATS as FORMATS, detect_format as detect_format, read as read, write as write

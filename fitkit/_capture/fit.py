@@ -1,0 +1,311 @@
+"""One fit per texel of a spatially varying capture: tiled, warm-started, resumable, written as EXR maps.
+
+``fit_capture(manifest, spec, outdir)``:
+
+1. **Stage** the images (``stage.stage_capture``: one pass, memory-mapped; bounded memory).
+2. **Coarse level** (``warm="coarse"``, the default): every ``stride``-th texel in x and y is fitted
+   from fitkit's grid of starts (``fit_batch``'s full free phase), kept in ``coarse.npz``.
+3. **Tiles** of ``tile`` × ``tile`` texels: each texel is fitted from the solutions of the four coarse
+   texels around it (``fit_batch(starts=...)``: the starts are ranked for the texel's own data next to
+   its data-driven start, so a texel across a material edge takes the better side), in chunks of
+   ``chunk_size``; each tile is written to ``tiles/`` atomically as soon as it is done, so a run that
+   is stopped resumes from the tiles written (``redo=True`` starts again). ``warm="none"`` fits every
+   texel from the grid. The energy constraint applies per texel as in ``fit_batch``.
+4. **Maps**: ``params.exr`` (one channel per natural parameter, named as ``BatchFitResult.natural_names``:
+   ``0:lambert.scale[0]``, ``1:ggx:fresnel.alpha``, …), ``fit.exr`` (``rel_rmse``, ``rmse``,
+   ``max_albedo.<channel>``, ``result`` — a ``fitkit.RESULTS`` code, −1 for a masked texel —,
+   ``iterations``), ``model.json`` (the model of the median texel: a model file ``fitkit export`` takes)
+   and ``template.json`` (the spec, the channels and which map channel holds each parameter).
+
+A resumed run checks ``run.json`` (the capture's digest, the spec, the options, tile and warm-start
+settings) and refuses a folder that holds another fit. Measured costs: docs/scale.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import math
+import pathlib
+import shutil
+import time
+
+import numpy as np
+
+from .._atomic import write_bytes, write_text
+from .._model_file import save_model
+from .._params import natural_names
+from .._spec import ModelSpec
+from .._validate import validate_method
+from .._fit._batch import fit_arrays
+from .._fit._fit import spec_of
+from .._fit._options import FitOptions, fit_options
+from .._fit._result import RESULTS, code_of, result_name
+from ..export._exr import write_exr_table
+from ..io._capture import Capture, read_capture
+from .stage import capture_digest, stage_capture, tile_arrays
+
+WARM = {"coarse": "start each texel from the coarse level's four nearest solutions",
+        "none": "fit every texel from fitkit's grid of starts"}
+MASKED = -1  # the result code of a texel that was not fitted (masked out)
+RUN_VERSION = 1
+MAX_TILE = 1024
+
+
+@dataclasses.dataclass(frozen=True)
+class CaptureFit:
+    """The outcome of :func:`fit_capture`: where the maps are and what the run did."""
+
+    outdir: pathlib.Path
+    spec: ModelSpec
+    width: int
+    height: int
+    n_fitted: int
+    n_masked: int
+    results: dict  # result name → texel count ("masked" for masked texels)
+    median_rel_rmse: float
+    seconds: float
+    texels_per_second: float
+    tiles_fitted: int
+    tiles_reused: int
+    files: dict  # name → path
+
+    def __repr__(self) -> str:
+        counts = ", ".join(f"{k} {v}" for k, v in self.results.items())
+        return (f"CaptureFit({self.spec}, {self.width}×{self.height}: {self.n_fitted} texels fitted, {counts}; "
+                f"median rel-RMSE {self.median_rel_rmse:.4g}; {self.seconds:.1f} s, "
+                f"{self.texels_per_second:.0f} texels/s; maps in {self.outdir})")
+
+
+def _positive(owner, name, value, hi):
+    if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= hi:
+        raise ValueError(f"{owner}({name}={value!r}) must be an integer in 1 … {hi}")
+    return value
+
+
+def _npz_bytes(**arrays) -> bytes:
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return buf.getvalue()
+
+
+_FIELDS = ("params", "natural", "result", "rel_rmse", "rmse", "max_albedo", "iterations")
+
+
+def _empty(n, P, Pn, C):
+    return {"params": np.full((n, P), np.nan), "natural": np.full((n, Pn), np.nan),
+            "result": np.full(n, MASKED, np.int64), "rel_rmse": np.full(n, np.nan), "rmse": np.full(n, np.nan),
+            "max_albedo": np.full((n, C), np.nan), "iterations": np.zeros(n, np.int64)}
+
+
+def _read_part(path, n, P, Pn, C):
+    """A tile or coarse file written by this module, checked; None when absent or not as expected."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            part = {k: np.asarray(z[k]) for k in _FIELDS}
+    except (OSError, ValueError, KeyError):
+        return None
+    want = _empty(n, P, Pn, C)
+    if any(part[k].shape != want[k].shape for k in _FIELDS):
+        return None
+    return part
+
+
+def _fill(part, where, r):
+    part["params"][where] = r.params
+    part["natural"][where] = r.natural
+    part["result"][where] = r.result
+    part["rel_rmse"][where] = r.rel_rmse
+    part["rmse"][where] = r.rmse
+    part["max_albedo"][where] = r.max_albedo
+    part["iterations"][where] = r.iterations
+
+
+def _coarse_axis(n: int, stride: int) -> np.ndarray:
+    return np.arange(min(stride // 2, n - 1), n, stride)
+
+
+def _starts_for(coarse, cy, cx, ys, xs):
+    """(T, 4, P) starts: the solutions of the four coarse texels around each texel (ys, xs)."""
+    def around(c, v):
+        i = np.clip(np.searchsorted(c, v, side="right") - 1, 0, len(c) - 1)
+        return i, np.minimum(i + 1, len(c) - 1)
+
+    y0, y1 = around(cy, ys)
+    x0, x1 = around(cx, xs)
+    return np.stack([coarse[y0, x0], coarse[y0, x1], coarse[y1, x0], coarse[y1, x1]], axis=1)
+
+
+def fit_capture(capture, spec, outdir, *, tile: int = 64, warm: str = "coarse", stride: int = 8,
+                chunk_size: int = 256, redo: bool = False, progress=None, options: FitOptions | None = None,
+                **keywords) -> CaptureFit:
+    """Fit ``spec`` to every unmasked texel of a capture (module docstring); returns a :class:`CaptureFit`.
+
+    Parameters
+    ----------
+    capture : path-like or fitkit.io.Capture
+        The manifest (``capture.json``, or its folder); see docs/formats.md.
+    spec : str or ModelSpec
+    outdir : path-like
+        Created if absent (its parent must exist); holds the stage, the tiles and the maps.
+    tile : int
+        Texels per tile side (1 … 1024): the unit of work, of memory and of resumption.
+    warm : {"coarse", "none"}
+    stride : int
+        The coarse level's spacing in texels (``warm="coarse"``).
+    chunk_size : int
+        Texels per device call (``fit_batch``'s ``chunk_size``; 256 was the fastest measured on 2 CPU cores).
+    redo : bool
+        Fit again from scratch, even where tiles of the same fit are in ``outdir``.
+    progress : callable, optional
+        ``progress(stage: str, done: int, total: int)`` after each image staged ("stage"), the coarse level
+        ("coarse") and each tile ("tiles", in texels).
+    options, **keywords
+        Fit options, as for :func:`fitkit.fit_batch`.
+    """
+    t0 = time.perf_counter()
+    owner = "fit_capture"
+    spec = spec_of(spec, owner)
+    opts = fit_options(owner, options, keywords)
+    validate_method(warm, WARM, owner, "warm")
+    _positive(owner, "tile", tile, MAX_TILE)
+    _positive(owner, "stride", stride, MAX_TILE)
+    _positive(owner, "chunk_size", chunk_size, 1 << 20)
+    if not isinstance(capture, Capture):
+        capture = read_capture(capture)
+    outdir = pathlib.Path(outdir)
+    if outdir.is_symlink() or (outdir.exists() and not outdir.is_dir()):
+        raise ValueError(f"{outdir}: {owner}(outdir=...) must be a folder (it is created when absent)")
+    if not outdir.parent.is_dir():
+        raise FileNotFoundError(f"{outdir}: the parent folder {str(outdir.parent)!r} does not exist")
+    outdir.mkdir(exist_ok=True)
+    H, W, C = capture.height, capture.width, len(capture.channels)
+    P = spec.n_shape + len(spec.terms) * C
+    names = natural_names(spec, C)
+    Pn = len(names)
+    run = {"version": RUN_VERSION, "capture": str(capture.path.resolve()), "digest": capture_digest(capture),
+           "spec": str(spec), "options": repr(opts), "tile": tile, "warm": warm, "stride": stride}
+    tiles_dir = outdir / "tiles"
+    run_file = outdir / "run.json"
+    if run_file.is_file() and not redo:
+        try:
+            before = json.loads(run_file.read_text(encoding="utf-8"))
+        except ValueError:
+            before = None
+        if before != run:
+            differs = sorted(k for k in run if not isinstance(before, dict) or before.get(k) != run[k])
+            raise ValueError(f"{outdir}: holds a fit with another {', '.join(differs) or 'run file'}; "
+                             f"pass redo=True (--redo) to replace it, or choose another folder")
+    if redo:
+        shutil.rmtree(tiles_dir, ignore_errors=True)
+        (outdir / "coarse.npz").unlink(missing_ok=True)
+    tiles_dir.mkdir(exist_ok=True)
+    write_text(run_file, json.dumps(run, indent=1))
+
+    def report(stage_name, done, total):
+        if progress is not None:
+            progress(stage_name, done, total)
+
+    stage = stage_capture(capture, outdir / "stage", progress=lambda k, K: report("stage", k, K))
+
+    coarse = cy = cx = None
+    if warm == "coarse":
+        cy, cx = _coarse_axis(H, stride), _coarse_axis(W, stride)
+        n = cy.size * cx.size
+        part = _read_part(outdir / "coarse.npz", n, P, Pn, C)
+        if part is None:
+            part = _empty(n, P, Pn, C)
+            mask = np.asarray(stage.mask)[np.ix_(cy, cx)].reshape(-1)
+            rows = np.flatnonzero(mask)
+            if rows.size:
+                # the coarse texels are a window of their own: gather them row by row of the coarse grid
+                batches = [tile_arrays(stage, capture, int(y), int(y) + 1, 0, W) for y in cy]
+                wi = np.concatenate([b[1][np.isin(b[0], cx)] for b in batches])
+                wo = np.concatenate([b[2][np.isin(b[0], cx)] for b in batches])
+                v = np.concatenate([b[3][np.isin(b[0], cx)] for b in batches])
+                w = np.concatenate([b[4][np.isin(b[0], cx)] for b in batches])
+                r = fit_arrays(spec, opts, (wi, wo, v, w), capture.channels, chunk_size)
+                _fill(part, rows, r)
+            write_bytes(outdir / "coarse.npz", _npz_bytes(**part))
+        report("coarse", 1, 1)
+        coarse = np.where(np.isfinite(part["params"]), part["params"], np.nan).reshape(cy.size, cx.size, P)
+
+    boxes = [(y, min(y + tile, H), x, min(x + tile, W)) for y in range(0, H, tile) for x in range(0, W, tile)]
+    total = H * W
+    done = fitted_tiles = reused = 0
+    fit_seconds = 0.0
+    for y0, y1, x0, x1 in boxes:
+        path = tiles_dir / f"t{y0:05d}_{x0:05d}.npz"
+        n = (y1 - y0) * (x1 - x0)
+        if _read_part(path, n, P, Pn, C) is not None:
+            reused += 1
+        else:
+            ts = time.perf_counter()
+            part = _empty(n, P, Pn, C)
+            index, wi, wo, v, w = tile_arrays(stage, capture, y0, y1, x0, x1)
+            if index.size:
+                starts = None
+                if coarse is not None:
+                    ys, xs = y0 + index // (x1 - x0), x0 + index % (x1 - x0)
+                    starts = _starts_for(coarse, cy, cx, ys, xs)
+                r = fit_arrays(spec, opts, (wi, wo, v, w), capture.channels, chunk_size, starts)
+                _fill(part, index, r)
+            write_bytes(path, _npz_bytes(**part))
+            fitted_tiles += 1
+            fit_seconds += time.perf_counter() - ts
+        done += n
+        report("tiles", done, total)
+
+    maps = _empty(H * W, P, Pn, C)
+    for y0, y1, x0, x1 in boxes:
+        part = _read_part(tiles_dir / f"t{y0:05d}_{x0:05d}.npz", (y1 - y0) * (x1 - x0), P, Pn, C)
+        if part is None:  # removed or damaged while the run went on
+            raise ValueError(f"{tiles_dir}: tile t{y0:05d}_{x0:05d}.npz is missing or damaged; run again to refit it")
+        rows = (np.arange(y0, y1)[:, None] * W + np.arange(x0, x1)[None, :]).reshape(-1)
+        for k in _FIELDS:
+            maps[k][rows] = part[k]
+    files = _write_maps(outdir, capture, spec, names, maps)
+    fitted = maps["result"] != MASKED
+    counts = {}
+    for code, number in zip(*np.unique(maps["result"], return_counts=True)):
+        counts["masked" if code == MASKED else result_name(int(code))] = int(number)
+    seconds = time.perf_counter() - t0
+    n_fitted = int(fitted.sum())
+    median = float(np.nanmedian(maps["rel_rmse"][fitted])) if n_fitted else math.nan
+    return CaptureFit(outdir, spec, W, H, n_fitted, int((~fitted).sum()), counts, median, seconds,
+                      n_fitted / seconds if seconds > 0 else math.inf, fitted_tiles, reused, files)
+
+
+def _write_maps(outdir, capture, spec, names, maps) -> dict:
+    H, W = capture.height, capture.width
+    image = lambda a: np.asarray(a, np.float64).reshape(H, W)  # noqa: E731
+    files = {}
+    files["params"] = write_exr_table(outdir / "params.exr", {n: image(maps["natural"][:, k])
+                                                              for k, n in enumerate(names)},
+                                      attributes={"fitkit.spec": str(spec)})
+    fit_cols = {"rel_rmse": image(maps["rel_rmse"]), "rmse": image(maps["rmse"])}
+    for c, ch in enumerate(capture.channels):
+        fit_cols[f"max_albedo.{ch}"] = image(maps["max_albedo"][:, c])
+    fit_cols["result"] = image(maps["result"])
+    fit_cols["iterations"] = image(maps["iterations"])
+    files["fit"] = write_exr_table(outdir / "fit.exr", fit_cols, attributes={"fitkit.spec": str(spec)})
+    ok = np.flatnonzero(maps["result"] == code_of(RESULTS.successful))
+    template = {
+        "format": "fitkit-model-template", "version": 1, "spec": str(spec), "channels": list(capture.channels),
+        "width": W, "height": H, "maps": {"params": "params.exr", "fit": "fit.exr"},
+        "parameters": [{"name": n, "map": "params.exr", "channel": n} for n in names],
+        "result_codes": {str(MASKED): "masked", **{str(int(code_of(item))): name
+                                                    for name, item in RESULTS._name_to_item.items()}},
+        "capture": str(capture.path),
+    }
+    if ok.size:
+        med = ok[np.argsort(maps["rel_rmse"][ok], kind="stable")[ok.size // 2]]
+        model = spec.model(maps["params"][med], len(capture.channels), channels=capture.channels)
+        save_model(model, outdir / "model.json")
+        files["model"] = outdir / "model.json"
+        template["model"] = "model.json"
+        template["model_texel"] = {"x": int(med % W), "y": int(med // W)}
+    write_text(outdir / "template.json", json.dumps(template, indent=1))
+    files["template"] = outdir / "template.json"
+    return files
