@@ -7,12 +7,15 @@ Imports fitkit, never the other way round. Public surface:
 * ground truth: :func:`preset`, :func:`spectral_preset` (:data:`PRESETS`, :data:`WAVELENGTHS`);
 * noise: :func:`parse_noise`, :func:`apply_noise` (:data:`NOISES`);
 * campaigns: :func:`synthesize`, :func:`to_rgb`, :func:`write_campaign`;
+* spatially varying captures: :func:`synthesize_capture` (a folder of EXR images and its manifest),
+  :func:`capture_rig` (dispatcher over :data:`RIGS`);
 * the demo: :func:`run_demo`, and :func:`compare_to_truth` (a known truth beside a fit).
 
 See docs/synth.md.
 """
 
 from ._campaign import resolve_material as resolve_material, synthesize as synthesize, write_campaign as write_campaign
+from ._capture import RIGS as RIGS, capture_rig as capture_rig, synthesize_capture as synthesize_capture
 from ._demo import DEMO as DEMO, compare_to_truth as compare_to_truth, run_demo as run_demo
 from ._geometry import (
     GEOMETRIES as GEOMETRIES,

@@ -1,0 +1,177 @@
+"""fitkit.fit_capture / fitkit fit-capture: one fit per texel of a synthetic capture with known truth maps;
+warm starts, resumption, masks, saturation, normal maps; fit_batch(starts=...)."""
+
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import data_synth
+import fitkit
+from fitkit._capture.stage import _basis, stage_capture, tile_arrays
+from fitkit._params import natural_names
+from fitkit.export import read_exr_table
+
+SPEC = "lambert+ggx:fresnel"
+CLI = [shutil.which("fitkit")] if shutil.which("fitkit") else [sys.executable, "-m", "fitkit_cli.main"]
+W, H = 20, 14
+
+
+@pytest.fixture(scope="module")
+def capture(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("capture")
+    return data_synth.synthesize_capture(folder, width=W, height=H, spec=SPEC, noise=0.005, masked=0.05, seed=3,
+                                         regions=4)
+
+
+@pytest.fixture(scope="module")
+def fitted(capture, tmp_path_factory):
+    out = tmp_path_factory.mktemp("maps") / "maps"
+    return fitkit.fit_capture(capture, SPEC, out, tile=8, stride=4, chunk_size=64)
+
+
+def _truth(capture):
+    cols, _ = read_exr_table(capture.parent / "truth.exr")
+    return cols
+
+
+def test_maps_recover_the_truth(capture, fitted):
+    params, attrs = read_exr_table(fitted.outdir / "params.exr")
+    assert list(params) == list(natural_names(fitkit.parse_spec(SPEC), 3))  # the fit's natural parameters
+    assert attrs["fitkit.spec"] == SPEC
+    fit, _ = read_exr_table(fitted.outdir / "fit.exr")
+    mask, _ = read_exr_table(capture.parent / "mask.exr")
+    inside = mask["Y"] > 0.5
+    assert (~inside).any() and inside.sum() == fitted.n_fitted
+    assert np.all(fit["result"][~inside] == -1) and np.all(np.isnan(params["1:ggx:fresnel.alpha"][~inside]))
+    assert np.all(fit["result"][inside] == 0), fitted.results
+    truth = _truth(capture)
+    for name in ("0:lambert.scale[0]", "0:lambert.scale[2]", "1:ggx:fresnel.alpha", "1:ggx:fresnel.scale[1]"):
+        error = np.abs(params[name][inside] / truth[name][inside] - 1)
+        assert np.median(error) < 0.02, (name, np.median(error))
+    assert np.all(fit["max_albedo.R"][inside] <= 1 + 1e-6)
+    assert np.median(fit["rel_rmse"][inside]) < 0.01  # 0.5 % noise
+
+
+def test_model_and_template(capture, fitted):
+    template = json.loads((fitted.outdir / "template.json").read_text())
+    assert template["spec"] == SPEC and template["channels"] == ["R", "G", "B"]
+    assert [p["channel"] for p in template["parameters"]] == list(read_exr_table(fitted.outdir / "params.exr")[0])
+    assert template["result_codes"]["-1"] == "masked" and template["result_codes"]["0"] == "successful"
+    model = fitkit.load_model(fitted.outdir / "model.json")
+    x, y = template["model_texel"]["x"], template["model_texel"]["y"]
+    params, _ = read_exr_table(fitted.outdir / "params.exr")
+    assert float(model.lobes[1].lobe.alpha) == pytest.approx(float(params["1:ggx:fresnel.alpha"][y, x]), rel=1e-6)
+
+
+def test_warm_starts_reach_the_cold_fits(capture, fitted, tmp_path):
+    cold = fitkit.fit_capture(capture, SPEC, tmp_path / "cold", tile=8, warm="none", chunk_size=64)
+    a, _ = read_exr_table(fitted.outdir / "fit.exr")
+    b, _ = read_exr_table(cold.outdir / "fit.exr")
+    inside = a["result"] >= 0
+    ratio = a["rmse"][inside] / b["rmse"][inside]
+    assert np.median(ratio) == pytest.approx(1.0, abs=1e-4) and np.max(ratio) < 1.02, np.max(ratio)
+
+
+def test_an_interrupted_run_resumes_and_ends_with_the_same_maps(capture, fitted, tmp_path):
+    seen = []
+
+    def stop(stage, done, total):
+        if stage == "tiles":
+            seen.append(done)
+            if len(seen) == 3:
+                raise KeyboardInterrupt
+
+    out = tmp_path / "maps"
+    with pytest.raises(KeyboardInterrupt):
+        fitkit.fit_capture(capture, SPEC, out, tile=8, stride=4, chunk_size=64, progress=stop)
+    assert len(list((out / "tiles").glob("*.npz"))) == 3 and not (out / "params.exr").exists()
+    again = fitkit.fit_capture(capture, SPEC, out, tile=8, stride=4, chunk_size=64)
+    assert again.tiles_reused == 3 and again.tiles_fitted == 3
+    for name in ("params.exr", "fit.exr"):
+        a, _ = read_exr_table(fitted.outdir / name)
+        b, _ = read_exr_table(out / name)
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    with pytest.raises(ValueError, match="another spec.*redo"):
+        fitkit.fit_capture(capture, "lambert", out, tile=8, stride=4)
+    with pytest.raises(ValueError, match="another tile"):
+        fitkit.fit_capture(capture, SPEC, out, tile=4, stride=4)
+
+
+def test_saturated_samples_are_not_used(tmp_path):
+    path = data_synth.synthesize_capture(tmp_path / "c", width=6, height=5, spec=SPEC, noise=0.0, masked=0.0,
+                                         saturation=0.2, seed=1, regions=2)
+    c = fitkit.io.read_capture(path)
+    stage = stage_capture(c, tmp_path / "stage")
+    index, wi, wo, v, w = tile_arrays(stage, c, 0, 5, 0, 6)
+    raw = np.stack([c.image(k) for k in range(c.n_configs)], 2).reshape(-1, c.n_configs, 3)  # (texels, K, C)
+    clipped = np.any(raw >= c.saturation, axis=-1)
+    assert clipped.any() and stage.n_saturated == clipped.sum()
+    np.testing.assert_array_equal(w == 0, clipped)
+    # the others are f = pixel · scale / cos θi
+    k = np.argwhere(~clipped)[0]
+    np.testing.assert_allclose(v[k[0], k[1]], raw[k[0], k[1]] * c.images[k[1]].scale / wi[k[0], k[1], 2],
+                               rtol=1e-6)
+
+
+def test_normal_maps_turn_the_directions_into_each_texels_frame(tmp_path):
+    path = data_synth.synthesize_capture(tmp_path / "c", width=3, height=2, spec=SPEC, noise=0.0, masked=0.0,
+                                         seed=1, regions=1)
+    doc = json.loads(path.read_text())
+    tilt = np.radians(20.0)
+    n = np.broadcast_to([np.sin(tilt), 0.0, np.cos(tilt)], (2, 3, 3))
+    fitkit.export.write_exr_table(path.parent / "normals.exr", {"N.X": n[..., 0], "N.Y": n[..., 1],
+                                                                 "N.Z": n[..., 2]})
+    doc["normals"] = "normals.exr"
+    path.write_text(json.dumps(doc))
+    c = fitkit.io.read_capture(path)
+    index, wi, wo, v, w = tile_arrays(stage_capture(c, tmp_path / "stage"), c, 0, 2, 0, 3)
+    given = np.array([im.wi for im in c.images])
+    # the local z is the cosine with the texel's normal; lengths and angles between directions are kept
+    np.testing.assert_allclose(wi[0, w[0] > 0, 2], (given @ n[0, 0])[w[0] > 0], atol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(wi, axis=-1), 1.0, atol=1e-6)
+    b1, b2 = _basis(np.array([[0.0, 0.6, 0.8], [0.0, 0.0, -1.0]]))
+    for a, b in ((b1, b2),):
+        np.testing.assert_allclose(np.sum(a * b, -1), 0.0, atol=1e-12)
+        np.testing.assert_allclose(np.linalg.norm(a, axis=-1), 1.0, atol=1e-12)
+
+
+def test_fit_batch_starts(capture):
+    rng = np.random.default_rng(0)
+    truth = fitkit.Model([fitkit.Lambert(), fitkit.SchlickFresnel(fitkit.GGX(0.25), 0.04)],
+                         np.array([[0.3, 0.2, 0.1], [0.3, 0.3, 0.3]]))
+    wi, wo = data_synth.capture_rig("dome")
+    f = np.asarray(truth(wi, wo))
+    batch = fitkit.Samples.stack([fitkit.Samples(wi, wo, f * (1 + 0.01 * rng.normal(size=f.shape)))
+                                  for _ in range(4)])
+    cold = fitkit.fit_batch(SPEC, batch, chunk_size=4)
+    warm = fitkit.fit_batch(SPEC, batch, chunk_size=4, starts=cold.params)
+    np.testing.assert_allclose(warm.loss, cold.loss, rtol=1e-6)
+    assert np.all(warm.iterations <= cold.iterations)
+    # a start from a wrong material, or not finite, still ends at the same optimum
+    bad = np.stack([np.full_like(cold.params, np.nan), np.roll(cold.params, 1, axis=1)], axis=1)
+    np.testing.assert_allclose(fitkit.fit_batch(SPEC, batch, chunk_size=4, starts=bad).loss, cold.loss, rtol=1e-4)
+    with pytest.raises(ValueError, match=r"starts=.*shape \(4, 8\)"):
+        fitkit.fit_batch(SPEC, batch, starts=cold.params[:, :5])
+    with pytest.raises(ValueError, match="K in 1 … 16"):
+        fitkit.fit_batch(SPEC, batch, starts=np.zeros((4, 17, 8)))
+
+
+def test_cli_fit_capture(capture, tmp_path):
+    out = tmp_path / "cli-maps"
+    run = subprocess.run([*CLI, "fit-capture", str(capture), "-m", SPEC, "-o", str(out),
+                          "--tile", "8", "--json"], capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr
+    summary = json.loads(run.stdout)
+    assert summary["n_fitted"] + summary["n_masked"] == W * H and summary["results"]["successful"] == summary["n_fitted"]
+    assert (out / "params.exr").is_file() and (out / "model.json").is_file()
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"format": "fitkit-capture", "version": 1, "width": 4}))
+    run = subprocess.run([*CLI, "fit-capture", str(bad), "-m", SPEC, "-o",
+                          str(tmp_path / "none")], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 1 and "'height'" in run.stderr and len(run.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "none").exists()
