@@ -12,6 +12,7 @@ strict phase, in chunks of their own (:func:`strict_chunk`: no larger than they 
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -22,7 +23,7 @@ from ._core import fit_free_core, fit_strict_core, fit_warm_core
 from ._fit import free_options, run_program, spec_of
 from ._options import FitOptions, fit_options
 from ._programs import Program
-from ._result import BatchFitResult
+from ._result import RESULTS, BatchFitResult, code_of
 
 _free_vmapped = Program("fit-batch-free", fit_free_core, vmapped=True, n_arrays=4)
 _strict_vmapped = Program("fit-batch-strict", fit_strict_core, vmapped=True, n_arrays=5)
@@ -30,6 +31,9 @@ _warm_vmapped = Program("fit-batch-warm", fit_warm_core, vmapped=True, n_arrays=
 
 #: the most starts one element may be given (``fit_batch(starts=...)``)
 MAX_STARTS = 16
+#: warm-started solves run in rounds of at most these many steps (then ``max_steps``); the elements still
+#: iterating go on, from where they stopped, in smaller chunks (:func:`_warm_rounds`)
+WARM_ROUNDS = (8, 32)
 
 
 def _as_arrays(batch):
@@ -57,6 +61,34 @@ def _starts(spec, starts, B: int, C: int) -> np.ndarray:
         raise ValueError(f"fit_batch(starts=...) must have shape ({B}, {P}) or ({B}, K, {P}) with K in 1 … "
                          f"{MAX_STARTS} (B elements, P parameters of {spec} on {C} channels); got {a.shape}")
     return a
+
+
+def _warm_rounds(spec, opts, arrays, starts, chunk):
+    """The warm-started free phase in rounds of growing step limits (``WARM_ROUNDS``, then ``max_steps``).
+
+    A vmapped solve runs as many steps as its slowest element: on a capture's tiles (lambert+poly4, 128²
+    texels from neighbours' starts) the median element converged in 4 steps and the slowest of each
+    chunk of 256 in 35–52, so most of the work was idle lanes. After each round the elements that hit
+    the round's limit go on from their current solution, as a warm start of their own, in chunks of a
+    quarter the size (one compiled program per round); iterations add up across rounds.
+    """
+    B = arrays[2].shape[0]
+    free = free_options(opts)
+    limits = [s for s in WARM_ROUNDS if s < opts.max_steps] + [opts.max_steps]
+    out = _chunked(_warm_vmapped, spec, dataclasses.replace(free, max_steps=limits[0]), arrays + (starts,),
+                   np.arange(B), chunk)
+    late = code_of(RESULTS.nonlinear_max_steps_reached)
+    small = max(chunk // 4, 1)
+    for limit in limits[1:]:
+        going = np.flatnonzero(out["result"] == late)
+        if not going.size:
+            break
+        more = _chunked(_warm_vmapped, spec, dataclasses.replace(free, max_steps=limit),
+                        arrays + (out["params"][:, None, :],), going, small)
+        more["iterations"] = more["iterations"] + out["iterations"][going]
+        for k in out:
+            out[k][going] = more[k]
+    return out
 
 
 def strict_chunk(count: int, chunk: int) -> int:
@@ -130,7 +162,7 @@ def fit_arrays(spec, opts: FitOptions, arrays, channels, chunk_size: int, starts
     if starts is None:
         out = _chunked(_free_vmapped, spec, free_options(opts), arrays, np.arange(B), chunk)
     else:
-        out = _chunked(_warm_vmapped, spec, free_options(opts), arrays + (starts,), np.arange(B), chunk)
+        out = _warm_rounds(spec, opts, arrays, starts, chunk)
     active = np.zeros(B, bool)
     if opts.energy == "strict":
         finite = np.all(np.isfinite(out["params"]), axis=1)
