@@ -390,6 +390,9 @@ def _fit_capture_args(p):
                    help="coarse: start each texel from a coarse level's solutions (default); none: every texel "
                         "from the grid of starts")
     p.add_argument("--stride", type=int, default=8, help="the coarse level's spacing in texels")
+    p.add_argument("--engine", default="local", metavar="local|ray[:ADDRESS]",
+                   help="where the tiles are fitted: this process (default), a local Ray cluster started for the run "
+                        "(ray), or the Ray cluster at ADDRESS (ray:auto, ray:HOST:PORT); needs fitkit[ray]")
     p.add_argument("--redo", action="store_true", help="fit again from scratch (default: resume from the tiles written)")
 
 
@@ -405,6 +408,14 @@ def _fit_capture_check(args):
     for name in ("tile", "stride"):
         if not 1 <= getattr(args, name) <= 1024:
             raise ValueError(f"--{name} {getattr(args, name)}: expected an integer in 1 … 1024")
+    name, _, address = args.engine.partition(":")
+    if name not in ("local", "ray") or (name == "local" and _) or (_ and not address):
+        raise ValueError(f"--engine {args.engine!r}: expected local, ray or ray:ADDRESS")
+    if name == "ray":
+        import importlib.util
+
+        if importlib.util.find_spec("ray") is None:
+            raise ValueError(f"--engine {args.engine}: Ray is not installed (pip install 'fitkit[ray]')")
     import fitkit.io  # the manifest and every image header checked before JAX is loaded
 
     fitkit.io.read_capture(args.capture)
@@ -426,7 +437,8 @@ def _fit_capture_run(args, out):
             bar(done, total)
 
     result = fitkit.fit_capture(args.capture, args.spec, args.output, tile=args.tile, warm=args.warm,
-                                stride=args.stride, redo=args.redo, progress=progress, **_fit_options(args))
+                                stride=args.stride, redo=args.redo, engine=args.engine, progress=progress,
+                                **_fit_options(args))
     out.info(table([[str(result.spec), f"{result.width}×{result.height}", result.n_fitted, result.n_masked,
                      f"{result.median_rel_rmse:.4g}", f"{result.seconds:.1f}s", f"{result.texels_per_second:.0f}"]],
                    ["spec", "size", "fitted", "masked", "median rel-RMSE", "time", "texels/s"]))
@@ -481,6 +493,39 @@ COMMANDS["synth"] = (
     "Synthesise a gonioreflectometer campaign with known truth (geometry, noise, spectral output).",
     "fitkit synth --material plastic --geometry inplane --noise mult:sigma=0.02 --seed 1 -o plastic.csv",
     _synth_args, _synth_run)
+
+
+def _synth_capture_args(p):
+    p.add_argument("-o", "--output", required=True, help="capture folder (created): capture.json, the images, "
+                                                        "mask.exr, truth.exr")
+    p.add_argument("--size", default="256x256", help="WIDTHxHEIGHT in texels (each 1 … 8192)")
+    p.add_argument("--spec", default="lambert+ggx:fresnel", help="the truth's spec: lambert+ggx:fresnel, "
+                   "lambert+ggx or lambert+polyN")
+    p.add_argument("--rig", default="dome", help="dome[:lights=8,views=8] or handheld[:n=64]")
+    p.add_argument("--noise", type=float, default=0.01, help="relative σ of multiplicative noise")
+    p.add_argument("--saturation", type=float, default=None, help="clip pixels at this value (recorded)")
+    p.add_argument("--masked", type=float, default=0.02, help="fraction of texels masked out")
+    p.add_argument("--seed", type=int, default=0)
+
+
+def _synth_capture_run(args, out):
+    import data_synth
+
+    width, _, height = args.size.lower().partition("x")
+    if not (width.isdigit() and height.isdigit()):
+        raise ValueError(f"--size {args.size!r}: expected WIDTHxHEIGHT, e.g. 256x256")
+    path = data_synth.synthesize_capture(args.output, width=int(width), height=int(height), spec=args.spec,
+                                         rig=args.rig, noise=args.noise, saturation=args.saturation,
+                                         masked=args.masked, seed=args.seed)
+    out.info(f"wrote the capture {path} ({width}×{height} texels; truth maps in truth.exr)")
+    out.result({"manifest": str(path)})
+    return 0
+
+
+COMMANDS["synth-capture"] = (
+    "Synthesise a spatially varying capture with known truth maps (EXR images + manifest; docs/synth.md).",
+    "fitkit synth-capture -o capture --size 512x512 --rig dome:lights=8,views=8 --noise 0.01",
+    _synth_capture_args, _synth_capture_run)
 
 
 # --- demo ---------------------------------------------------------------------------------------------------

@@ -2,15 +2,19 @@
 warm starts, resumption, masks, saturation, normal maps; fit_batch(starts=...)."""
 
 import json
+import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
 
 import data_synth
 import fitkit
+from fitkit._capture.engines import start_ray
 from fitkit._capture.stage import _basis, stage_capture, tile_arrays
 from fitkit._params import natural_names
 from fitkit.export import read_exr_table
@@ -175,3 +179,58 @@ def test_cli_fit_capture(capture, tmp_path):
                           str(tmp_path / "none")], capture_output=True, text=True, timeout=120)
     assert run.returncode == 1 and "'height'" in run.stderr and len(run.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "none").exists()
+
+
+def _ray_workers():
+    """PIDs of this machine's Ray worker processes running a tile (their titles: ``ray::_fit_tile_task``)."""
+    pids = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/cmdline", "rb") as fh:
+                    if fh.read().startswith(b"ray::_fit_tile_task"):
+                        pids.append(int(entry))
+            except OSError:
+                pass
+    return pids
+
+
+def test_ray_engine_gives_the_local_maps_and_survives_a_killed_worker(capture, fitted, tmp_path):
+    """A local Ray cluster of 2 CPUs: the maps are the local engine's, bit for bit, even when a worker process
+    is killed while it fits a tile (Ray runs its task again; the driver alone writes tiles)."""
+    ray = pytest.importorskip("ray", reason="the Ray engine needs Ray (pip install 'fitkit[ray]')")
+    killed = []
+
+    def kill_one(stage, done, total):
+        if stage == "tiles" and not killed:
+            deadline = time.monotonic() + 60
+            while not killed and time.monotonic() < deadline:
+                pids = _ray_workers()
+                if pids:
+                    os.kill(pids[0], signal.SIGKILL)
+                    killed.append(pids[0])
+                else:
+                    time.sleep(0.05)
+
+    start_ray(num_cpus=2)
+    try:
+        out = tmp_path / "ray"
+        result = fitkit.fit_capture(capture, SPEC, out, tile=8, stride=4, chunk_size=64, engine="ray",
+                                    progress=kill_one)
+    finally:
+        ray.shutdown()
+    assert killed, "no Ray worker was found running a tile"
+    assert result.tiles_fitted == 6 and result.results == fitted.results
+    for name in ("params.exr", "fit.exr"):
+        a, _ = read_exr_table(fitted.outdir / name)
+        b, _ = read_exr_table(out / name)
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    assert len(list((out / "tiles").glob("*.npz"))) == 6
+
+
+def test_engine_argument_is_checked(capture, tmp_path):
+    for bad in ("dask", "local:x", "ray:", 3):
+        with pytest.raises(ValueError, match="engine="):
+            fitkit.fit_capture(capture, SPEC, tmp_path / "x", engine=bad)
+    assert not (tmp_path / "x").exists()

@@ -77,6 +77,8 @@ def test_shell_snippets_run_as_written(five_minutes):
         proc = _bash(script, five_minutes)
         assert proc.returncode == 0, (script, proc.stderr[-2000:])
     assert (five_minutes / "fitkit-demo" / "report" / "index.html").is_file()
+    for name in ("params.exr", "fit.exr", "model.json", "template.json"):  # the capture block
+        assert (five_minutes / "capture-maps" / name).is_file(), name
 
 
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not found on PATH")

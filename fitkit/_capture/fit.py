@@ -31,6 +31,7 @@ import pathlib
 import shutil
 import time
 
+import jax
 import numpy as np
 
 from .._atomic import write_bytes, write_text
@@ -38,12 +39,14 @@ from .._model_file import save_model
 from .._params import natural_names
 from .._spec import ModelSpec
 from .._validate import validate_method
+from .._cachedir import cache_folder
 from .._fit._batch import fit_arrays
 from .._fit._fit import spec_of
 from .._fit._options import FitOptions, fit_options
 from .._fit._result import RESULTS, code_of, result_name
 from ..export._exr import write_exr_table
 from ..io._capture import Capture, read_capture
+from .engines import TileJob, empty_part, fill_part, parse_engine, run_engine
 from .stage import capture_digest, stage_capture, tile_arrays
 
 WARM = {"coarse": "start each texel from the coarse level's four nearest solutions",
@@ -94,9 +97,7 @@ _FIELDS = ("params", "natural", "result", "rel_rmse", "rmse", "max_albedo", "ite
 
 
 def _empty(n, P, Pn, C):
-    return {"params": np.full((n, P), np.nan), "natural": np.full((n, Pn), np.nan),
-            "result": np.full(n, MASKED, np.int64), "rel_rmse": np.full(n, np.nan), "rmse": np.full(n, np.nan),
-            "max_albedo": np.full((n, C), np.nan), "iterations": np.zeros(n, np.int64)}
+    return empty_part(n, P, Pn, C, MASKED)
 
 
 def _read_part(path, n, P, Pn, C):
@@ -112,34 +113,13 @@ def _read_part(path, n, P, Pn, C):
     return part
 
 
-def _fill(part, where, r):
-    part["params"][where] = r.params
-    part["natural"][where] = r.natural
-    part["result"][where] = r.result
-    part["rel_rmse"][where] = r.rel_rmse
-    part["rmse"][where] = r.rmse
-    part["max_albedo"][where] = r.max_albedo
-    part["iterations"][where] = r.iterations
-
-
 def _coarse_axis(n: int, stride: int) -> np.ndarray:
     return np.arange(min(stride // 2, n - 1), n, stride)
 
 
-def _starts_for(coarse, cy, cx, ys, xs):
-    """(T, 4, P) starts: the solutions of the four coarse texels around each texel (ys, xs)."""
-    def around(c, v):
-        i = np.clip(np.searchsorted(c, v, side="right") - 1, 0, len(c) - 1)
-        return i, np.minimum(i + 1, len(c) - 1)
-
-    y0, y1 = around(cy, ys)
-    x0, x1 = around(cx, xs)
-    return np.stack([coarse[y0, x0], coarse[y0, x1], coarse[y1, x0], coarse[y1, x1]], axis=1)
-
-
 def fit_capture(capture, spec, outdir, *, tile: int = 64, warm: str = "coarse", stride: int = 8,
-                chunk_size: int = 256, redo: bool = False, progress=None, options: FitOptions | None = None,
-                **keywords) -> CaptureFit:
+                chunk_size: int = 256, redo: bool = False, engine: str = "local", progress=None,
+                options: FitOptions | None = None, **keywords) -> CaptureFit:
     """Fit ``spec`` to every unmasked texel of a capture (module docstring); returns a :class:`CaptureFit`.
 
     Parameters
@@ -158,6 +138,9 @@ def fit_capture(capture, spec, outdir, *, tile: int = 64, warm: str = "coarse", 
         Texels per device call (``fit_batch``'s ``chunk_size``; 256 was the fastest measured on 2 CPU cores).
     redo : bool
         Fit again from scratch, even where tiles of the same fit are in ``outdir``.
+    engine : {"local", "ray", "ray:ADDRESS"}
+        Where the tiles are fitted (``engines``): this process, a local Ray cluster started for the run, or
+        the Ray cluster at ADDRESS (``fitkit[ray]``). The maps are the same.
     progress : callable, optional
         ``progress(stage: str, done: int, total: int)`` after each image staged ("stage"), the coarse level
         ("coarse") and each tile ("tiles", in texels).
@@ -172,6 +155,7 @@ def fit_capture(capture, spec, outdir, *, tile: int = 64, warm: str = "coarse", 
     _positive(owner, "tile", tile, MAX_TILE)
     _positive(owner, "stride", stride, MAX_TILE)
     _positive(owner, "chunk_size", chunk_size, 1 << 20)
+    parse_engine(engine, owner)
     if not isinstance(capture, Capture):
         capture = read_capture(capture)
     outdir = pathlib.Path(outdir)
@@ -226,36 +210,36 @@ def fit_capture(capture, spec, outdir, *, tile: int = 64, warm: str = "coarse", 
                 v = np.concatenate([b[3][np.isin(b[0], cx)] for b in batches])
                 w = np.concatenate([b[4][np.isin(b[0], cx)] for b in batches])
                 r = fit_arrays(spec, opts, (wi, wo, v, w), capture.channels, chunk_size)
-                _fill(part, rows, r)
+                fill_part(part, rows, r)
             write_bytes(outdir / "coarse.npz", _npz_bytes(**part))
         report("coarse", 1, 1)
         coarse = np.where(np.isfinite(part["params"]), part["params"], np.nan).reshape(cy.size, cx.size, P)
 
     boxes = [(y, min(y + tile, H), x, min(x + tile, W)) for y in range(0, H, tile) for x in range(0, W, tile)]
     total = H * W
-    done = fitted_tiles = reused = 0
-    fit_seconds = 0.0
-    for y0, y1, x0, x1 in boxes:
+    cache = cache_folder()
+    jobs, done = [], 0
+    for box in boxes:
+        y0, y1, x0, x1 = box
         path = tiles_dir / f"t{y0:05d}_{x0:05d}.npz"
-        n = (y1 - y0) * (x1 - x0)
-        if _read_part(path, n, P, Pn, C) is not None:
-            reused += 1
+        if _read_part(path, (y1 - y0) * (x1 - x0), P, Pn, C) is not None:
+            done += (y1 - y0) * (x1 - x0)
         else:
-            ts = time.perf_counter()
-            part = _empty(n, P, Pn, C)
-            index, wi, wo, v, w = tile_arrays(stage, capture, y0, y1, x0, x1)
-            if index.size:
-                starts = None
-                if coarse is not None:
-                    ys, xs = y0 + index // (x1 - x0), x0 + index % (x1 - x0)
-                    starts = _starts_for(coarse, cy, cx, ys, xs)
-                r = fit_arrays(spec, opts, (wi, wo, v, w), capture.channels, chunk_size, starts)
-                _fill(part, index, r)
-            write_bytes(path, _npz_bytes(**part))
-            fitted_tiles += 1
-            fit_seconds += time.perf_counter() - ts
-        done += n
+            jobs.append(TileJob(capture, str(outdir / "stage"), str(spec), opts, box, chunk_size,
+                                bool(jax.config.jax_enable_x64), None if cache is None else str(cache), str(path)))
+    reused = len(boxes) - len(jobs)
+    if done:
         report("tiles", done, total)
+    count = [done]
+
+    def deliver(job, part):  # in this process only: each tile written once, atomically
+        write_bytes(pathlib.Path(job.path), _npz_bytes(**part))
+        y0, y1, x0, x1 = job.box
+        count[0] += (y1 - y0) * (x1 - x0)
+        report("tiles", count[0], total)
+
+    run_engine(engine, jobs, None if coarse is None else (coarse, cy, cx), deliver)
+    fitted_tiles = len(jobs)
 
     maps = _empty(H * W, P, Pn, C)
     for y0, y1, x0, x1 in boxes:
