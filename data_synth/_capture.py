@@ -33,9 +33,16 @@ import json
 import math
 import pathlib
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
+import fitkit
+from fitkit._atomic import write_text
+from fitkit._maps import bernstein_to_power
+from fitkit._params import natural_names
 from fitkit._validate import validate_method
+from fitkit.export import write_exr_table
 
 from ._geometry import _from_angles, _unit, parse_params
 
@@ -197,7 +204,6 @@ def capture_rig(name: str, **params):
 
 def _spec_kind(spec):
     """(canonical spec, its ModelSpec, kind) for the specs a truth can be drawn for."""
-    import fitkit
 
     parsed = fitkit.parse_spec(spec)
     terms = parsed.terms
@@ -294,10 +300,7 @@ def _draw_truth(kind: str, degree: int, rng, n_regions: int, region, fields, nor
 
 def _model(kind: str, degree: int, masking: str, shape, weights):
     """The truth Model of one texel from its natural shape parameters and (2, C) scales (traceable)."""
-    import jax.numpy as jnp
 
-    import fitkit
-    from fitkit._maps import bernstein_to_power
 
     if kind == "poly":
         c = jnp.asarray(bernstein_to_power(degree), shape.dtype) @ shape[: degree + 1]
@@ -312,7 +315,6 @@ def _model(kind: str, degree: int, masking: str, shape, weights):
 @functools.lru_cache(maxsize=16)
 def _programs(kind: str, degree: int, masking: str):
     """Compiled, texel-vmapped programs: ``brdf(shape, weights, wi, wo) -> (n, C)`` and the poly albedo."""
-    import jax
 
     def brdf(shape, weights, wi, wo):
         return _model(kind, degree, masking, shape, weights)(wi[None], wo[None])[0]
@@ -325,7 +327,6 @@ def _programs(kind: str, degree: int, masking: str):
 
 def _chunked(fn, arrays, *rest):
     """``fn`` over the leading axis of ``arrays`` in chunks of one padded size (one compilation per size)."""
-    import jax.numpy as jnp
 
     n = arrays[0].shape[0]
     size = min(_CHUNK, max(256, 1 << (n - 1).bit_length()))
@@ -370,7 +371,6 @@ def _scales(scale, k: int) -> np.ndarray:
 
 
 def _write_manifest(path: pathlib.Path, manifest: dict) -> None:
-    from fitkit._atomic import write_text
 
     write_text(path, json.dumps(manifest, indent=1) + "\n")
 
@@ -435,10 +435,7 @@ def synthesize_capture(outdir, *, width: int = 256, height: int = 256, spec: str
     outdir = pathlib.Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
 
-    import jax
 
-    from fitkit._params import natural_names
-    from fitkit.export import write_exr_table
 
     C = len(CHANNELS)
     names = natural_names(parsed, C)
