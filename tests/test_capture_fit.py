@@ -145,24 +145,25 @@ def test_normal_maps_turn_the_directions_into_each_texels_frame(tmp_path):
 
 
 def test_fit_batch_starts(capture):
+    """64 materials, chunks of 64: the programs of the capture fits above (shared, not compiled again)."""
     rng = np.random.default_rng(0)
     truth = fitkit.Model([fitkit.Lambert(), fitkit.SchlickFresnel(fitkit.GGX(0.25), 0.04)],
                          np.array([[0.3, 0.2, 0.1], [0.3, 0.3, 0.3]]))
     wi, wo = data_synth.capture_rig("dome")
     f = np.asarray(truth(wi, wo))
     batch = fitkit.Samples.stack([fitkit.Samples(wi, wo, f * (1 + 0.01 * rng.normal(size=f.shape)))
-                                  for _ in range(4)])
-    cold = fitkit.fit_batch(SPEC, batch, chunk_size=4)
-    warm = fitkit.fit_batch(SPEC, batch, chunk_size=4, starts=cold.params)
+                                  for _ in range(64)])
+    cold = fitkit.fit_batch(SPEC, batch, chunk_size=64)
+    warm = fitkit.fit_batch(SPEC, batch, chunk_size=64, starts=cold.params)
     np.testing.assert_allclose(warm.loss, cold.loss, rtol=1e-6)
     assert np.all(warm.iterations <= cold.iterations)
     # a start from a wrong material, or not finite, still ends at the same optimum
     bad = np.stack([np.full_like(cold.params, np.nan), np.roll(cold.params, 1, axis=1)], axis=1)
-    np.testing.assert_allclose(fitkit.fit_batch(SPEC, batch, chunk_size=4, starts=bad).loss, cold.loss, rtol=1e-4)
-    with pytest.raises(ValueError, match=r"starts=.*shape \(4, 8\)"):
+    np.testing.assert_allclose(fitkit.fit_batch(SPEC, batch, chunk_size=64, starts=bad).loss, cold.loss, rtol=1e-4)
+    with pytest.raises(ValueError, match=r"starts=.*shape \(64, 8\)"):
         fitkit.fit_batch(SPEC, batch, starts=cold.params[:, :5])
     with pytest.raises(ValueError, match="K in 1 … 16"):
-        fitkit.fit_batch(SPEC, batch, starts=np.zeros((4, 17, 8)))
+        fitkit.fit_batch(SPEC, batch, starts=np.zeros((64, 17, 8)))
 
 
 def test_cli_fit_capture(capture, tmp_path):

@@ -90,7 +90,8 @@ def fit_tile(job: TileJob, coarse=None, masked: int = -1) -> dict:
         if coarse is not None:
             grid, cy, cx = coarse
             starts = starts_for(grid, cy, cx, y0 + index // (x1 - x0), x0 + index % (x1 - x0))
-        r = fit_arrays(spec, job.options, (wi, wo, v, w), job.capture.channels, job.chunk_size, starts)
+        r = fit_arrays(spec, job.options, (wi, wo, v, w), job.capture.channels, job.chunk_size, starts,
+                       fixed_chunk=True)
         fill_part(part, index, r)
     return part
 

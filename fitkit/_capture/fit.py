@@ -209,7 +209,7 @@ def fit_capture(capture, spec, outdir, *, tile: int = 64, warm: str = "coarse", 
                 wo = np.concatenate([b[2][np.isin(b[0], cx)] for b in batches])
                 v = np.concatenate([b[3][np.isin(b[0], cx)] for b in batches])
                 w = np.concatenate([b[4][np.isin(b[0], cx)] for b in batches])
-                r = fit_arrays(spec, opts, (wi, wo, v, w), capture.channels, chunk_size)
+                r = fit_arrays(spec, opts, (wi, wo, v, w), capture.channels, chunk_size, fixed_chunk=True)
                 fill_part(part, rows, r)
             write_bytes(outdir / "coarse.npz", _npz_bytes(**part))
         report("coarse", 1, 1)

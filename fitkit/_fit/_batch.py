@@ -152,13 +152,18 @@ def fit_batch(spec, batch, *, options: FitOptions | None = None, chunk_size: int
     return fit_arrays(spec, opts, (wi, wo, y, w), channels, chunk_size, starts, t0)
 
 
-def fit_arrays(spec, opts: FitOptions, arrays, channels, chunk_size: int, starts=None, t0=None) -> BatchFitResult:
+def fit_arrays(spec, opts: FitOptions, arrays, channels, chunk_size: int, starts=None, t0=None, *,
+               fixed_chunk: bool = False) -> BatchFitResult:
     """:func:`fit_batch` on checked arrays (wi, wo, values, weights) with a leading batch axis, and checked
-    ``starts`` (B, K, P) or None: the path of callers that build the arrays themselves (``fit_capture``)."""
+    ``starts`` (B, K, P) or None: the path of callers that build the arrays themselves (``fit_capture``).
+
+    ``fixed_chunk``: every call in chunks of ``chunk_size`` even when B is smaller (padded), so that batches of
+    varying sizes (a capture's tiles, whose masked texels differ) share one compiled program per phase.
+    """
     t0 = time.perf_counter() if t0 is None else t0
     wi, wo, y, w = arrays
     B = y.shape[0]
-    chunk = min(chunk_size, B)
+    chunk = chunk_size if fixed_chunk else min(chunk_size, B)
     if starts is None:
         out = _chunked(_free_vmapped, spec, free_options(opts), arrays, np.arange(B), chunk)
     else:
