@@ -268,3 +268,77 @@ def test_fit_batch_over_two_devices_gives_the_single_devices_results(tmp_path):
                              text=True, timeout=600)
         assert run.returncode == 0, run.stderr[-2000:]
     np.testing.assert_array_equal(np.load(tmp_path / "1.npy"), np.load(tmp_path / "2.npy"))
+
+
+_C_MAIN = """#include <stdio.h>
+#include "shader.h"
+#include "baked.h"
+int main(void) {{
+    const float params[{P}] = {{ {params} }};
+    float wi[3], wo[3], a[3], b[3];
+    while (scanf("%f %f %f %f %f %f", &wi[0], &wi[1], &wi[2], &wo[0], &wo[1], &wo[2]) == 6) {{
+        {name}_eval_params(wi, wo, params, a);
+        baked_eval(wi, wo, b);
+        printf("%.9g %.9g %.9g %.9g %.9g %.9g\\n", (double)a[0], (double)a[1], (double)a[2], (double)b[0],
+               (double)b[1], (double)b[2]);
+    }}
+    return 0;
+}}
+"""
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not found on PATH")
+def test_parameter_driven_c_shader_is_the_texels_model(fitted, tmp_path):
+    """shader.h fed the median texel's params.exr values gives, in float32, what the baked export of that texel's
+    model.json gives, and what fitkit evaluates in float64."""
+    template = json.loads((fitted.outdir / "template.json").read_text())
+    name = template["shaders"]["c"]["function"].removesuffix("_eval_params")
+    params, _ = read_exr_table(fitted.outdir / "params.exr")
+    x, y = template["model_texel"]["x"], template["model_texel"]["y"]
+    values = [float(params[p["channel"]][y, x]) for p in template["parameters"]]
+    model = fitkit.load_model(fitted.outdir / "model.json")
+    shutil.copy(fitted.outdir / "shader.h", tmp_path / "shader.h")
+    fitkit.export.write(model, tmp_path / "baked.h")
+    (tmp_path / "main.c").write_text(_C_MAIN.format(P=len(values), params=", ".join(f"{v!r}f" for v in values),
+                                                    name=name))
+    build = subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion", "-O2", "main.c",
+                            "-o", "main", "-lm"], cwd=tmp_path, capture_output=True, text=True)
+    assert build.returncode == 0, build.stderr
+    rng = np.random.default_rng(2)
+    d = rng.normal(size=(2, 500, 3))
+    d[..., 2] = np.abs(d[..., 2]) + 0.05
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    lines = "\n".join(" ".join(f"{v:.9g}" for v in np.r_[a, b]) for a, b in zip(d[0], d[1]))
+    out = subprocess.run(["./main"], cwd=tmp_path, input=lines, capture_output=True, text=True, check=True).stdout
+    got = np.array([[float(v) for v in line.split()] for line in out.splitlines()])
+    truth = np.asarray(model(d[0], d[1]))
+    np.testing.assert_allclose(got[:, :3], got[:, 3:], rtol=2e-5, atol=1e-6)
+    np.testing.assert_allclose(got[:, :3], truth, rtol=1e-4, atol=1e-6)
+
+
+@pytest.mark.skipif(shutil.which("glslangValidator") is None, reason="glslangValidator not found (glslang-tools)")
+def test_parameter_driven_shaders_compile(fitted, tmp_path):
+    template = json.loads((fitted.outdir / "template.json").read_text())
+    fn = template["shaders"]["glsl"]["function"]
+    P = len(template["parameters"])
+    glsl = (fitted.outdir / "shader.glsl").read_text()
+    frag = (f"#version 450\n{glsl}\nlayout(location = 0) in vec3 wi;\nlayout(location = 1) in vec3 wo;\n"
+            f"layout(location = 2) in float p[{P}];\nlayout(location = 0) out vec4 colour;\n"
+            f"void main() {{ float q[{P}] = p; colour = vec4({fn}(normalize(wi), normalize(wo), q), 1.0); }}\n")
+    hlsl = (fitted.outdir / "shader.hlsl").read_text()
+    hlsl_main = (f"{hlsl}\nfloat4 main(float3 wi : TEXCOORD0, float3 wo : TEXCOORD1) : SV_Target\n{{\n"
+                 f"    float p[{P}] = {{ {', '.join(['0.3f'] * P)} }};\n"
+                 f"    return float4({fn}(normalize(wi), normalize(wo), p), 1.0f);\n}}\n")
+    for filename, text, args in (("t.frag", frag, ["-V", "-S", "frag"]),
+                                 ("t.hlsl", hlsl_main, ["-D", "-V", "-e", "main", "-S", "frag"])):
+        (tmp_path / filename).write_text(text)
+        proc = subprocess.run(["glslangValidator", *args, "-o", str(tmp_path / (filename + ".spv")),
+                               str(tmp_path / filename)], capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_export_params_refuses_unsupported_specs():
+    with pytest.raises(ValueError, match="poly4"):
+        fitkit.export.export_params("lambert+poly4", "glsl")
+    with pytest.raises(ValueError, match="format"):
+        fitkit.export.export_params("lambert+ggx", "mitsuba")

@@ -14,8 +14,10 @@
 4. **Maps**: ``params.exr`` (one channel per natural parameter, named as ``BatchFitResult.natural_names``:
    ``0:lambert.scale[0]``, ``1:ggx:fresnel.alpha``, …), ``fit.exr`` (``rel_rmse``, ``rmse``,
    ``max_albedo.<channel>``, ``result`` — a ``fitkit.RESULTS`` code, −1 for a masked texel —,
-   ``iterations``), ``model.json`` (the model of the median texel: a model file ``fitkit export`` takes)
-   and ``template.json`` (the spec, the channels and which map channel holds each parameter).
+   ``iterations``), ``model.json`` (the model of the median texel: a model file ``fitkit export`` takes),
+   ``shader.h`` / ``.glsl`` / ``.hlsl`` (``NAME_eval_params(wi, wo, params)``: the spec as a function of a
+   texel's parameters, ``fitkit.export.export_params``; lambert and ggx terms) and ``template.json`` (the
+   spec, the channels, which map channel holds each parameter, the shaders).
 
 A resumed run checks ``run.json`` (the capture's digest, the spec, the options, tile and warm-start
 settings) and refuses a folder that holds another fit. Measured costs: docs/scale.md.
@@ -44,7 +46,9 @@ from .._fit._batch import fit_arrays
 from .._fit._fit import spec_of
 from .._fit._options import FitOptions, fit_options
 from .._fit._result import RESULTS, code_of, result_name
+from .._door.names import name_from_path
 from ..export._exr import write_exr_table
+from ..export._params_code import PARAM_FORMATS, supported
 from ..io._capture import Capture, read_capture
 from .engines import TileJob, empty_part, fill_part, parse_engine, run_engine
 from .stage import capture_digest, stage_capture, tile_arrays
@@ -290,6 +294,17 @@ def _write_maps(outdir, capture, spec, names, maps) -> dict:
         files["model"] = outdir / "model.json"
         template["model"] = "model.json"
         template["model_texel"] = {"x": int(med % W), "y": int(med // W)}
+    # the spec as a function of the maps' parameters, for an engine (export/_params_code.py)
+    reason = supported(spec)
+    if reason is None:
+        name = name_from_path(outdir)
+        template["shaders"] = {}
+        for fmt, ext in (("c", ".h"), ("glsl", ".glsl"), ("hlsl", ".hlsl")):
+            files[f"shader-{fmt}"] = write_text(outdir / f"shader{ext}", PARAM_FORMATS[fmt](spec, name=name))
+            template["shaders"][fmt] = {"file": f"shader{ext}", "function": f"{name}_eval_params"}
+    else:
+        template["shaders"] = None
+        template["shaders_note"] = reason
     write_text(outdir / "template.json", json.dumps(template, indent=1))
     files["template"] = outdir / "template.json"
     return files

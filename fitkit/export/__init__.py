@@ -7,7 +7,9 @@ Public surface:
   (a Python module, ``.py``);
 * :func:`write_exr_table` / :func:`read_exr_table` — named-channel EXR lookup tables;
 * :func:`write_model_exr` / :func:`read_model_exr` — a model's coefficients as an EXR table;
-* :func:`instruction_count` — instructions per evaluation of the exported C (callgrind).
+* :func:`instruction_count` — instructions per evaluation of the exported C (callgrind);
+* :func:`export_params` — a spec's BRDF as a function of its parameter vector (C, GLSL, HLSL), for engines
+  that drive it from the parameter maps of ``fitkit.fit_capture``.
 
 Conventions (docs/export.md): wi, wo unit vectors in the local frame, z = normal, both
 pointing away from the surface; the result is the BRDF in 1/sr per RGB channel, no
@@ -36,6 +38,7 @@ from ._exr import write_model_exr as write_model_exr
 from ._glsl import export_glsl as export_glsl
 from ._hlsl import export_hlsl as export_hlsl
 from ._mitsuba import export_mitsuba as export_mitsuba
+from ._params_code import PARAM_FORMATS
 
 #: Source formats: name → exporter(model, name) -> str.
 FORMATS = {"c": export_c, "glsl": export_glsl, "hlsl": export_hlsl, "mitsuba": export_mitsuba}
@@ -113,3 +116,15 @@ def write(model, path, format: str | None = None, *, name: str | None = None,
         mark = f"fitkit: NOT PHYSICAL, exported with allow_unphysical: {reason}"
         text = (f"# {mark}\n" if format == "mitsuba" else f"/* {mark} */\n") + text
     return write_text(path, text)
+
+
+def export_params(spec, format: str, name: str = "fitkit_maps") -> str:
+    """Source of ``NAME_eval_params(wi, wo, params)``: the BRDF of ``spec`` with its natural parameters (in the
+    order of ``BatchFitResult.natural_names``, the channels of ``fit_capture``'s ``params.exr``) as an argument.
+
+    ``format``: ``"c"``, ``"glsl"`` or ``"hlsl"``. Specs of ``lambert`` and ``ggx`` terms (any masking, with or
+    without ``:fresnel``); another spec is a ``ValueError`` naming the term. docs/export.md.
+    """
+    validate_method(format, PARAM_FORMATS, "export_params", "format")
+    return PARAM_FORMATS[format](spec, name=check_name(name))
+

@@ -216,17 +216,24 @@ def emit_ggx(lobe, e: Emitter):
     arr = e.const_array(f"p{k}", [a2, a2 / (4.0 * math.pi)],
                         f"GGX(alpha={a!r}): {{alpha^2, alpha^2/(4 pi)}}; D G2 / (4 cos_i cos_o), "
                         f"{lobe.masking} masking")
+    return ggx_expression(e, f"{arr}[0]", f"{arr}[1]", lobe.masking), 1.0
+
+
+def ggx_expression(e: Emitter, a2: str, coef: str, masking: str) -> str:
+    """GGX's D G₂ / (4 cos_i cos_o) from the expressions ``a2`` = α² and ``coef`` = α²/(4π) (baked constants, or
+    a parameter-driven shader's values, ``_params_code``)."""
+    e.need("sz", "sxy2", "len2")
     d = e.d
     one, zero, half = d.lit(1.0), d.lit(0.0), d.lit(0.5)
-    t = e.local(f"({arr}[0] * sz * sz + sxy2) / len2")
-    d4 = e.local(f"{arr}[1] / ({t} * {t})")
+    t = e.local(f"({a2} * sz * sz + sxy2) / len2")
+    d4 = e.local(f"{coef} / ({t} * {t})")
 
     def smith_lambda(c2):  # Λ = (√(1 + α² tan²θ) − 1)/2 (Heitz 2014, eq. 86)
         e.need(c2)
         tan2 = f"{d.fn('max')}({one} - {c2}, {zero}) / {c2}"
-        return e.local(f"{half} * ({d.fn('sqrt')}({one} + {arr}[0] * {tan2}) - {one})")
+        return e.local(f"{half} * ({d.fn('sqrt')}({one} + {a2} * {tan2}) - {one})")
 
-    return _masked(e, d4, lobe.masking, smith_lambda), 1.0
+    return _masked(e, d4, masking, smith_lambda)
 
 
 #: Abramowitz & Stegun (1964) 7.1.26: erfc(a) ≈ t(c1 + t(c2 + t(c3 + t(c4 + t c5)))) exp(−a²), t = 1/(1 + p a),
@@ -265,14 +272,19 @@ def emit_beckmann(lobe, e: Emitter):
 
 
 def emit_schlick_fresnel(lobe, e: Emitter):
-    e.need("vhi")
     k = e.uid()
     arr = e.const_array(f"p{k}", [f64(lobe.f0)], "SchlickFresnel: {f0}, F = f0 + (1 - f0)(1 - wi.h)^5")
-    d = e.d
-    m = e.local(f"{d.fn('min')}({d.fn('max')}({d.lit(1.0)} - vhi, {d.lit(0.0)}), {d.lit(1.0)})")
-    fr = e.local(f"{arr}[0] + ({d.lit(1.0)} - {arr}[0]) * ({m} * {m}) * ({m} * {m}) * {m}")
+    fr = fresnel_factor(e, f"{arr}[0]")
     inner, scale = emit_lobe(lobe.lobe, e)
     return e.local(f"{fr} * {inner}"), scale
+
+
+def fresnel_factor(e: Emitter, f0: str) -> str:
+    """Schlick's F = f0 + (1 − f0)(1 − wi·h)⁵ (Schlick 1994, eq. 24) from the expression ``f0``."""
+    e.need("vhi")
+    d = e.d
+    m = e.local(f"{d.fn('min')}({d.fn('max')}({d.lit(1.0)} - vhi, {d.lit(0.0)}), {d.lit(1.0)})")
+    return e.local(f"{f0} + ({d.lit(1.0)} - {f0}) * ({m} * {m}) * ({m} * {m}) * {m}")
 
 
 def emit_scaled(lobe, e: Emitter):
