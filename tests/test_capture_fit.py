@@ -342,3 +342,17 @@ def test_export_params_refuses_unsupported_specs():
         fitkit.export.export_params("lambert+poly4", "glsl")
     with pytest.raises(ValueError, match="format"):
         fitkit.export.export_params("lambert+ggx", "mitsuba")
+
+
+def test_a_tile_worker_never_restages(tmp_path):
+    """A capture changed after staging: the driver stages it again, a tile's worker (create=False) refuses."""
+    path = data_synth.synthesize_capture(tmp_path / "c", width=4, height=3, spec=SPEC, noise=0.0, masked=0.0, seed=1,
+                                         regions=1)
+    c = fitkit.io.read_capture(path)
+    stage_capture(c, tmp_path / "stage")
+    assert stage_capture(c, tmp_path / "stage", create=False).values.shape == (c.n_configs, 3, 4, 3)
+    image = c.images[0].file
+    os.utime(image, ns=(image.stat().st_atime_ns, image.stat().st_mtime_ns + 10**9))
+    with pytest.raises(ValueError, match="no longer matches"):
+        stage_capture(c, tmp_path / "stage", create=False)
+    assert stage_capture(c, tmp_path / "stage").values.shape == (c.n_configs, 3, 4, 3)

@@ -83,7 +83,7 @@ def fit_tile(job: TileJob, coarse=None, masked: int = -1) -> dict:
     C = len(job.capture.channels)
     P = spec.n_shape + len(spec.terms) * C
     part = empty_part((y1 - y0) * (x1 - x0), P, len(natural_names(spec, C)), C, masked)
-    stage = stage_capture(job.capture, job.stage)  # the staged arrays, reused (never restaged: same digest)
+    stage = stage_capture(job.capture, job.stage, create=False)  # opened, never written, by a tile's worker
     index, wi, wo, v, w = tile_arrays(stage, job.capture, y0, y1, x0, x1)
     if index.size:
         starts = None

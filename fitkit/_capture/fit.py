@@ -45,7 +45,7 @@ from .._cachedir import cache_folder
 from .._fit._batch import fit_arrays
 from .._fit._fit import spec_of
 from .._fit._options import FitOptions, fit_options
-from .._fit._result import RESULTS, code_of, result_name
+from .._fit._result import RESULTS, code_of, result_name, result_names
 from .._door.names import name_from_path
 from ..export._exr import write_exr_table
 from ..export._params_code import PARAM_FORMATS, supported
@@ -283,8 +283,7 @@ def _write_maps(outdir, capture, spec, names, maps) -> dict:
         "format": "fitkit-model-template", "version": 1, "spec": str(spec), "channels": list(capture.channels),
         "width": W, "height": H, "maps": {"params": "params.exr", "fit": "fit.exr"},
         "parameters": [{"name": n, "map": "params.exr", "channel": n} for n in names],
-        "result_codes": {str(MASKED): "masked", **{str(int(code_of(item))): name
-                                                    for name, item in RESULTS._name_to_item.items()}},
+        "result_codes": {str(MASKED): "masked", **{str(code): name for code, name in result_names().items()}},
         "capture": str(capture.path),
     }
     if ok.size:
@@ -295,7 +294,8 @@ def _write_maps(outdir, capture, spec, names, maps) -> dict:
         template["model"] = "model.json"
         template["model_texel"] = {"x": int(med % W), "y": int(med // W)}
     # the spec as a function of the maps' parameters, for an engine (export/_params_code.py)
-    reason = supported(spec)
+    reason = supported(spec) if len(capture.channels) == 3 else (
+        f"parameter-driven shaders are written for RGB captures; this one has {len(capture.channels)} channels")
     if reason is None:
         name = name_from_path(outdir)
         template["shaders"] = {}

@@ -104,13 +104,20 @@ def _write_npy(path: pathlib.Path, shape, dtype, fill):
             tmp.unlink()
 
 
-def stage_capture(capture: Capture, folder, progress=None) -> Stage:
-    """Stage ``capture`` in ``folder`` (created), or reuse the stage already there; ``progress(k, K)`` per image."""
+def stage_capture(capture: Capture, folder, progress=None, *, create: bool = True) -> Stage:
+    """Stage ``capture`` in ``folder`` (created), or reuse the stage already there; ``progress(k, K)`` per image.
+
+    ``create=False`` (a tile's worker) only opens the stage: a capture changed since it was staged is an error
+    there, never a second writer in the folder.
+    """
     folder = pathlib.Path(folder)
     digest = capture_digest(capture)
     found = _load_stage(folder, capture, digest)
     if found is not None:
         return found
+    if not create:
+        raise ValueError(f"{folder}: the staged capture is missing or no longer matches {capture.path} (changed "
+                         "during the run?); run fit_capture again")
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "stage.json").unlink(missing_ok=True)
     K, H, W, C = capture.n_configs, capture.height, capture.width, len(capture.channels)

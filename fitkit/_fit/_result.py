@@ -55,6 +55,11 @@ def solution_code(result):
     return RESULTS.promote(result)._value
 
 
+def result_names() -> dict[int, str]:
+    """Every result code and its name."""
+    return {int(item._value): name for name, item in RESULTS._name_to_item.items()}
+
+
 def result_name(code: int) -> str:
     for name, item in RESULTS._name_to_item.items():
         if int(item._value) == int(code):
