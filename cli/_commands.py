@@ -443,13 +443,18 @@ def _fit_capture_run(args, out):
                      f"{result.median_rel_rmse:.4g}", f"{result.seconds:.1f}s", f"{result.texels_per_second:.0f}"]],
                    ["spec", "size", "fitted", "masked", "median rel-RMSE", "time", "texels/s"]))
     out.info("results: " + ", ".join(f"{k} {v}" for k, v in result.results.items()))
+    if result.ill_conditioned:
+        out.info(f"warning: {result.ill_conditioned} of {result.n_fitted} texels have a condition number above 1e10: "
+                 "the capture's configurations do not determine every parameter there (fit.exr condition_number; "
+                 "docs/scale.md)")
     for kind, path in result.files.items():
         out.info(f"wrote {kind}: {path}")
     out.result({"spec": str(result.spec), "width": result.width, "height": result.height,
                 "n_fitted": result.n_fitted, "n_masked": result.n_masked, "results": result.results,
                 "median_rel_rmse": result.median_rel_rmse, "seconds": result.seconds,
                 "texels_per_second": result.texels_per_second, "tiles_fitted": result.tiles_fitted,
-                "tiles_reused": result.tiles_reused, "files": {k: str(v) for k, v in result.files.items()}})
+                "tiles_reused": result.tiles_reused, "ill_conditioned": result.ill_conditioned,
+                "files": {k: str(v) for k, v in result.files.items()}})
     failed = result.n_fitted - result.results.get("successful", 0)
     if failed:
         raise FitFailed(f"{failed} of {result.n_fitted} texels did not converge (their codes are in fit.exr's "

@@ -58,6 +58,13 @@ def test_maps_recover_the_truth(capture, fitted):
         assert np.median(error) < 0.02, (name, np.median(error))
     assert np.all(fit["max_albedo.R"][inside] <= 1 + 1e-6)
     assert np.median(fit["rel_rmse"][inside]) < 0.01  # 0.5 % noise
+    # the standard errors, same channels, are the size of the actual errors on a dome (delta method)
+    stderr, _ = read_exr_table(fitted.outdir / "stderr.exr")
+    assert list(stderr) == list(params)
+    for name in ("1:ggx:fresnel.alpha", "0:lambert.scale[1]"):
+        ratio = np.median(np.abs(params[name][inside] - truth[name][inside])) / np.median(stderr[name][inside])
+        assert 0.3 < ratio < 3, (name, ratio)
+    assert fitted.ill_conditioned == 0 and np.all(fit["condition_number"][inside] < 1e10)
 
 
 def test_model_and_template(capture, fitted):
@@ -356,3 +363,13 @@ def test_a_tile_worker_never_restages(tmp_path):
     with pytest.raises(ValueError, match="no longer matches"):
         stage_capture(c, tmp_path / "stage", create=False)
     assert stage_capture(c, tmp_path / "stage").values.shape == (c.n_configs, 3, 4, 3)
+
+
+def test_a_handheld_capture_is_flagged_ill_conditioned(tmp_path):
+    """A flash beside the camera measures only f0 × the specular scale: the fit says so per texel."""
+    path = data_synth.synthesize_capture(tmp_path / "c", width=8, height=6, spec=SPEC, rig="handheld", noise=0.005,
+                                         masked=0.0, seed=2, regions=2)
+    r = fitkit.fit_capture(path, SPEC, tmp_path / "maps", tile=8, stride=4, chunk_size=64)
+    assert r.ill_conditioned > 0.9 * r.n_fitted, r
+    fit, _ = read_exr_table(tmp_path / "maps" / "fit.exr")
+    assert np.median(fit["condition_number"]) > 1e10

@@ -51,8 +51,9 @@ class TileJob:
 
 
 def empty_part(n, P, Pn, C, masked: int):
-    return {"params": np.full((n, P), np.nan), "natural": np.full((n, Pn), np.nan),
+    return {"params": np.full((n, P), np.nan), "natural": np.full((n, Pn), np.nan), "stderr": np.full((n, Pn), np.nan),
             "result": np.full(n, masked, np.int64), "rel_rmse": np.full(n, np.nan), "rmse": np.full(n, np.nan),
+            "condition_number": np.full(n, np.nan),
             "max_albedo": np.full((n, C), np.nan), "iterations": np.zeros(n, np.int64)}
 
 
@@ -68,7 +69,8 @@ def starts_for(coarse, cy, cx, ys, xs):
 
 
 def fill_part(part, where, r):
-    for k in ("params", "natural", "result", "rel_rmse", "rmse", "max_albedo", "iterations"):
+    for k in ("params", "natural", "stderr", "result", "rel_rmse", "rmse", "condition_number", "max_albedo",
+              "iterations"):
         part[k][where] = getattr(r, k)
 
 

@@ -12,7 +12,8 @@
    is stopped resumes from the tiles written (``redo=True`` starts again). ``warm="none"`` fits every
    texel from the grid. The energy constraint applies per texel as in ``fit_batch``.
 4. **Maps**: ``params.exr`` (one channel per natural parameter, named as ``BatchFitResult.natural_names``:
-   ``0:lambert.scale[0]``, ``1:ggx:fresnel.alpha``, …), ``fit.exr`` (``rel_rmse``, ``rmse``,
+   ``0:lambert.scale[0]``, ``1:ggx:fresnel.alpha``, …), ``stderr.exr`` (their standard errors, same
+   channels: where the rig cannot determine a parameter it says so), ``fit.exr`` (``rel_rmse``, ``rmse``,
    ``max_albedo.<channel>``, ``result`` — a ``fitkit.RESULTS`` code, −1 for a masked texel —,
    ``iterations``), ``model.json`` (the model of the median texel: a model file ``fitkit export`` takes),
    ``shader.h`` / ``.glsl`` / ``.hlsl`` (``NAME_eval_params(wi, wo, params)``: the spec as a function of a
@@ -56,6 +57,10 @@ from .stage import capture_digest, stage_capture, tile_arrays
 WARM = {"coarse": "start each texel from the coarse level's four nearest solutions",
         "none": "fit every texel from fitkit's grid of starts"}
 MASKED = -1  # the result code of a texel that was not fitted (masked out)
+#: a condition number of the fit's Jacobian above this: some combination of parameters is not determined by the
+#: capture's configurations (a flash beside the camera leaves f0 × the specular scale; measured 2·10¹⁶ there, 8·10²
+#: on a dome), and the standard errors in stderr.exr say nothing about it (the pseudo-inverse gives it variance 0)
+ILL_CONDITIONED = 1e10
 RUN_VERSION = 1
 MAX_TILE = 1024
 
@@ -77,12 +82,15 @@ class CaptureFit:
     tiles_fitted: int
     tiles_reused: int
     files: dict  # name → path
+    ill_conditioned: int = 0  # fitted texels whose condition number exceeds ILL_CONDITIONED
 
     def __repr__(self) -> str:
         counts = ", ".join(f"{k} {v}" for k, v in self.results.items())
         return (f"CaptureFit({self.spec}, {self.width}×{self.height}: {self.n_fitted} texels fitted, {counts}; "
                 f"median rel-RMSE {self.median_rel_rmse:.4g}; {self.seconds:.1f} s, "
-                f"{self.texels_per_second:.0f} texels/s; maps in {self.outdir})")
+                f"{self.texels_per_second:.0f} texels/s"
+                + (f"; {self.ill_conditioned} ill-conditioned" if self.ill_conditioned else "")
+                + f"; maps in {self.outdir})")
 
 
 def _positive(owner, name, value, hi):
@@ -97,7 +105,8 @@ def _npz_bytes(**arrays) -> bytes:
     return buf.getvalue()
 
 
-_FIELDS = ("params", "natural", "result", "rel_rmse", "rmse", "max_albedo", "iterations")
+_FIELDS = ("params", "natural", "stderr", "result", "rel_rmse", "rmse", "condition_number", "max_albedo",
+           "iterations")
 
 
 def _empty(n, P, Pn, C):
@@ -261,8 +270,9 @@ def fit_capture(capture, spec, outdir, *, tile: int = 64, warm: str = "coarse", 
     seconds = time.perf_counter() - t0
     n_fitted = int(fitted.sum())
     median = float(np.nanmedian(maps["rel_rmse"][fitted])) if n_fitted else math.nan
+    ill = int(np.sum(fitted & ~(maps["condition_number"] <= ILL_CONDITIONED)))
     return CaptureFit(outdir, spec, W, H, n_fitted, int((~fitted).sum()), counts, median, seconds,
-                      n_fitted / seconds if seconds > 0 else math.inf, fitted_tiles, reused, files)
+                      n_fitted / seconds if seconds > 0 else math.inf, fitted_tiles, reused, files, ill)
 
 
 def _write_maps(outdir, capture, spec, names, maps) -> dict:
@@ -272,16 +282,20 @@ def _write_maps(outdir, capture, spec, names, maps) -> dict:
     files["params"] = write_exr_table(outdir / "params.exr", {n: image(maps["natural"][:, k])
                                                               for k, n in enumerate(names)},
                                       attributes={"fitkit.spec": str(spec)})
+    files["stderr"] = write_exr_table(outdir / "stderr.exr", {n: image(maps["stderr"][:, k])
+                                                              for k, n in enumerate(names)},
+                                      attributes={"fitkit.spec": str(spec)})
     fit_cols = {"rel_rmse": image(maps["rel_rmse"]), "rmse": image(maps["rmse"])}
     for c, ch in enumerate(capture.channels):
         fit_cols[f"max_albedo.{ch}"] = image(maps["max_albedo"][:, c])
+    fit_cols["condition_number"] = image(maps["condition_number"])
     fit_cols["result"] = image(maps["result"])
     fit_cols["iterations"] = image(maps["iterations"])
     files["fit"] = write_exr_table(outdir / "fit.exr", fit_cols, attributes={"fitkit.spec": str(spec)})
     ok = np.flatnonzero(maps["result"] == code_of(RESULTS.successful))
     template = {
         "format": "fitkit-model-template", "version": 1, "spec": str(spec), "channels": list(capture.channels),
-        "width": W, "height": H, "maps": {"params": "params.exr", "fit": "fit.exr"},
+        "width": W, "height": H, "maps": {"params": "params.exr", "stderr": "stderr.exr", "fit": "fit.exr"},
         "parameters": [{"name": n, "map": "params.exr", "channel": n} for n in names],
         "result_codes": {str(MASKED): "masked", **{str(code): name for code, name in result_names().items()}},
         "capture": str(capture.path),
