@@ -3,6 +3,7 @@
     python benchmarks/bench_capture.py                                  # 1024 × 1024, 64 configurations, two specs
     python benchmarks/bench_capture.py --size 256 --specs lambert+ggx:fresnel --warm none
     python benchmarks/bench_capture.py --size 256 --specs lambert+ggx:fresnel --engines local,ray:1,ray:2
+    python benchmarks/bench_capture.py --size 256 --specs lambert+ggx:fresnel --devices 1,2
 
 For each spec: ``data_synth.synthesize_capture`` writes a capture whose truth is of that spec (a dome of
 8 lights × 8 views, 1 % noise, 2 % of the texels masked, seed 0); ``fitkit.fit_capture`` fits it in a
@@ -39,6 +40,8 @@ sys.path.insert(0, str(ROOT))
 
 import data_synth  # noqa: E402
 import fitkit  # noqa: E402
+from bench_fit_batch_joint import _ct  # noqa: E402  the peer's Lambert + Cook–Torrance (GGX, height-correlated Smith)
+from fitkit._capture.stage import stage_capture, tile_arrays  # noqa: E402
 from fitkit.export import read_exr_table  # noqa: E402
 
 _CHILD = """
@@ -59,22 +62,6 @@ print(json.dumps({"seconds": time.perf_counter() - t, "fit_seconds": r.seconds, 
                   "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                   "cpu_seconds": sum(resource.getrusage(resource.RUSAGE_SELF)[:2])}))
 """
-
-
-def _ct(wi, wo, kd, ks, a, f0):
-    """Lambert + Cook–Torrance with GGX, separable Smith and Schlick Fresnel (the peer's own model)."""
-    h = wi + wo
-    h = h / np.linalg.norm(h, axis=-1, keepdims=True)
-    ci, co, u = wi[:, 2], wo[:, 2], h[:, 2]
-    vh = np.clip(np.sum(wi * h, -1), 0, 1)
-    a2 = a * a
-    D = a2 / (math.pi * (u * u * (a2 - 1) + 1) ** 2)
-
-    def g1(c):
-        return 2 * c / (c + np.sqrt(a2 + (1 - a2) * c * c))
-
-    F = f0 + (1 - f0) * (1 - vh) ** 5
-    return kd[None] / math.pi + ks[None] * (D * g1(ci) * g1(co) * F / (4 * ci * co))[:, None]
 
 
 def scipy_texel(wi, wo, y, w, method):
@@ -103,6 +90,9 @@ def accuracy(capture: pathlib.Path, outdir: pathlib.Path, spec: str) -> dict:
         e = np.abs(p[ok].astype(np.float64) - t)
         zero = np.abs(t) < 1e-12
         out[name] = (float(np.median(e[zero])), "abs") if zero.all() else (float(np.median(e[~zero] / np.abs(t[~zero]))), "rel")
+    stderr, _ = read_exr_table(outdir / "stderr.exr")
+    out["stderr"] = {n: float(np.median(stderr[n][ok] / np.maximum(np.abs(params[n][ok]), 1e-12))) for n in params}
+    out["condition"] = float(np.median(fit["condition_number"][ok]))
     out["brdf"] = brdf_error(spec, np.stack([truth[n][ok] for n in params], -1),
                              np.stack([p[ok] for p in params.values()], -1), capture)
     return out
@@ -147,20 +137,16 @@ def brdf_error(spec, truth, fitted, capture, n_texels=20000, n_dirs=256):
     return out
 
 
-def peer(capture: pathlib.Path, n: int, rng) -> dict:
+def peer(capture: pathlib.Path, outdir: pathlib.Path, n: int, rng) -> dict:
+    """Seconds per texel of the scipy script on ``n`` random unmasked texels (read from the fit's own stage)."""
     c = fitkit.io.read_capture(capture)
-    from fitkit._capture.stage import stage_capture, tile_arrays
-
-    with tempfile.TemporaryDirectory() as tmp:
-        stage = stage_capture(c, tmp)
-        mask = np.asarray(stage.mask)
-        ys, xs = np.nonzero(mask)
-        pick = rng.choice(ys.size, size=min(n, ys.size), replace=False)
-        texels = []
-        for i in pick:
-            _, wi, wo, v, w = tile_arrays(stage, c, ys[i], ys[i] + 1, xs[i], xs[i] + 1)
-            texels.append((wi[0], wo[0], v[0], w[0]))
-        del stage
+    stage = stage_capture(c, outdir / "stage", create=False)
+    ys, xs = np.nonzero(np.asarray(stage.mask))
+    pick = rng.choice(ys.size, size=min(n, ys.size), replace=False)
+    texels = []
+    for i in pick:
+        _, wi, wo, v, w = tile_arrays(stage, c, ys[i], ys[i] + 1, xs[i], xs[i] + 1)
+        texels.append((wi[0], wo[0], v[0], w[0]))
     out = {}
     for method in ("lm", "trf"):
         t = time.perf_counter()
@@ -178,6 +164,9 @@ def main():
     ap.add_argument("--warm", default="coarse", choices=("coarse", "none"))
     ap.add_argument("--chunk", type=int, default=256)
     ap.add_argument("--peer", type=int, default=200, help="texels fitted by the scipy baseline")
+    ap.add_argument("--devices", default="1",
+                    help="comma-separated CPU host-device counts for the local engine (XLA's "
+                         "--xla_force_host_platform_device_count), each run in its own process")
     ap.add_argument("--engines", default="local",
                     help="comma-separated: local, ray:N (a local Ray cluster of N CPUs): each fits the capture")
     ap.add_argument("--keep", default=None, help="folder to keep the captures and maps in")
@@ -192,24 +181,26 @@ def main():
                                                 rig=args.rig, noise=0.01, masked=0.02, seed=0)
         synth_s = time.perf_counter() - t
         runs = {}
-        for engine in args.engines.split(","):
+        configs = [(e, d) for e in args.engines.split(",") for d in (args.devices.split(",") if e == "local" else ["1"])]
+        for engine, devices in configs:
             name, _, workers = engine.partition(":")
-            outdir = root / f"maps-{tag}-{engine.replace(':', '')}"
+            label = engine if devices == "1" else f"{engine} ({devices} devices)"
+            outdir = root / f"maps-{tag}-{engine.replace(':', '')}-{devices}"
             with tempfile.TemporaryDirectory() as cache:
                 env = {k: v for k, v in os.environ.items() if k != "FITKIT_NO_CACHE"}  # the child's own empty cache
+                if devices != "1":
+                    env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
                 run = subprocess.run([sys.executable, "-c", _CHILD, str(capture), spec, str(outdir), cache, args.warm,
                                       str(args.chunk), name, workers or "1"], capture_output=True, text=True, env=env,
                                      cwd=ROOT)
             if run.returncode:
                 print(run.stderr[-3000:])
                 raise SystemExit(f"{spec}: fit_capture ({engine}) failed")
-            runs[engine] = json.loads(run.stdout.strip().splitlines()[-1])
-        engine = next(iter(runs))
-        r = runs[engine]
-        outdir = root / f"maps-{tag}-{engine.replace(':', '')}"
+            runs[label] = (json.loads(run.stdout.strip().splitlines()[-1]), outdir)
+        r, outdir = next(iter(runs.values()))
         acc = accuracy(capture, outdir, spec)
-        brdf = acc.pop("brdf")
-        base = peer(capture, args.peer, np.random.default_rng(0))
+        brdf, stderr, condition = acc.pop("brdf"), acc.pop("stderr"), acc.pop("condition")
+        base = peer(capture, outdir, args.peer, np.random.default_rng(0))
         fastest = min(base, key=base.get)
         per_texel = r["seconds"] / r["n_fitted"]
         print(f"\n{spec}: synthesized in {synth_s:.1f} s")
@@ -220,6 +211,8 @@ def main():
               f"median rel-RMSE {r['median_rel_rmse']:.4f}")
         print("  recovered maps, median error on the converged texels: " +
               ", ".join(f"{k} {v:.4f}{'' if kind == 'rel' else ' (abs)'}" for k, (v, kind) in acc.items()))
+        print("  stderr.exr, median standard error / value: " + ", ".join(f"{k} {v:.4f}" for k, v in stderr.items()) +
+              f"; fit.exr condition number, median {condition:.3g}")
         print("  the maps as a material, median relative BRDF error against the noise-free truth: " +
               ", ".join(f"{v:.4f} {k}" for k, v in brdf.items()))
         print(f"  scipy least_squares per texel ({args.peer} texels, Lambert + Cook–Torrance): " +
@@ -229,7 +222,7 @@ def main():
               "(fitkit's start-up and compilation included)")
         if len(runs) > 1:
             print("  engines: " + "; ".join(f"{e}: {x['seconds']:.1f} s, {x['n_fitted'] / x['seconds']:.0f} texels/s, "
-                                            f"peak RSS {x['peak_rss_mb']:.0f} MB (driver)" for e, x in runs.items()))
+                                            f"peak RSS {x['peak_rss_mb']:.0f} MB (driver)" for e, (x, _) in runs.items()))
 
 
 if __name__ == "__main__":

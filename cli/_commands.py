@@ -320,15 +320,20 @@ def _fit_many_args(p):
                    help="fit every file again (default: files already fitted with the same spec and options are skipped)")
 
 
+def _check_output_folder(output: str):
+    """-o/--output names a folder that is created when absent: not a file or a link, its parent existing."""
+    out = os.path.abspath(output)
+    if os.path.lexists(out) and (os.path.islink(out) or not os.path.isdir(out)):
+        raise ValueError(f"{output}: -o/--output must be a folder (it is created when absent)")
+    if not os.path.isdir(os.path.dirname(out)):
+        raise FileNotFoundError(f"{output}: the parent folder '{os.path.dirname(out)}' does not exist")
+
+
 def _fit_many_check(args):
     from fitkit._door.spec_text import check_spec_text
 
     _option_error(check_spec_text, args.spec, "-m/--model")
-    out = os.path.abspath(args.output)
-    if os.path.lexists(out) and (os.path.islink(out) or not os.path.isdir(out)):
-        raise ValueError(f"{args.output}: -o/--output must be a folder (it is created when absent)")
-    if not os.path.isdir(os.path.dirname(out)):
-        raise FileNotFoundError(f"{args.output}: the parent folder '{os.path.dirname(out)}' does not exist")
+    _check_output_folder(args.output)
 
 
 def _fit_many_run(args, out):
@@ -400,11 +405,7 @@ def _fit_capture_check(args):
     from fitkit._door.spec_text import check_spec_text
 
     _option_error(check_spec_text, args.spec, "-m/--model")
-    out = os.path.abspath(args.output)
-    if os.path.lexists(out) and (os.path.islink(out) or not os.path.isdir(out)):
-        raise ValueError(f"{args.output}: -o/--output must be a folder (it is created when absent)")
-    if not os.path.isdir(os.path.dirname(out)):
-        raise FileNotFoundError(f"{args.output}: the parent folder '{os.path.dirname(out)}' does not exist")
+    _check_output_folder(args.output)
     for name in ("tile", "stride"):
         if not 1 <= getattr(args, name) <= 1024:
             raise ValueError(f"--{name} {getattr(args, name)}: expected an integer in 1 … 1024")

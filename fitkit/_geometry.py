@@ -74,6 +74,18 @@ def to_angles(w: DirectionLike) -> tuple:
 # -- isotropic coordinates of direction pairs (the scene side's tables and the report) ------------
 
 
+def orthonormal_basis(n, xp=jnp):
+    """Unit vectors (t, b) with (t, b, n) a right-handed orthonormal frame about unit normals n (…, 3), without
+    a branch or a near-zero division (Duff et al. 2017, "Building an orthonormal basis, revisited", JCGT 6(1),
+    listing 3). ``xp``: ``jax.numpy`` (traceable) or ``numpy``."""
+    sign = xp.where(n[..., 2] >= 0, 1.0, -1.0)
+    a = -1.0 / (sign + n[..., 2])
+    b = n[..., 0] * n[..., 1] * a
+    t = xp.stack([1.0 + sign * n[..., 0] ** 2 * a, sign * b, -sign * n[..., 0]], axis=-1)
+    bb = xp.stack([b, sign + n[..., 1] ** 2 * a, -n[..., 1]], axis=-1)
+    return t, bb
+
+
 def reduced_angles(wi, wo, xp=np):
     """(θi, θo, |φi − φo| folded to [0, π]) of direction pairs; φ difference 0 at the pole (NumPy or ``xp``)."""
     ti = xp.arccos(xp.clip(wi[..., 2], -1.0, 1.0))

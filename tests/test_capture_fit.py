@@ -15,7 +15,8 @@ import pytest
 import data_synth
 import fitkit
 from fitkit._capture.engines import start_ray
-from fitkit._capture.stage import _basis, stage_capture, tile_arrays
+from fitkit._capture.stage import stage_capture, tile_arrays
+from fitkit._geometry import orthonormal_basis
 from fitkit._params import natural_names
 from fitkit.export import read_exr_table
 
@@ -145,7 +146,7 @@ def test_normal_maps_turn_the_directions_into_each_texels_frame(tmp_path):
     # the local z is the cosine with the texel's normal; lengths and angles between directions are kept
     np.testing.assert_allclose(wi[0, w[0] > 0, 2], (given @ n[0, 0])[w[0] > 0], atol=1e-6)
     np.testing.assert_allclose(np.linalg.norm(wi, axis=-1), 1.0, atol=1e-6)
-    b1, b2 = _basis(np.array([[0.0, 0.6, 0.8], [0.0, 0.0, -1.0]]))
+    b1, b2 = orthonormal_basis(np.array([[0.0, 0.6, 0.8], [0.0, 0.0, -1.0]]), np)
     for a, b in ((b1, b2),):
         np.testing.assert_allclose(np.sum(a * b, -1), 0.0, atol=1e-12)
         np.testing.assert_allclose(np.linalg.norm(a, axis=-1), 1.0, atol=1e-12)

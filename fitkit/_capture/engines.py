@@ -74,8 +74,11 @@ def fill_part(part, where, r):
         part[k][where] = getattr(r, k)
 
 
-def fit_tile(job: TileJob, coarse=None, masked: int = -1) -> dict:
-    """The fit of one tile: a dict of arrays over its texels (masked ones hold ``masked`` and NaN)."""
+def fit_tile(job: TileJob, coarse=None, masked: int = -1, stage=None) -> dict:
+    """The fit of one tile: a dict of arrays over its texels (masked ones hold ``masked`` and NaN).
+
+    ``stage``: the opened stage (the local engine opens it once for all its tiles); a Ray task opens it itself.
+    """
     if job.x64 and not jax.config.jax_enable_x64:  # a Ray worker: the driver's precision
         jax.config.update("jax_enable_x64", True)
     if job.cache is not None and cache_folder() is None:
@@ -85,7 +88,8 @@ def fit_tile(job: TileJob, coarse=None, masked: int = -1) -> dict:
     C = len(job.capture.channels)
     P = spec.n_shape + len(spec.terms) * C
     part = empty_part((y1 - y0) * (x1 - x0), P, len(natural_names(spec, C)), C, masked)
-    stage = stage_capture(job.capture, job.stage, create=False)  # opened, never written, by a tile's worker
+    if stage is None:
+        stage = stage_capture(job.capture, job.stage, create=False)  # opened, never written, by a tile's worker
     index, wi, wo, v, w = tile_arrays(stage, job.capture, y0, y1, x0, x1)
     if index.size:
         starts = None
@@ -99,8 +103,9 @@ def fit_tile(job: TileJob, coarse=None, masked: int = -1) -> dict:
 
 
 def run_local(jobs, coarse, deliver, address=None):
+    stage = stage_capture(jobs[0].capture, jobs[0].stage, create=False) if jobs else None
     for job in jobs:
-        deliver(job, fit_tile(job, coarse))
+        deliver(job, fit_tile(job, coarse, stage=stage))
 
 
 def run_ray(jobs, coarse, deliver, address=None):

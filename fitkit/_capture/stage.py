@@ -24,6 +24,7 @@ import pathlib
 import numpy as np
 
 from .._atomic import write_text
+from .._geometry import orthonormal_basis
 from ..io._capture import Capture
 
 STAGE_VERSION = 1
@@ -157,16 +158,6 @@ def stage_capture(capture: Capture, folder, progress=None, *, create: bool = Tru
     return found
 
 
-def _basis(n):
-    """(b1, b2) completing unit normals n (…, 3) to orthonormal frames (Duff et al. 2017, listing 3)."""
-    sign = np.where(n[..., 2] >= 0, 1.0, -1.0)
-    a = -1.0 / (sign + n[..., 2])
-    b = n[..., 0] * n[..., 1] * a
-    b1 = np.stack([1.0 + sign * n[..., 0] ** 2 * a, sign * b, -sign * n[..., 0]], axis=-1)
-    b2 = np.stack([b, sign + n[..., 1] ** 2 * a, -n[..., 1]], axis=-1)
-    return b1, b2
-
-
 def _local(d, n, b1, b2):
     return np.stack([np.sum(d * b1, -1), np.sum(d * b2, -1), np.sum(d * n, -1)], axis=-1)
 
@@ -191,7 +182,7 @@ def tile_arrays(stage: Stage, capture: Capture, y0: int, y1: int, x0: int, x1: i
         wo = wo / np.linalg.norm(wo, axis=-1, keepdims=True)
     if stage.normals is not None:
         n = np.asarray(stage.normals[y0:y1, x0:x1], np.float64).reshape(h * w, 3)[index][:, None, :]
-        b1, b2 = _basis(n)
+        b1, b2 = orthonormal_basis(n, np)
         wi, wo = _local(wi, n, b1, b2), _local(wo, n, b1, b2)
     ok = np.all(np.isfinite(v), axis=-1) & (wi[..., 2] > 1e-6) & (wo[..., 2] > 1e-6)
     if capture.values == "radiance":

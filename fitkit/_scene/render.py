@@ -41,6 +41,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._geometry import orthonormal_basis
 from .colour import rgb_view
 from .scene import Scene, environment_radiance, load_scene
 from .tabulate import TabulatedBRDF, tabulate_samples
@@ -75,16 +76,6 @@ def sphere_alpha(size: int, scene="studio") -> np.ndarray:
     n, inside = sphere_normals(size)
     theta_o = np.degrees(np.arccos(np.clip(n[..., 2], -1.0, 1.0)))
     return inside & (theta_o >= scene.min_angle) & (theta_o <= scene.max_angle)
-
-
-def _frame(n):
-    """Orthonormal t, b with (t, b, n) right-handed (Duff et al. 2017, listing 3)."""
-    sign = jnp.where(n[..., 2] >= 0, 1.0, -1.0)
-    a = -1.0 / (sign + n[..., 2])
-    b = n[..., 0] * n[..., 1] * a
-    t = jnp.stack([1.0 + sign * n[..., 0] ** 2 * a, sign * b, -sign * n[..., 0]], axis=-1)
-    bb = jnp.stack([b, sign + n[..., 1] ** 2 * a, -n[..., 1]], axis=-1)
-    return t, bb
 
 
 def _local(w, t, b, n):
@@ -172,9 +163,9 @@ def _sampler_local(total: int, env=None):
 def _env_pixel(brdf, env, plan, total, n, wo):
     """Environment term of one pixel (normal n, view wo; world frame)."""
     dt = n.dtype
-    t, b = _frame(n)
+    t, b = orthonormal_basis(n)
     r = 2.0 * jnp.sum(n * wo) * n - wo
-    tr, br = _frame(r)
+    tr, br = orthonormal_basis(r)
     dirs = []
     for kind, k, cnt, loc in plan:
         if kind == "cone":  # already in the camera frame
@@ -205,7 +196,7 @@ def _env_pixel(brdf, env, plan, total, n, wo):
 
 
 def _lights_pixel(brdf, lights, n, wo):
-    t, b = _frame(n)
+    t, b = orthonormal_basis(n)
     wo_l = _local(wo, t, b, n)
     out = jnp.zeros(3, n.dtype)
     for light in lights:

@@ -138,12 +138,8 @@ def write_exr_table(path, columns: dict, *, pixel_type: str = "float32", attribu
     return path
 
 
-def read_exr_header(path):
-    """(height, width, channel names) of a single-part scanline EXR from its header alone (no pixels read).
-
-    Raises ValueError naming the file as :func:`read_exr_table` does; the caller checks the size it
-    expects before any pixel is allocated.
-    """
+def _header(path):
+    """(header, width, height) of a single-part scanline EXR, read without its pixels; ValueError naming the file."""
     import OpenEXR
 
     path = pathlib.Path(path)
@@ -156,15 +152,24 @@ def read_exr_header(path):
     try:
         with _silenced():
             head = OpenEXR.File(str(path), separate_channels=True, header_only=True)
-        if len(head.parts) != 1:
-            raise ValueError(f"{path}: expected a single-part EXR, found {len(head.parts)} parts")
-        header = head.header()
     except RuntimeError as err:
         raise ValueError(f"{path}: unreadable or truncated OpenEXR file ({err})") from err
+    if len(head.parts) != 1:
+        raise ValueError(f"{path}: expected a single-part EXR, found {len(head.parts)} parts")
+    header = head.header()
     if header.get("type") != OpenEXR.scanlineimage:
         raise ValueError(f"{path}: expected a scanline EXR, found storage type {header.get('type')}")
     lo, hi = header["dataWindow"]
-    width, height = int(hi[0] - lo[0] + 1), int(hi[1] - lo[1] + 1)
+    return header, int(hi[0] - lo[0] + 1), int(hi[1] - lo[1] + 1)
+
+
+def read_exr_header(path):
+    """(height, width, channel names) of a single-part scanline EXR from its header alone (no pixels read).
+
+    Raises ValueError naming the file as :func:`read_exr_table` does; the caller checks the size it
+    expects before any pixel is allocated.
+    """
+    header, width, height = _header(path)
     return height, width, tuple(sorted(str(ch.name) for ch in header["channels"]))
 
 
@@ -186,24 +191,11 @@ def read_exr_table(path):
     import OpenEXR
 
     path = pathlib.Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file")
-    with open(path, "rb") as fh:
-        magic = fh.read(4)
-    if magic != _MAGIC:
-        raise ValueError(f"{path}: not an OpenEXR file (magic bytes {magic!r} at offset 0, expected {_MAGIC!r})")
+    header, width, height = _header(path)
+    n_chan = len(header["channels"])
+    if width <= 0 or height <= 0 or width * height * n_chan > _MAX_PIXELS:
+        raise ValueError(f"{path}: data window {width}×{height} × {n_chan} channels is empty or too large")
     try:
-        head = OpenEXR.File(str(path), separate_channels=True, header_only=True)
-        if len(head.parts) != 1:
-            raise ValueError(f"{path}: expected a single-part EXR table, found {len(head.parts)} parts")
-        header = head.header()
-        if header.get("type") != OpenEXR.scanlineimage:
-            raise ValueError(f"{path}: expected a scanline EXR table, found storage type {header.get('type')}")
-        lo, hi = header["dataWindow"]
-        width, height = int(hi[0] - lo[0] + 1), int(hi[1] - lo[1] + 1)
-        n_chan = len(header["channels"])
-        if width <= 0 or height <= 0 or width * height * n_chan > _MAX_PIXELS:
-            raise ValueError(f"{path}: data window {width}×{height} × {n_chan} channels is empty or too large")
         f = OpenEXR.File(str(path), separate_channels=True)
         raw = {name: np.asarray(ch.pixels) for name, ch in f.channels().items()}
     except RuntimeError as err:
