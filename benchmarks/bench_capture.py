@@ -3,7 +3,6 @@
     python benchmarks/bench_capture.py                                  # 1024 × 1024, 64 configurations, two specs
     python benchmarks/bench_capture.py --size 256 --specs lambert+ggx:fresnel --warm none
     python benchmarks/bench_capture.py --size 256 --specs lambert+ggx:fresnel --engines local,ray:1,ray:2
-    python benchmarks/bench_capture.py --size 256 --specs lambert+ggx:fresnel --devices 1,2
 
 For each spec: ``data_synth.synthesize_capture`` writes a capture whose truth is of that spec (a dome of
 8 lights × 8 views, 1 % noise, 2 % of the texels masked, seed 0); ``fitkit.fit_capture`` fits it in a
@@ -164,9 +163,6 @@ def main():
     ap.add_argument("--warm", default="coarse", choices=("coarse", "none"))
     ap.add_argument("--chunk", type=int, default=256)
     ap.add_argument("--peer", type=int, default=200, help="texels fitted by the scipy baseline")
-    ap.add_argument("--devices", default="1",
-                    help="comma-separated CPU host-device counts for the local engine (XLA's "
-                         "--xla_force_host_platform_device_count), each run in its own process")
     ap.add_argument("--engines", default="local",
                     help="comma-separated: local, ray:N (a local Ray cluster of N CPUs): each fits the capture")
     ap.add_argument("--keep", default=None, help="folder to keep the captures and maps in")
@@ -181,15 +177,12 @@ def main():
                                                 rig=args.rig, noise=0.01, masked=0.02, seed=0)
         synth_s = time.perf_counter() - t
         runs = {}
-        configs = [(e, d) for e in args.engines.split(",") for d in (args.devices.split(",") if e == "local" else ["1"])]
-        for engine, devices in configs:
+        for engine in args.engines.split(","):
             name, _, workers = engine.partition(":")
-            label = engine if devices == "1" else f"{engine} ({devices} devices)"
-            outdir = root / f"maps-{tag}-{engine.replace(':', '')}-{devices}"
+            label = engine
+            outdir = root / f"maps-{tag}-{engine.replace(':', '')}"
             with tempfile.TemporaryDirectory() as cache:
                 env = {k: v for k, v in os.environ.items() if k != "FITKIT_NO_CACHE"}  # the child's own empty cache
-                if devices != "1":
-                    env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
                 run = subprocess.run([sys.executable, "-c", _CHILD, str(capture), spec, str(outdir), cache, args.warm,
                                       str(args.chunk), name, workers or "1"], capture_output=True, text=True, env=env,
                                      cwd=ROOT)

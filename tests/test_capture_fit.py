@@ -245,39 +245,6 @@ def test_engine_argument_is_checked(capture, tmp_path):
     assert not (tmp_path / "x").exists()
 
 
-_DEVICES = """
-import os, sys
-if sys.argv[1] == "2":
-    os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
-import jax
-jax.config.update("jax_enable_x64", True)
-import numpy as np
-import data_synth, fitkit
-fitkit.enable_compilation_cache()  # the suite's cache folder (FITKIT_CACHE_DIR): the second run reads it
-rng = np.random.default_rng(0)
-wi, wo = data_synth.capture_rig("dome")
-batch = []
-for i in range(12):
-    m = fitkit.Model([fitkit.Lambert(), fitkit.SchlickFresnel(fitkit.GGX(rng.uniform(0.1, 0.4)), 0.04)],
-                     rng.uniform(0.1, 0.4, (2, 3)))
-    f = np.asarray(m(wi, wo))
-    batch.append(fitkit.Samples(wi, wo, f * (1 + 0.01 * rng.normal(size=f.shape))))
-r = fitkit.fit_batch("lambert+ggx:fresnel", batch, chunk_size=4)
-assert len(jax.local_devices()) == int(sys.argv[1])
-np.save(sys.argv[2], np.concatenate([r.params, r.loss[:, None], r.result[:, None]], 1))
-"""
-
-
-def test_fit_batch_over_two_devices_gives_the_single_devices_results(tmp_path):
-    """Two CPU host devices (XLA's host-device-count flag): the chunks go to both, the results are bit for bit
-    those of one device."""
-    for n in ("1", "2"):
-        run = subprocess.run([sys.executable, "-c", _DEVICES, n, str(tmp_path / f"{n}.npy")], capture_output=True,
-                             text=True, timeout=600)
-        assert run.returncode == 0, run.stderr[-2000:]
-    np.testing.assert_array_equal(np.load(tmp_path / "1.npy"), np.load(tmp_path / "2.npy"))
-
-
 _C_MAIN = """#include <stdio.h>
 #include "shader.h"
 #include "baked.h"

@@ -12,11 +12,9 @@ strict phase, in chunks of their own (:func:`strict_chunk`: no larger than they 
 
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
 import time
 
-import jax
 import numpy as np
 
 from .._params import natural_names
@@ -102,32 +100,15 @@ def strict_chunk(count: int, chunk: int) -> int:
 
 
 def _chunked(program, spec, opts, arrays, index, chunk):
-    """Run ``program`` over the elements ``index`` of ``arrays``, ``chunk`` at a time; outputs stacked.
-
-    With several local devices (GPUs, or CPU host devices under XLA's
-    ``--xla_force_host_platform_device_count``) the chunks go to the devices in turn, one thread per device
-    feeding its own: the same program on the same chunk, so the results are the single device's.
-    """
-    devices = jax.local_devices()
-    starts = range(0, len(index), chunk)
-
-    def one(start, device=None):
+    """Run ``program`` over the elements ``index`` of ``arrays``, ``chunk`` at a time; outputs stacked."""
+    outs = []
+    for start in range(0, len(index), chunk):
         idx = index[start:start + chunk]
         n = len(idx)
         idx = np.concatenate([idx, np.full(chunk - n, idx[0])]) if n < chunk else idx
         part = tuple(a[idx] for a in arrays)
-        if device is None:
-            out = run_program(program, spec, opts, part[:4], *part[4:])  # samples (padded to a bucket), then extras
-        else:
-            with jax.default_device(device):
-                out = run_program(program, spec, opts, part[:4], *part[4:])
-        return {k: v[:n] for k, v in out.items()}
-
-    if len(devices) < 2 or len(starts) < 2:
-        outs = [one(start) for start in starts]
-    else:
-        with concurrent.futures.ThreadPoolExecutor(len(devices)) as pool:
-            outs = list(pool.map(lambda k: one(starts[k], devices[k % len(devices)]), range(len(starts))))
+        out = run_program(program, spec, opts, part[:4], *part[4:])  # samples (padded to a bucket), then extras
+        outs.append({k: v[:n] for k, v in out.items()})
     return {k: np.concatenate([o[k] for o in outs]) for k in outs[0]}
 
 
