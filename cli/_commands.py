@@ -29,6 +29,8 @@ CHOICES = {
     "scene": ("point", "front", "studio", "sun", "overcast", "grazing", "furnace"),
     "export": ("c", "glsl", "hlsl", "mitsuba", "json", "exr"),
     "variant": ("llvm_ad_rgb", "scalar_rgb"),
+    "warm": ("coarse", "none"),
+    "engine": ("local", "ray"),
 }
 
 
@@ -391,11 +393,11 @@ def _fit_capture_args(p):
                         "template.json, and the tiles of a resumable run")
     _fit_option_args(p)
     p.add_argument("--tile", type=int, default=64, help="texels per tile side (the unit of work and of resumption)")
-    p.add_argument("--warm", default="coarse", choices=("coarse", "none"),
+    p.add_argument("--warm", default="coarse", choices=CHOICES["warm"],
                    help="coarse: start each texel from a coarse level's solutions (default); none: every texel "
                         "from the grid of starts")
     p.add_argument("--stride", type=int, default=8, help="the coarse level's spacing in texels")
-    p.add_argument("--engine", default="local", metavar="local|ray[:ADDRESS]",
+    p.add_argument("--engine", default="local", metavar=f"{'|'.join(CHOICES['engine'])}[:ADDRESS]",
                    help="where the tiles are fitted: this process (default), a local Ray cluster started for the run "
                         "(ray), or the Ray cluster at ADDRESS (ray:auto, ray:HOST:PORT); needs fitkit[ray]")
     p.add_argument("--redo", action="store_true", help="fit again from scratch (default: resume from the tiles written)")
@@ -410,7 +412,7 @@ def _fit_capture_check(args):
         if not 1 <= getattr(args, name) <= 1024:
             raise ValueError(f"--{name} {getattr(args, name)}: expected an integer in 1 … 1024")
     name, _, address = args.engine.partition(":")
-    if name not in ("local", "ray") or (name == "local" and _) or (_ and not address):
+    if name not in CHOICES["engine"] or (name == "local" and _) or (_ and not address):
         raise ValueError(f"--engine {args.engine!r}: expected local, ray or ray:ADDRESS")
     if name == "ray":
         import importlib.util

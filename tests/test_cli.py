@@ -57,12 +57,15 @@ class TestGlobal:
         from fitkit._params import ENERGY_MODES
         from fitkit._approx._table_files import TARGET_LOBES
         from fitkit._scene.mitsuba_render import VARIANTS
+        from fitkit._capture.engines import ENGINES
+        from fitkit._capture.fit import WARM
         from fitkit._scene.select import METRICS
         from fitkit_cli._commands import CHOICES
 
         library = {"loss": LOSS_METHODS, "robust": [m for m in ROBUST_METHODS if m is not None],
                    "solver": SOLVER_METHODS, "energy": ENERGY_MODES, "metric": METRICS, "target": TARGET_LOBES,
-                   "scene": fitkit.SCENES, "export": [*fitkit.export.FORMATS, "exr", "json"], "variant": VARIANTS}
+                   "scene": fitkit.SCENES, "export": [*fitkit.export.FORMATS, "exr", "json"], "variant": VARIANTS,
+                   "warm": WARM, "engine": ENGINES}
         from fitkit._door.paths import EXPORT_FORMATS, SOURCE_FORMATS  # the door's copy, read before JAX
 
         assert list(fitkit.export.FORMATS) == list(SOURCE_FORMATS)
