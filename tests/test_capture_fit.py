@@ -204,9 +204,10 @@ def _ray_workers():
     return pids
 
 
-def test_ray_engine_gives_the_local_maps_and_survives_a_killed_worker(capture, fitted, tmp_path):
+def test_ray_engine_gives_the_local_maps_and_survives_a_killed_worker(capture, fitted, tmp_path, capfd):
     """A local Ray cluster of 2 CPUs: the maps are the local engine's, bit for bit, even when a worker process
-    is killed while it fits a tile (Ray runs its task again; the driver alone writes tiles)."""
+    is killed while it fits a tile (Ray runs its task again; the driver alone writes tiles). Starting the
+    cluster prints nothing (``fitkit -q`` stays quiet)."""
     ray = pytest.importorskip("ray", reason="the Ray engine needs Ray (pip install 'fitkit[ray]')")
     killed = []
 
@@ -221,7 +222,10 @@ def test_ray_engine_gives_the_local_maps_and_survives_a_killed_worker(capture, f
                 else:
                     time.sleep(0.05)
 
+    capfd.readouterr()
     start_ray(num_cpus=2)
+    started = capfd.readouterr()
+    assert "authentication" not in started.err, started.err
     try:
         out = tmp_path / "ray"
         result = fitkit.fit_capture(capture, SPEC, out, tile=8, stride=4, chunk_size=64, engine="ray",

@@ -17,6 +17,7 @@ mount). ``ray`` alone starts a local cluster for the run (``ray.init()``) and st
 from __future__ import annotations
 
 import dataclasses
+import logging
 import os
 import warnings
 
@@ -138,10 +139,29 @@ def start_ray(address=None, **options):
     """``ray.init`` for a run: a local cluster (``address`` None) or the one at ``address``.
 
     Ray starts its processes by fork and exec; JAX warns at every fork of a process that holds its threads
-    (a fork that does not exec could deadlock in them), so that one warning is silenced here.
+    (a fork that does not exec could deadlock in them), so that one warning is silenced here. So is Ray's notice
+    that a new local cluster uses its default, token authentication (printed on stderr at every start, even
+    under ``fitkit -q``); its warning that authentication is *disabled* is left to be seen.
     """
     import ray
 
+    notices = logging.getLogger(_RAY_AUTH_LOGGER)
+    notices.addFilter(_quiet_auth_default)
+    try:
+        _init_ray(ray, address, options)
+    finally:
+        notices.removeFilter(_quiet_auth_default)
+
+
+#: the logger of Ray's token-authentication notices (ray/_private/authentication/authentication_token_setup.py)
+_RAY_AUTH_LOGGER = "ray._private.authentication.authentication_token_setup"
+
+
+def _quiet_auth_default(record) -> bool:
+    return not record.getMessage().startswith("Token authentication is enabled for this Ray cluster")
+
+
+def _init_ray(ray, address, options):
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called", category=RuntimeWarning)
         if address is None:
