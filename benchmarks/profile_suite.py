@@ -2,6 +2,7 @@
 
     python benchmarks/profile_suite.py                       # the whole suite, as the README runs it
     python benchmarks/profile_suite.py tests/test_select.py  # any pytest arguments
+    python benchmarks/profile_suite.py --all-programs        # every distinct fit program, grouped by spec
 
 Runs pytest (the project's addopts: two xdist workers) with this file as a plugin in every worker. The plugin
 records JAX's own monitoring events per test (``/jax/core/compile/backend_compile_duration``,
@@ -80,7 +81,16 @@ if os.environ.get(_OUT) and "pytest" in sys.modules:
 
 # -- the report ------------------------------------------------------------------------------------------------
 
-def _report(folder: pathlib.Path, wall: float) -> None:
+def _changed(opts: str) -> str:
+    """The fields of a FitOptions repr that differ from the defaults ("defaults" when none do)."""
+    from fitkit import FitOptions
+
+    default = set(repr(FitOptions()).removeprefix("FitOptions(").removesuffix(")").split(", "))
+    own = opts.removeprefix("FitOptions(").removesuffix(")").split(", ")
+    return ", ".join(f for f in own if f not in default) or "defaults"
+
+
+def _report(folder: pathlib.Path, wall: float, all_programs: bool = False) -> None:
     workers = {p.stem: json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))}
     tests = [t for w in workers.values() for t in w["tests"]]
     total = sum(t["wall"] for t in tests)
@@ -111,19 +121,31 @@ def _report(folder: pathlib.Path, wall: float) -> None:
     for p in sorted(programs, key=lambda p: -p["compile"])[:15]:
         shape = p["shapes"].split("),")[0].strip("(")
         print(f"  {p['compile']:5.1f} s  {p['name']:16s} {p['spec']:28s} {shape:14s} {p['test']}")
+    if all_programs:  # which tests could share a program: the same spec under other shapes or options
+        print("\nevery distinct fit program, by spec (compile s, program, shapes, options, first test):")
+        for spec in sorted({k[1] for k in keys}):
+            rows = [(k, v) for k, v in keys.items() if k[1] == spec]
+            total = sum(p["compile"] for _, v in rows for p in v)
+            print(f"  {spec}: {len(rows)} programs, {total:.1f} s")
+            for k, v in sorted(rows, key=lambda kv: -sum(p["compile"] for p in kv[1])):
+                shape = k[3].split("),")[0].strip("(")
+                print(f"    {sum(p['compile'] for p in v):5.1f} s  {k[0]:16s} {shape:12s} {_changed(k[2]):28s} "
+                      f"{v[0]['test']}")
     twice = [v for v in keys.values() if len(v) > 1]
     print(f"\nbuilt in more than one worker: {len(twice)} "
           f"(second builds {sum(min(q['compile'] for q in v) for v in twice):.1f} s of compilation)")
 
 
 def main(argv=None) -> int:
-    args = sys.argv[1:] if argv is None else argv
+    args = list(sys.argv[1:] if argv is None else argv)
+    all_programs = "--all-programs" in args
+    args = [a for a in args if a != "--all-programs"]
     with tempfile.TemporaryDirectory(prefix="fitkit-profile-suite-") as tmp:
         env = dict(os.environ, **{_OUT: tmp})
         env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "benchmarks"), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
         start = time.perf_counter()
         proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "profile_suite", *args], cwd=ROOT, env=env)
-        _report(pathlib.Path(tmp), time.perf_counter() - start)
+        _report(pathlib.Path(tmp), time.perf_counter() - start, all_programs)
     return proc.returncode
 
 
