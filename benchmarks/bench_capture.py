@@ -179,7 +179,6 @@ def main():
         runs = {}
         for engine in args.engines.split(","):
             name, _, workers = engine.partition(":")
-            label = engine
             outdir = root / f"maps-{tag}-{engine.replace(':', '')}"
             with tempfile.TemporaryDirectory() as cache:
                 env = {k: v for k, v in os.environ.items() if k != "FITKIT_NO_CACHE"}  # the child's own empty cache
@@ -189,7 +188,7 @@ def main():
             if run.returncode:
                 print(run.stderr[-3000:])
                 raise SystemExit(f"{spec}: fit_capture ({engine}) failed")
-            runs[label] = (json.loads(run.stdout.strip().splitlines()[-1]), outdir)
+            runs[engine] = (json.loads(run.stdout.strip().splitlines()[-1]), outdir)
         r, outdir = next(iter(runs.values()))
         acc = accuracy(capture, outdir, spec)
         brdf, stderr, condition = acc.pop("brdf"), acc.pop("stderr"), acc.pop("condition")

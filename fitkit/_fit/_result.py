@@ -61,10 +61,7 @@ def result_names() -> dict[int, str]:
 
 
 def result_name(code: int) -> str:
-    for name, item in RESULTS._name_to_item.items():
-        if int(item._value) == int(code):
-            return name
-    return f"<code {code}>"
+    return result_names().get(int(code), f"<code {code}>")
 
 
 def result_message(code: int) -> str:
