@@ -1,10 +1,16 @@
 """The command line as users run it: exit codes, output files, --json schemas, one-line errors.
 
-``run`` starts the installed ``fitkit`` command in a child process (its console-script entry point, the real
-``sys.argv``, stdout and stderr, exit status); it shares the suite's compilation cache, so a program compiled by
-one command is read from disk by the next. The tests that patch the process (an interrupt inside an import,
-the cache folder) call ``fitkit_cli.main.main`` in-process. ``FITKIT_TEST_CLI=inprocess`` runs every command
-in-process instead (faster; for debugging).
+Two ways in, the same entry point (``fitkit_cli.main.main``, the console script's target):
+
+- ``run_process`` starts the installed ``fitkit`` command in a child process: its console-script entry point,
+  the real ``sys.argv``, stdout and stderr as file descriptors (what a C library writes there included), the
+  exit status. The tests whose subject is the process use it: version and help, usage errors, global options,
+  quiet output, one whole fit with its exports, interrupts.
+- ``run`` calls ``main(argv)`` in this process (stdout and stderr through ``capsys``, ``SystemExit`` read as the
+  exit status): every other test, where the subject is what a command does with its files and arguments. A
+  child process costs 2–4 s of imports per command before any work (JAX, equinox, reading the compiled
+  programs back from the suite's cache); in-process the programs a command needs are already loaded.
+  ``FITKIT_TEST_CLI=process`` sends those through a child process too.
 """
 
 import json
@@ -24,27 +30,36 @@ from .helpers import ARTIFACTS, check_report_files, open_in_chromium
 #: the installed command; without it (a source tree on PYTHONPATH, nothing installed) the same entry point
 #: through the interpreter
 _COMMAND = [shutil.which("fitkit")] if shutil.which("fitkit") else [sys.executable, "-m", "fitkit_cli.main"]
-_IN_PROCESS = os.environ.get("FITKIT_TEST_CLI") == "inprocess"
+_ALL_IN_PROCESSES = os.environ.get("FITKIT_TEST_CLI") == "process"
 
 
-def run(capsys, *argv):
-    """(exit status, stdout, stderr) of ``fitkit ARGV``."""
-    if _IN_PROCESS:
-        code = main(list(argv))
-        cap = capsys.readouterr()
-        return code, cap.out, cap.err
+def run_process(capsys, *argv):
+    """(exit status, stdout, stderr) of ``fitkit ARGV`` run as its own process."""
     proc = subprocess.run([*_COMMAND, *map(str, argv)], capture_output=True, text=True, timeout=900,
                           env=os.environ.copy(), stdin=subprocess.DEVNULL)
     return proc.returncode, proc.stdout, proc.stderr
 
 
+def run(capsys, *argv):
+    """(exit status, stdout, stderr) of ``fitkit ARGV``, in this process (see the module docstring)."""
+    if _ALL_IN_PROCESSES:
+        return run_process(capsys, *argv)
+    capsys.readouterr()  # what the test printed before is not the command's
+    try:
+        code = main([str(a) for a in argv])
+    except SystemExit as exit_:  # argparse's --help, --version and usage errors
+        code = exit_.code if isinstance(exit_.code, int) else (0 if exit_.code is None else 1)
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
 class TestGlobal:
     def test_version(self, capsys):
-        code, out, _ = run(capsys, "--version")
+        code, out, _ = run_process(capsys, "--version")
         assert code == 0 and out == f"fitkit {fitkit.__version__}\n"
 
     def test_help_lists_commands(self, capsys):
-        code, out, _ = run(capsys, "--help")
+        code, out, _ = run_process(capsys, "--help")
         assert code == 0
         for cmd in ("albedo", "export"):
             assert cmd in out
@@ -79,15 +94,15 @@ class TestGlobal:
 
     @pytest.mark.parametrize("cmd", ["albedo", "export"])
     def test_subcommand_help_has_example(self, capsys, cmd):
-        code, out, _ = run(capsys, cmd, "--help")
+        code, out, _ = run_process(capsys, cmd, "--help")
         assert code == 0 and "Example:" in out
 
     def test_unknown_command_is_usage_error(self, capsys):
-        code, out, err = run(capsys, "frobnicate")
+        code, out, err = run_process(capsys, "frobnicate")
         assert code == 1 and out == "" and "frobnicate" in err
 
     def test_no_command(self, capsys):
-        code, _, err = run(capsys)
+        code, _, err = run_process(capsys)
         assert code == 1 and "usage" in err.lower()
 
 
@@ -108,7 +123,7 @@ class TestAlbedo:
     @pytest.mark.parametrize("before", [True, False], ids=["before", "after"])
     def test_global_options_before_or_after_the_command(self, capsys, before):
         def call(opt, *argv):
-            return run(capsys, opt, *argv) if before else run(capsys, *argv, opt)
+            return run_process(capsys, opt, *argv) if before else run_process(capsys, *argv, opt)
 
         code, out, err = call("--json", "albedo", "lambert")
         assert code == 0 and json.loads(out)["conserves_energy"] is True and "max albedo" not in out
@@ -192,7 +207,7 @@ class TestSynth:
 class TestFit:
     def test_fit_export_json(self, capsys, tmp_path, campaign):
         model, header = tmp_path / "m.json", tmp_path / "m.h"
-        code, out, err = run(capsys, "fit", str(campaign), "-m", "lambert+blinn", "-o", str(model),
+        code, out, err = run_process(capsys, "fit", str(campaign), "-m", "lambert+blinn", "-o", str(model),
                              "--export", f"c:{header}", "--json")
         assert code == 0, err
         doc = json.loads(out)
@@ -427,7 +442,7 @@ class TestSelect:
         doc = json.loads(out)
         assert [c["spec"] for c in doc["candidates"]] == ["lambert", "lambert+blinn"] and doc["complete"]
         assert doc["chosen"] == "lambert" and "[2/2] lambert+blinn:" in err
-        code, out, err = run(capsys, *common, "-q")
+        code, out, err = run_process(capsys, *common, "-q")  # nothing at all, C libraries included
         assert code == 0 and err == "" and out == ""
 
     def test_unknown_spec_in_ladder(self, capsys, tmp_path, campaign):
