@@ -43,7 +43,11 @@ NO_JAX = frozenset({"bench", "cache"})
 
 
 def configure_jax() -> None:
-    """The CLI chooses float64 for its users (the library itself never flips it)."""
+    """The CLI chooses float64 for its users (the library itself never flips it), and XLA's faster-compiling
+    CPU emitters (``fitkit._xla``: set before JAX's first computation creates its backend)."""
+    from fitkit._xla import use_fast_compile
+
+    use_fast_compile()
     import jax
 
     jax.config.update("jax_enable_x64", True)

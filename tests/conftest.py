@@ -6,10 +6,16 @@ import pathlib
 import shutil
 import tempfile
 
-import jax
-import pytest
+from fitkit._xla import use_fast_compile
 
-from fitkit import enable_compilation_cache
+# the XLA option the command line runs with (fitkit/_xla.py: XLA compilation about a third shorter, the same
+# run time), set before JAX's first computation; the suite's child processes inherit it
+use_fast_compile()
+
+import jax  # noqa: E402
+import pytest  # noqa: E402
+
+from fitkit import enable_compilation_cache  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")

@@ -662,3 +662,40 @@ def test_render_without_mitsuba_is_one_line(tmp_path, capsys, monkeypatch):
     err = capsys.readouterr().err.strip()
     assert code == 1 and "fitkit[mitsuba]" in err and len(err.splitlines()) == 1, err
     assert not (tmp_path / "s.exr").exists() and not (tmp_path / "s.png").exists()
+
+
+class TestXlaOption:
+    """The command line's XLA option (fitkit/_xla.py): added where the installed jaxlib is checked to know it, a
+    user's own setting kept, other flags kept, nothing added for an unchecked jaxlib (XLA aborts on an unknown
+    flag)."""
+
+    def test_added_beside_other_flags(self):
+        from fitkit import _xla
+
+        assert _xla._jaxlib_version() in _xla.CHECKED_JAXLIB  # the installed one: else the rest says nothing
+        env = {}
+        assert _xla.use_fast_compile(env) and env["XLA_FLAGS"] == _xla.FAST_COMPILE
+        env = {"XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+        assert _xla.use_fast_compile(env)
+        assert env["XLA_FLAGS"].split() == ["--xla_force_host_platform_device_count=2", _xla.FAST_COMPILE]
+        assert _xla.use_fast_compile(env) and env["XLA_FLAGS"].count(_xla.FAST_COMPILE) == 1  # once
+
+    def test_user_setting_and_unchecked_jaxlib_are_left_alone(self, monkeypatch):
+        from fitkit import _xla
+
+        env = {"XLA_FLAGS": "--xla_cpu_use_fusion_emitters=true"}
+        assert not _xla.use_fast_compile(env) and env == {"XLA_FLAGS": "--xla_cpu_use_fusion_emitters=true"}
+        monkeypatch.setattr(_xla, "_jaxlib_version", lambda: (9, 9))
+        env = {}
+        assert not _xla.use_fast_compile(env) and env == {}
+
+    def test_a_command_process_runs_with_it(self, tmp_path):
+        """The child's own XLA_FLAGS, printed by the command's process after the command configured JAX."""
+        from fitkit import _xla
+
+        env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+        child = ("import os, sys; from fitkit_cli.main import main; code = main(sys.argv[1:]); "
+                 "print(os.environ.get('XLA_FLAGS', ''), file=sys.stderr); sys.exit(code)")
+        proc = subprocess.run([sys.executable, "-c", child, "-q", "albedo", "lambert"], capture_output=True,
+                              text=True, env=env, timeout=300)
+        assert proc.returncode == 0 and proc.stderr.split() == [_xla.FAST_COMPILE], proc.stderr
