@@ -1,7 +1,7 @@
 """fitkit.fit_batch: many materials at once, jit + vmap, chunked.
 
 Every element runs the same traced phases as :func:`fitkit.fit` (``_core``: data checks,
-scan, local solve, diagnostics) under ``jax.vmap``; solvers run with ``throw=False`` so a
+scan, local solve; then the diagnostics program) under ``jax.vmap``; solvers run with ``throw=False`` so a
 failed element only sets its own result code. The batch is cut into chunks of ``chunk_size``
 elements held on the host (NumPy) and sent to the device one chunk at a time, so memory stays
 bounded for 10⁶ fits; the last chunk is padded by repeating its first element, so a single

@@ -26,7 +26,9 @@ basin of its own (before this split, the softmax budget let a Lambert term take 
 budget on glossy data while the free fit found a feasible, much better optimum).
 
 Both phases end in ``_diagnostics.diagnostics`` (error measures, standard errors, the energy estimate,
-the vanished-lobe check) in the common parameter layout of ``_params``.
+the vanished-lobe check) in the common parameter layout of ``_params``, compiled as a program of its own
+(:func:`fit_diagnostics_core`) that the phases share: a cold Fresnel polynomial-NDF fit that needs its strict
+phase compiles its diagnostics (5 s of the free program's 15) once, not twice.
 """
 
 from __future__ import annotations
@@ -337,25 +339,50 @@ def fit_strict(spec, opts: FitOptions, data: FitData, raw_free):
     return raw, loss, code, steps, scale
 
 
-# -- diagnostics ------------------------------------------------------------------------------------
+# -- the programs -----------------------------------------------------------------------------------
+# Each phase is one program of arrays that ends at its solution (raw in the common layout, loss, solver code,
+# steps, robust scale); the diagnostics are a program of their own (:func:`fit_diagnostics_core`), which depends
+# only on the spec, the loss, the robust weighting, the precision and the shapes: the free, warm and strict
+# phases of a spec share it, and so do fits that differ in solver, restarts, step limits or tolerances.
+
+def _solution(raw, loss, code, steps, scale):
+    return dict(raw=raw, loss=loss, code=code, steps=steps, scale=scale)
+
 
 def fit_free_core(spec, opts: FitOptions, wi, wo, y, w):
-    """Pure, traceable free phase of one material; a dict of arrays (see FitResult)."""
+    """Pure, traceable free phase of one material: its solution (see :func:`fit_diagnostics_core`)."""
     data = prepare(wi, wo, y, w, opts.dtype)
-    raw, loss, code, steps, scale = fit_free(spec, opts, data)
-    return diagnostics(spec, opts, data, raw, loss, code, steps, scale)
+    return _solution(*fit_free(spec, opts, data))
 
 
 def fit_warm_core(spec, opts: FitOptions, wi, wo, y, w, starts):
     """Pure, traceable free phase of one material from given starts (K, P) (:func:`fit_warm`)."""
     data = prepare(wi, wo, y, w, opts.dtype)
-    raw, loss, code, steps, scale = fit_warm(spec, opts, data, jnp.asarray(starts, opts.dtype))
-    return diagnostics(spec, opts, data, raw, loss, code, steps, scale)
+    return _solution(*fit_warm(spec, opts, data, jnp.asarray(starts, opts.dtype)))
 
 
 def fit_strict_core(spec, opts: FitOptions, wi, wo, y, w, raw_free):
     """Pure, traceable strict phase of one material from a free solution ``raw_free``."""
     data = prepare(wi, wo, y, w, opts.dtype)
-    raw, loss, code, steps, scale = fit_strict(spec, opts, data, jnp.asarray(raw_free, opts.dtype))
-    out = diagnostics(spec, opts, data, raw, loss, code, steps, scale)
-    return out
+    return _solution(*fit_strict(spec, opts, data, jnp.asarray(raw_free, opts.dtype)))
+
+
+def diagnostic_options(opts: FitOptions) -> FitOptions:
+    """The options :func:`fit_diagnostics_core` depends on (loss, robust weighting, precision), the rest default:
+    one compiled diagnostics program per spec, loss, robust weighting, precision and shapes."""
+    return FitOptions(loss=opts.loss, robust=opts.robust, precision=opts.precision)
+
+
+def fit_diagnostics_core(spec, opts: FitOptions, wi, wo, y, w, raw, loss, code, steps, scale):
+    """Pure, traceable end of every phase: a dict of arrays (see FitResult) from a phase's solution."""
+    data = prepare(wi, wo, y, w, opts.dtype)
+    return diagnostics(spec, opts, data, jnp.asarray(raw, opts.dtype), jnp.asarray(loss, opts.dtype), code, steps,
+                       jnp.asarray(scale, opts.dtype))
+
+
+def fit_phase_core(spec, opts: FitOptions, phase, wi, wo, y, w, *extra):
+    """A phase (``fit_free_core``, ``fit_warm_core`` or ``fit_strict_core``) and its diagnostics as one function
+    (for benchmarks and tests that trace a whole phase)."""
+    out = phase(spec, opts, wi, wo, y, w, *extra)
+    return fit_diagnostics_core(spec, diagnostic_options(opts), wi, wo, y, w, out["raw"], out["loss"], out["code"],
+                                out["steps"], out["scale"])

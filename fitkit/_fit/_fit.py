@@ -1,8 +1,9 @@
 """fitkit.fit: one energy-conserving lobe fit.
 
 The fit of one material is two pure programs of arrays (``_core``): the free phase, and the
-strict phase run only when the free optimum breaks the energy constraint. Both are jitted with
-the spec and options static; :func:`fit` runs them for one material, ``fit_batch`` vmaps them.
+strict phase run only when the free optimum breaks the energy constraint, each followed by the
+diagnostics program the phases share. All are jitted with the spec and options static; :func:`fit`
+runs them for one material, ``fit_batch`` vmaps them.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from .._model_file import spec_of_model
 from .._params import natural_names
 from .._samples import Samples
 from .._spec import ModelSpec, parse_spec
-from ._core import fit_free_core, fit_strict_core
+from ._core import diagnostic_options, fit_diagnostics_core, fit_free_core, fit_strict_core
 from ._data import data_code
 from ._energy import MARGIN
 from ._options import FitOptions, fit_options
@@ -36,6 +37,9 @@ def _dense_energy(spec, opts, params, channels: int):
 
 FREE = Program("fit-free", fit_free_core, n_arrays=4)
 STRICT = Program("fit-strict", fit_strict_core, n_arrays=5)
+#: the end of every phase, one material and vmapped (``run_program`` calls the one that matches the phase)
+DIAGNOSE = Program("fit-diagnostics", fit_diagnostics_core, n_arrays=9)
+DIAGNOSE_VMAPPED = Program("fit-batch-diagnostics", fit_diagnostics_core, vmapped=True, n_arrays=9)
 DENSE_ENERGY = Program("dense-energy", lambda spec, opts, params: _dense_energy(spec, opts, params, opts[1]),
                        n_arrays=1)
 _data_code_jit = jax.jit(lambda wi, wo, y, w: code_of(data_code(wi, wo, y, w)[1]))
@@ -58,19 +62,25 @@ def spec_of(spec_or_model, owner: str = "fit") -> ModelSpec:
 
 
 def run_program(program, spec, opts, arrays, *extra):
-    """Call a fit phase on samples padded to their bucket; float32 fits run in float32 mode (scoped)
-    when x64 is on.
+    """Call a fit phase on samples padded to their bucket, then the diagnostics program on its solution (left
+    on the device in between); float32 fits run in float32 mode (scoped) when x64 is on.
 
     optimistix mixes float64 constants into float32 solves when x64 is on (its trust-region step
     size), which breaks float32 dogleg (docs/stability.md); fitkit's own solver is run the same way.
     """
     arrays = pad_samples(*(np.asarray(a) for a in arrays))
+    diagnose = DIAGNOSE_VMAPPED if program.vmapped else DIAGNOSE
+
+    def both(arrays, extra):
+        sol = program(spec, opts, *arrays, *extra)
+        out = diagnose(spec, diagnostic_options(opts), *arrays, sol["raw"], sol["loss"], sol["code"], sol["steps"],
+                       sol["scale"])
+        return {k: np.asarray(v) for k, v in out.items()}
+
     if opts.precision == "float32" and jax.config.jax_enable_x64:
         with jax.enable_x64(False):
-            out = program(spec, opts, *(np.asarray(a, np.float32) for a in arrays + extra))
-            return {k: np.asarray(v) for k, v in out.items()}
-    out = program(spec, opts, *arrays, *(np.asarray(a) for a in extra))
-    return {k: np.asarray(v) for k, v in out.items()}
+            return both(tuple(np.asarray(a, np.float32) for a in arrays), tuple(np.asarray(a, np.float32) for a in extra))
+    return both(arrays, tuple(np.asarray(a) for a in extra))
 
 
 def dense_energy(spec, params, channels: int) -> np.ndarray:

@@ -79,6 +79,14 @@ def _versions() -> str:
     return f"jax={jax.__version__};jaxlib={jaxlib};fitkit-source={digest.hexdigest()[:16]}"
 
 
+def _shape_dtype(a):
+    """(shape, dtype) of an array argument without copying a device array to the host."""
+    if hasattr(a, "shape") and hasattr(a, "dtype"):
+        return tuple(a.shape), np.dtype(a.dtype)
+    a = np.asarray(a)
+    return a.shape, a.dtype
+
+
 class Program:
     """A pure function of (spec, options, arrays…), compiled once per key and exported across processes."""
 
@@ -97,7 +105,7 @@ class Program:
         return f
 
     def _key(self, spec, opts, arrays):
-        shapes = tuple((tuple(np.shape(a)), str(np.asarray(a).dtype)) for a in arrays)
+        shapes = tuple((shape, str(dtype)) for shape, dtype in map(_shape_dtype, arrays))
         return (self.name, str(spec), repr(opts), shapes, bool(jax.config.jax_enable_x64), jax.default_backend())
 
     def _load(self, spec, opts, arrays, key):
@@ -113,7 +121,7 @@ class Program:
                 return jax.jit(export.deserialize(bytearray(path.read_bytes())).call)
             except Exception:  # noqa: BLE001 - a stale or damaged entry is rebuilt, never trusted
                 pass
-        structs = [jax.ShapeDtypeStruct(np.shape(a), np.asarray(a).dtype) for a in arrays]
+        structs = [jax.ShapeDtypeStruct(*_shape_dtype(a)) for a in arrays]
         try:
             exported = export.export(jax.jit(self._target(spec, opts)))(*structs)
             blob = exported.serialize()
