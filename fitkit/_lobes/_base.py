@@ -164,10 +164,13 @@ class AbstractLobe(eqx.Module):
         wi = jnp.asarray(wi)
         wo = jnp.asarray(wo)
         ok = above_horizon(wi, wo)
-        # Evaluate on a safe direction where invalid so gradients stay finite.
-        up = jnp.zeros_like(wi).at[..., 2].set(1.0)
-        wi_s = jnp.where(ok[..., None], wi, up)
-        wo_s = jnp.where(ok[..., None], wo, up)
+        # Evaluate on a safe direction where invalid so gradients stay finite: each direction below the horizon
+        # replaced by the normal on its own, so that a direction shared by many (an albedo quadrature's wi, of
+        # shape (1, …, 3) against (…, 3) outgoing ones) stays unbroadcast and what depends on it alone (Smith's
+        # Λ(wi)) is computed once
+        up = jnp.asarray((0.0, 0.0, 1.0), wi.dtype)
+        wi_s = jnp.where((wi[..., 2] > 0)[..., None], wi, up)
+        wo_s = jnp.where((wo[..., 2] > 0)[..., None], wo, up)
         return ok, self.geometry(wi_s, wo_s)
 
     def evaluate_prepared(self, prepared) -> Values:
