@@ -370,3 +370,47 @@ def test_optimistix_internals_are_the_tested_ones():
     assert "max albedo above 1" in _result.result_message(int(_result.code_of(item)))
     promoted = _result.solution_code(optimistix.RESULTS.nonlinear_max_steps_reached)
     assert _result.result_name(int(promoted)) == "nonlinear_max_steps_reached"
+
+
+_XLA_CHILD = """
+import json, sys
+import jax
+jax.config.update("jax_enable_x64", True)
+import numpy as np
+import data_synth as ds
+import fitkit
+
+truth = fitkit.Model([fitkit.Lambert(), fitkit.SchlickFresnel(fitkit.GGX(0.2), 0.04)],
+                     np.array([[0.5, 0.4, 0.3], [3.0, 3.0, 3.0]]), channels=("r", "g", "b"))
+s = ds.synthesize(truth, "cosine:n=600", noise="mult:0.01", seed=1)
+r = fitkit.fit("lambert+ggx:fresnel", s, loss="cosine", throw=False)
+b = fitkit.fit_batch("lambert+blinn", [s, s.subset(np.arange(s.n_samples) % 2 == 0)])
+print(json.dumps({"params": np.asarray(r.params).tolist(), "loss": r.loss, "active": r.constraint_active,
+                  "batch_params": np.asarray(b.params).tolist(), "batch_loss": np.asarray(b.loss).tolist()}))
+"""
+
+
+def test_xla_emitters_agree():
+    """The suite and the command line run XLA:CPU with its LLVM IR emitters (fitkit/_xla.py); a library user's
+    process has XLA's default fusion emitters. The same fits (a strict Fresnel GGX fit, a batch) under both, each
+    in a process of its own: the same solution."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from fitkit import _xla
+
+    assert _xla.FAST_COMPILE in os.environ.get("XLA_FLAGS", "").split()  # this process: the suite's option
+    runs = {}
+    for name, flags in (("default", ""), ("llvm-ir", _xla.FAST_COMPILE)):
+        env = dict(os.environ, XLA_FLAGS=flags)
+        proc = subprocess.run([sys.executable, "-c", _XLA_CHILD], capture_output=True, text=True, env=env, timeout=600)
+        assert proc.returncode == 0, proc.stderr
+        runs[name] = json.loads(proc.stdout.strip().splitlines()[-1])
+    a, b = runs["default"], runs["llvm-ir"]
+    assert a["active"] and b["active"]  # the strict phase ran in both
+    assert b["loss"] == pytest.approx(a["loss"], rel=1e-9)
+    np.testing.assert_allclose(b["params"], a["params"], rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(b["batch_loss"], a["batch_loss"], rtol=1e-9)
+    np.testing.assert_allclose(b["batch_params"], a["batch_params"], rtol=1e-6, atol=1e-9)
