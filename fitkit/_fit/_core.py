@@ -378,11 +378,3 @@ def fit_diagnostics_core(spec, opts: FitOptions, wi, wo, y, w, raw, loss, code, 
     data = prepare(wi, wo, y, w, opts.dtype)
     return diagnostics(spec, opts, data, jnp.asarray(raw, opts.dtype), jnp.asarray(loss, opts.dtype), code, steps,
                        jnp.asarray(scale, opts.dtype))
-
-
-def fit_phase_core(spec, opts: FitOptions, phase, wi, wo, y, w, *extra):
-    """A phase (``fit_free_core``, ``fit_warm_core`` or ``fit_strict_core``) and its diagnostics as one function
-    (for benchmarks and tests that trace a whole phase)."""
-    out = phase(spec, opts, wi, wo, y, w, *extra)
-    return fit_diagnostics_core(spec, diagnostic_options(opts), wi, wo, y, w, out["raw"], out["loss"], out["code"],
-                                out["steps"], out["scale"])

@@ -84,6 +84,12 @@ class QuadratureHint(eqx.Module):
     kinks: tuple = ()
 
 
+def _or_normal(w):
+    """``w`` where it is above the horizon, the normal (0, 0, 1) elsewhere; same shape as ``w``."""
+    up = jnp.zeros((1,) * (w.ndim - 1) + (3,), w.dtype).at[..., 2].set(1.0)
+    return jnp.where((w[..., 2] > 0)[..., None], w, up)
+
+
 class AbstractLobe(eqx.Module):
     """A reflectance lobe: f(wi, wo) in 1/sr, one sample, broadcasting over leading axes.
 
@@ -168,10 +174,7 @@ class AbstractLobe(eqx.Module):
         # replaced by the normal on its own, so that a direction shared by many (an albedo quadrature's wi, of
         # shape (1, …, 3) against (…, 3) outgoing ones) stays unbroadcast and what depends on it alone (Smith's
         # Λ(wi)) is computed once
-        up = jnp.asarray((0.0, 0.0, 1.0), wi.dtype)
-        wi_s = jnp.where((wi[..., 2] > 0)[..., None], wi, up)
-        wo_s = jnp.where((wo[..., 2] > 0)[..., None], wo, up)
-        return ok, self.geometry(wi_s, wo_s)
+        return ok, self.geometry(_or_normal(wi), _or_normal(wo))
 
     def evaluate_prepared(self, prepared) -> Values:
         """The lobe at samples prepared by :meth:`prepare` (zero below the horizon)."""
