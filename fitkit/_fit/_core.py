@@ -27,8 +27,8 @@ budget on glossy data while the free fit found a feasible, much better optimum).
 
 Both phases end in ``_diagnostics.diagnostics`` (error measures, standard errors, the energy estimate,
 the vanished-lobe check) in the common parameter layout of ``_params``, compiled as a program of its own
-(:func:`fit_diagnostics_core`) that the phases share: a cold Fresnel polynomial-NDF fit that needs its strict
-phase compiles its diagnostics (5 s of the free program's 15) once, not twice.
+(:func:`fit_diagnostics_core`) that the phases share: a fit that needs its strict phase compiles its
+diagnostics once, not twice.
 """
 
 from __future__ import annotations
