@@ -30,7 +30,7 @@ from .helpers import ARTIFACTS, check_report_files, open_in_chromium
 #: the installed command; without it (a source tree on PYTHONPATH, nothing installed) the same entry point
 #: through the interpreter
 _COMMAND = [shutil.which("fitkit")] if shutil.which("fitkit") else [sys.executable, "-m", "fitkit_cli.main"]
-_ALL_IN_PROCESSES = os.environ.get("FITKIT_TEST_CLI") == "process"
+_EVERY_COMMAND_AS_CHILD = os.environ.get("FITKIT_TEST_CLI") == "process"
 
 
 def run_process(capsys, *argv):
@@ -42,7 +42,7 @@ def run_process(capsys, *argv):
 
 def run(capsys, *argv):
     """(exit status, stdout, stderr) of ``fitkit ARGV``, in this process (see the module docstring)."""
-    if _ALL_IN_PROCESSES:
+    if _EVERY_COMMAND_AS_CHILD:
         return run_process(capsys, *argv)
     capsys.readouterr()  # what the test printed before is not the command's
     try:
