@@ -225,7 +225,10 @@ def test_ray_engine_gives_the_local_maps_and_survives_a_killed_worker(capture, f
     capfd.readouterr()
     start_ray(num_cpus=2)
     started = capfd.readouterr()
-    assert "authentication" not in started.err, started.err
+    # Ray's C++ core says once per machine that it made the user's token file (~/.ray/auth_token), before any
+    # log level applies: that line is Ray's own and worth seeing; no other word about authentication is
+    notices = [line for line in started.err.splitlines() if "Generated new authentication token" not in line]
+    assert not any("authentication" in line for line in notices), started.err
     try:
         out = tmp_path / "ray"
         result = fitkit.fit_capture(capture, SPEC, out, tile=8, stride=4, chunk_size=64, engine="ray",

@@ -141,7 +141,8 @@ def start_ray(address=None, **options):
     Ray starts its processes by fork and exec; JAX warns at every fork of a process that holds its threads
     (a fork that does not exec could deadlock in them), so that one warning is silenced here. So is Ray's notice
     that a new local cluster uses its default, token authentication (printed on stderr at every start, even
-    under ``fitkit -q``); its warning that authentication is *disabled* is left to be seen.
+    under ``fitkit -q``); its warning that authentication is *disabled* is left to be seen, and so is the line
+    its C++ core prints once per machine when it writes the user's token file (``~/.ray/auth_token``).
     """
     import ray
 
