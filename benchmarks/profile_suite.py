@@ -8,9 +8,9 @@ Runs pytest (the project's addopts: two xdist workers) with this file as a plugi
 records JAX's own monitoring events per test (``/jax/core/compile/backend_compile_duration``,
 ``jaxpr_trace_duration``, ``jaxpr_to_mlir_module_duration``, compilation-cache reads) and every fit program a
 worker builds (``fitkit._fit._programs.Program``: name, spec, options, argument shapes, its compile time), then
-prints worker seconds per file split into those parts, the distinct fit programs by compile time, and which
-programs were built by both workers. "rest" is everything else: execution, subprocesses (whose compilation
-the parent cannot see), I/O. Not a timed test: a measurement for deciding what to make cheaper.
+prints worker seconds per file split into those parts, the distinct fit programs by compile time, the jitted
+functions (every jit, by the name JAX reports) that cost most, and which programs were built by both workers.
+"rest" is everything else: execution, subprocesses (whose compilation the parent cannot see), I/O. Not a timed test: a measurement for deciding what to make cheaper.
 """
 
 from __future__ import annotations
@@ -40,8 +40,15 @@ if os.environ.get(_OUT) and "pytest" in sys.modules:
     _built: list = []
     _current = {"test": None}
 
+    _by_function = collections.defaultdict(lambda: [0, 0.0])
+
     def _listen(event, duration, **kwargs):
-        _events[event.rsplit("/", 1)[-1]] += duration
+        part = event.rsplit("/", 1)[-1]
+        _events[part] += duration
+        if part in _PARTS[:3]:  # per jitted function: how often it was traced, lowered, compiled, and for how long
+            row = _by_function[(part, str(kwargs.get("fun_name", "?")))]
+            row[0] += 1
+            row[1] += duration
 
     jax.monitoring.register_event_duration_secs_listener(_listen)
 
@@ -76,7 +83,8 @@ if os.environ.get(_OUT) and "pytest" in sys.modules:
     def pytest_unconfigure(config):
         worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
         path = pathlib.Path(os.environ[_OUT]) / f"{worker}.json"
-        path.write_text(json.dumps({"tests": _rows, "programs": _built}))
+        functions = [[part, name, n, t] for (part, name), (n, t) in _by_function.items()]
+        path.write_text(json.dumps({"tests": _rows, "programs": _built, "functions": functions}))
 
 
 # -- the report ------------------------------------------------------------------------------------------------
@@ -131,6 +139,16 @@ def _report(folder: pathlib.Path, wall: float, all_programs: bool = False) -> No
                 shape = k[3].split("),")[0].strip("(")
                 print(f"    {sum(p['compile'] for p in v):5.1f} s  {k[0]:16s} {shape:12s} {_changed(k[2]):28s} "
                       f"{v[0]['test']}")
+    functions = collections.defaultdict(lambda: collections.Counter())
+    for doc in workers.values():
+        for part, name, n, t in doc.get("functions", []):
+            functions[name][part] += t
+            functions[name][part + " n"] += n
+    print("\nthe jitted functions that cost most (all jits, fit programs included: worker seconds of tracing + "
+          "lowering + compilation; times compiled):")
+    for name, f in sorted(functions.items(), key=lambda kv: -sum(kv[1][k] for k in _PARTS[:3]))[:25]:
+        print(f"  {sum(f[k] for k in _PARTS[:3]):6.1f} s  compile {f[_PARTS[0]]:6.1f} s × {f[_PARTS[0] + ' n']:<4d} "
+              f"trace {f[_PARTS[1]]:5.1f} s  lower {f[_PARTS[2]]:5.1f} s  {name[:70]}")
     twice = [v for v in keys.values() if len(v) > 1]
     print(f"\nbuilt in more than one worker: {len(twice)} "
           f"(second builds {sum(min(q['compile'] for q in v) for v in twice):.1f} s of compilation)")
