@@ -3,6 +3,7 @@
     python benchmarks/bench_capture.py                                  # 1024 × 1024, 64 configurations, two specs
     python benchmarks/bench_capture.py --size 256 --specs lambert+ggx:fresnel --warm none
     python benchmarks/bench_capture.py --size 256 --specs lambert+ggx:fresnel --engines local,ray:1,ray:2
+    python benchmarks/bench_capture.py --size 256 --specs lambert+ggx:fresnel --engines local,local:2
 
 For each spec: ``data_synth.synthesize_capture`` writes a capture whose truth is of that spec (a dome of
 8 lights × 8 views, 1 % noise, 2 % of the texels masked, seed 0); ``fitkit.fit_capture`` fits it in a
@@ -14,7 +15,9 @@ writes for one texel — Lambert + Cook–Torrance (GGX, Schlick Fresnel) on the
 ``least_squares`` with MINPACK's ``lm`` and with ``trf`` (bounded), same samples, same (l2) loss — run on
 ``--peer`` texels drawn at random and scaled to the whole capture; the ratio is against the faster one.
 ``--engines`` runs the same fit on other engines (``ray:N``: a local Ray cluster of N CPUs started in the
-child process), each in its own fresh process and empty cache; the peak memory is then the driver's.
+child process; ``local:D``: the local engine with D CPU host devices, XLA's
+``--xla_force_host_platform_device_count``, over which ``fit_batch`` spreads its chunks), each in its own fresh
+process and empty cache; the peak memory is then the driver's.
 """
 
 from __future__ import annotations
@@ -164,7 +167,8 @@ def main():
     ap.add_argument("--chunk", type=int, default=256)
     ap.add_argument("--peer", type=int, default=200, help="texels fitted by the scipy baseline")
     ap.add_argument("--engines", default="local",
-                    help="comma-separated: local, ray:N (a local Ray cluster of N CPUs): each fits the capture")
+                    help="comma-separated: local, local:D (D CPU host devices), ray:N (a local Ray cluster of N "
+                         "CPUs): each fits the capture")
     ap.add_argument("--keep", default=None, help="folder to keep the captures and maps in")
     args = ap.parse_args()
     root = pathlib.Path(args.keep or tempfile.mkdtemp(prefix="bench-capture-"))
@@ -182,6 +186,8 @@ def main():
             outdir = root / f"maps-{tag}-{engine.replace(':', '')}"
             with tempfile.TemporaryDirectory() as cache:
                 env = {k: v for k, v in os.environ.items() if k != "FITKIT_NO_CACHE"}  # the child's own empty cache
+                if name == "local" and workers:
+                    env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={workers}"
                 run = subprocess.run([sys.executable, "-c", _CHILD, str(capture), spec, str(outdir), cache, args.warm,
                                       str(args.chunk), name, workers or "1"], capture_output=True, text=True, env=env,
                                      cwd=ROOT)

@@ -10,7 +10,8 @@ records JAX's own monitoring events per test (``/jax/core/compile/backend_compil
 worker builds (``fitkit._fit._programs.Program``: name, spec, options, argument shapes, its compile time), then
 prints worker seconds per file split into those parts, the distinct fit programs by compile time, the jitted
 functions (every jit, by the name JAX reports) that cost most, and which programs were built by both workers.
-"rest" is everything else: execution, subprocesses (whose compilation the parent cannot see), I/O. Not a timed test: a measurement for deciding what to make cheaper.
+"rest" is everything else: execution, subprocesses (whose compilation the parent cannot see), I/O. Not a
+timed test: a measurement for deciding what to make cheaper.
 """
 
 from __future__ import annotations

@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 
+import jax
 import numpy as np
 import pytest
 
@@ -172,6 +173,11 @@ def test_fit_batch_starts(capture):
         fitkit.fit_batch(SPEC, batch, starts=cold.params[:, :5])
     with pytest.raises(ValueError, match="K in 1 … 16"):
         fitkit.fit_batch(SPEC, batch, starts=np.zeros((64, 17, 8)))
+    for devices in ([], "cpu", [0]):
+        with pytest.raises(ValueError, match=r"fit_batch\(devices=...\) must be a non-empty sequence of JAX devices"):
+            fitkit.fit_batch(SPEC, batch, devices=devices)
+    on_its_device = fitkit.fit_batch(SPEC, batch, chunk_size=64, devices=jax.devices())
+    np.testing.assert_array_equal(on_its_device.params, cold.params)
 
 
 def test_cli_fit_capture(capture, tmp_path):

@@ -372,45 +372,72 @@ def test_optimistix_internals_are_the_tested_ones():
     assert _result.result_name(int(promoted)) == "nonlinear_max_steps_reached"
 
 
-_XLA_CHILD = """
-import json, sys
+#: the materials of test_xla_emitters_and_devices_agree (run here and in its child process)
+_CHILD_DATA = """
+import json
 import jax
 jax.config.update("jax_enable_x64", True)
 import numpy as np
 import data_synth as ds
 import fitkit
+from fitkit._fit import _batch
 
 truth = fitkit.Model([fitkit.Lambert(), fitkit.SchlickFresnel(fitkit.GGX(0.2), 0.04)],
                      np.array([[0.5, 0.4, 0.3], [3.0, 3.0, 3.0]]), channels=("r", "g", "b"))
 s = ds.synthesize(truth, "cosine:n=600", noise="mult:0.01", seed=1)
+blinn = fitkit.BlinnPhong(80.0)
+bright = fitkit.Model([fitkit.Lambert(), blinn], np.array([[0.5, 0.4, 0.3], [0.9, 0.95, 1.0]]) / [[1.0], [float(blinn.normal_albedo())]],
+                       channels=("r", "g", "b"))
+items = [s, ds.synthesize(bright, "cosine:n=600", noise="mult:0.01", seed=2), s.subset(np.arange(s.n_samples) % 2 == 0)]
+"""
+_CHILD_FITS = _CHILD_DATA + """
 r = fitkit.fit("lambert+ggx:fresnel", s, loss="cosine", throw=False)
-b = fitkit.fit_batch("lambert+blinn", [s, s.subset(np.arange(s.n_samples) % 2 == 0)])
-print(json.dumps({"params": np.asarray(r.params).tolist(), "loss": r.loss, "active": r.constraint_active,
-                  "batch_params": np.asarray(b.params).tolist(), "batch_loss": np.asarray(b.loss).tolist()}))
+used, submit = [], _batch.submit_program
+def recorded(*args, device=None, **kw):
+    used.append(str(device))
+    return submit(*args, device=device, **kw)
+_batch.submit_program = recorded
+batches = {"all": fitkit.fit_batch("lambert+blinn", items, chunk_size=1),
+           "one": fitkit.fit_batch("lambert+blinn", items, chunk_size=1, devices=jax.devices()[:1])}
+out = {"params": np.asarray(r.params).tolist(), "loss": r.loss, "active": r.constraint_active,
+       "devices": len(jax.devices()), "used": sorted(set(used))}
+for name, b in batches.items():
+    out[name] = {k: np.asarray(getattr(b, k)).tolist() for k in ("params", "loss", "result", "iterations",
+                                                                 "constraint_active")}
+print(json.dumps(out))
 """
 
 
-def test_xla_emitters_agree():
+def test_xla_emitters_and_devices_agree():
     """The suite and the command line run XLA:CPU with its LLVM IR emitters (fitkit/_xla.py); a library user's
-    process has XLA's default fusion emitters. The same fits (a strict Fresnel GGX fit, a batch) under both, each
-    in a process of its own: the same solution."""
+    process has XLA's default fusion emitters. The same fits (a strict Fresnel GGX fit, a batch whose middle
+    element is solved again under the constraint) in a process with the default emitters and two CPU host
+    devices: the batch spread over both devices equals, bit for bit, the batch on one; and both match this
+    process's fits (the option, one device)."""
     import json
     import os
     import subprocess
     import sys
 
     from fitkit import _xla
+    from fitkit._fit import _batch
 
     assert _xla.FAST_COMPILE in os.environ.get("XLA_FLAGS", "").split()  # this process: the suite's option
-    runs = {}
-    for name, flags in (("default", ""), ("llvm-ir", _xla.FAST_COMPILE)):
-        env = dict(os.environ, XLA_FLAGS=flags)
-        proc = subprocess.run([sys.executable, "-c", _XLA_CHILD], capture_output=True, text=True, env=env, timeout=600)
-        assert proc.returncode == 0, proc.stderr
-        runs[name] = json.loads(proc.stdout.strip().splitlines()[-1])
-    a, b = runs["default"], runs["llvm-ir"]
-    assert a["active"] and b["active"]  # the strict phase ran in both
-    assert b["loss"] == pytest.approx(a["loss"], rel=1e-9)
-    np.testing.assert_allclose(b["params"], a["params"], rtol=1e-6, atol=1e-9)
-    np.testing.assert_allclose(b["batch_loss"], a["batch_loss"], rtol=1e-9)
-    np.testing.assert_allclose(b["batch_params"], a["batch_params"], rtol=1e-6, atol=1e-9)
+    assert len(_batch.batch_devices()) == 1
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    proc = subprocess.run([sys.executable, "-c", _CHILD_FITS], capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    child = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert child["devices"] == 2 and child["used"] == ["None", "cpu:0", "cpu:1"], child["used"]
+    assert child["all"] == child["one"]
+    assert child["all"]["constraint_active"] == [False, True, False]
+    # the same fits here: the LLVM IR emitters, one device
+    ns: dict = {}
+    exec(_CHILD_DATA, ns)
+    r = fitkit.fit("lambert+ggx:fresnel", ns["s"], loss="cosine", throw=False)
+    b = fitkit.fit_batch("lambert+blinn", ns["items"], chunk_size=1)
+    assert child["active"] and r.constraint_active  # the strict phase ran in both
+    assert r.loss == pytest.approx(child["loss"], rel=1e-9)
+    np.testing.assert_allclose(r.params, child["params"], rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(b.loss, child["one"]["loss"], rtol=1e-9)
+    np.testing.assert_allclose(b.params, child["one"]["params"], rtol=1e-6, atol=1e-9)

@@ -15,12 +15,13 @@ from __future__ import annotations
 import dataclasses
 import time
 
+import jax
 import numpy as np
 
 from .._params import natural_names
 from .._samples import Samples
 from ._core import fit_free_core, fit_strict_core, fit_warm_core
-from ._fit import free_options, run_program, spec_of
+from ._fit import free_options, spec_of, submit_program
 from ._options import FitOptions, fit_options
 from ._programs import Program
 from ._result import RESULTS, BatchFitResult, code_of
@@ -63,7 +64,7 @@ def _starts(spec, starts, B: int, C: int) -> np.ndarray:
     return a
 
 
-def _warm_rounds(spec, opts, arrays, starts, chunk):
+def _warm_rounds(spec, opts, arrays, starts, chunk, devices):
     """The warm-started free phase in rounds of growing step limits (``WARM_ROUNDS``, then ``max_steps``).
 
     A vmapped solve runs as many steps as its slowest element: on a capture's tiles (lambert+poly4, 128²
@@ -76,7 +77,7 @@ def _warm_rounds(spec, opts, arrays, starts, chunk):
     free = free_options(opts)
     limits = [s for s in WARM_ROUNDS if s < opts.max_steps] + [opts.max_steps]
     out = _chunked(_warm_vmapped, spec, dataclasses.replace(free, max_steps=limits[0]), arrays + (starts,),
-                   np.arange(B), chunk)
+                   np.arange(B), chunk, devices)
     late = code_of(RESULTS.nonlinear_max_steps_reached)
     small = max(chunk // 4, 1)
     for limit in limits[1:]:
@@ -84,7 +85,7 @@ def _warm_rounds(spec, opts, arrays, starts, chunk):
         if not going.size:
             break
         more = _chunked(_warm_vmapped, spec, dataclasses.replace(free, max_steps=limit),
-                        arrays + (out["params"][:, None, :],), going, small)
+                        arrays + (out["params"][:, None, :],), going, small, devices)
         more["iterations"] = more["iterations"] + out["iterations"][going]
         for k in out:
             out[k][going] = more[k]
@@ -99,21 +100,53 @@ def strict_chunk(count: int, chunk: int) -> int:
     return min(chunk, 1 << max(count - 1, 0).bit_length())
 
 
-def _chunked(program, spec, opts, arrays, index, chunk):
-    """Run ``program`` over the elements ``index`` of ``arrays``, ``chunk`` at a time; outputs stacked."""
-    outs = []
-    for start in range(0, len(index), chunk):
+def batch_devices(devices=None, owner: str = "fit_batch") -> tuple:
+    """The devices a batch is spread over: ``devices`` checked (a sequence of JAX devices), or by default
+    JAX's default device when one is configured (``jax_default_device``), else every local device of the
+    default backend (one CPU, several GPUs, or the CPU host devices of XLA's
+    ``--xla_force_host_platform_device_count``)."""
+    if devices is None:
+        default = jax.config.jax_default_device
+        if isinstance(default, jax.Device):
+            return (default,)
+        return tuple(jax.local_devices(backend=default)) if isinstance(default, str) else tuple(jax.local_devices())
+    try:
+        devices = tuple(devices)
+    except TypeError:
+        devices = None
+    if not devices or not all(isinstance(d, jax.Device) for d in devices):
+        raise ValueError(f"{owner}(devices=...) must be a non-empty sequence of JAX devices (jax.devices())")
+    return devices
+
+
+def _chunked(program, spec, opts, arrays, index, chunk, devices=(None,)):
+    """Run ``program`` over the elements ``index`` of ``arrays``, ``chunk`` at a time; outputs stacked.
+
+    With several ``devices`` the chunks go to them in turn, one in flight per device (JAX dispatches
+    asynchronously: the next chunk is placed on its device while the others run), and are collected in order;
+    the same compiled program runs on each, so the results do not depend on the number of devices. CPU host
+    devices (XLA's ``--xla_force_host_platform_device_count``) take their chunks one at a time: run
+    concurrently, XLA:CPU (jaxlib 0.10.2) hung with every thread idle, on a 64² capture's warm-started tiles.
+    """
+    outs, pending = [], []
+    devices = tuple(devices) if len(devices) > 1 else (None,)
+    in_flight = 1 if devices[0] is None or devices[0].platform == "cpu" else len(devices)
+    for k, start in enumerate(range(0, len(index), chunk)):
+        if len(pending) == in_flight:
+            n, out = pending.pop(0)
+            outs.append({key: np.asarray(v)[:n] for key, v in out.items()})
         idx = index[start:start + chunk]
         n = len(idx)
         idx = np.concatenate([idx, np.full(chunk - n, idx[0])]) if n < chunk else idx
         part = tuple(a[idx] for a in arrays)
-        out = run_program(program, spec, opts, part[:4], *part[4:])  # samples (padded to a bucket), then extras
-        outs.append({k: v[:n] for k, v in out.items()})
+        # samples (padded to a bucket), then extras
+        pending.append((n, submit_program(program, spec, opts, part[:4], *part[4:], device=devices[k % len(devices)])))
+    outs.extend({key: np.asarray(v)[:n] for key, v in out.items()} for n, out in pending)
     return {k: np.concatenate([o[k] for o in outs]) for k in outs[0]}
 
 
 def fit_batch(spec, batch, *, options: FitOptions | None = None, chunk_size: int = 32, starts=None,
-              **keywords) -> BatchFitResult:
+              devices=None, **keywords) -> BatchFitResult:
     """Fit the same spec to B materials; one result code per element (never raises for one element).
 
     Parameters
@@ -130,6 +163,10 @@ def fit_batch(spec, batch, *, options: FitOptions | None = None, chunk_size: int
         its starts (linear parameters solved again for its data, next to the data-driven start; a
         non-finite start is replaced by it) and runs one local solve from the best, instead of the grid
         of starts and ``restarts``: much cheaper where neighbours share a basin (``fitkit.fit_capture``).
+    devices : sequence of jax.Device, optional
+        The devices the chunks are spread over, in turn (one chunk in flight on each). Default: JAX's
+        default device if one is configured (``jax_default_device``), else every local device of the
+        default backend. The results are the same whatever the devices (one compiled program runs on each).
     options : fitkit.FitOptions, optional; **keywords
         As for :func:`fitkit.fit` (``throw`` is always False here). Whether the strict
     phase runs is decided by the in-program energy bound (``BatchFitResult.max_albedo`` is the
@@ -149,32 +186,36 @@ def fit_batch(spec, batch, *, options: FitOptions | None = None, chunk_size: int
         raise ValueError("fit_batch(batch=...) is empty")
     if starts is not None:
         starts = _starts(spec, starts, y.shape[0], y.shape[-1])
-    return fit_arrays(spec, opts, (wi, wo, y, w), channels, chunk_size, starts, t0)
+    devices = batch_devices(devices)
+    return fit_arrays(spec, opts, (wi, wo, y, w), channels, chunk_size, starts, t0, devices=devices)
 
 
 def fit_arrays(spec, opts: FitOptions, arrays, channels, chunk_size: int, starts=None, t0=None, *,
-               fixed_chunk: bool = False) -> BatchFitResult:
+               fixed_chunk: bool = False, devices=None) -> BatchFitResult:
     """:func:`fit_batch` on checked arrays (wi, wo, values, weights) with a leading batch axis, and checked
     ``starts`` (B, K, P) or None: the path of callers that build the arrays themselves (``fit_capture``).
 
     ``fixed_chunk``: every call in chunks of ``chunk_size`` even when B is smaller (padded), so that batches of
     varying sizes (a capture's tiles, whose masked texels differ) share one compiled program per phase.
+    ``devices``: as :func:`batch_devices` (checked); without ``fixed_chunk`` a batch smaller than ``chunk_size``
+    × devices is cut into one chunk per device.
     """
     t0 = time.perf_counter() if t0 is None else t0
     wi, wo, y, w = arrays
     B = y.shape[0]
-    chunk = chunk_size if fixed_chunk else min(chunk_size, B)
+    devices = batch_devices(devices)
+    chunk = chunk_size if fixed_chunk else min(chunk_size, -(-B // len(devices)))
     if starts is None:
-        out = _chunked(_free_vmapped, spec, free_options(opts), arrays, np.arange(B), chunk)
+        out = _chunked(_free_vmapped, spec, free_options(opts), arrays, np.arange(B), chunk, devices)
     else:
-        out = _warm_rounds(spec, opts, arrays, starts, chunk)
+        out = _warm_rounds(spec, opts, arrays, starts, chunk, devices)
     active = np.zeros(B, bool)
     if opts.energy == "strict":
         finite = np.all(np.isfinite(out["params"]), axis=1)
         redo = np.flatnonzero(finite & np.any(out["energy"] > 1.0, axis=1))
         if redo.size:
             strict = _chunked(_strict_vmapped, spec, opts, arrays + (out["params"],), redo,
-                              strict_chunk(redo.size, chunk))
+                              strict_chunk(-(-redo.size // len(devices)), chunk), devices)
             for k in out:
                 out[k][redo] = strict[k]
             active[redo] = True

@@ -61,9 +61,11 @@ def spec_of(spec_or_model, owner: str = "fit") -> ModelSpec:
                     f"got {type(spec_or_model).__name__}")
 
 
-def run_program(program, spec, opts, arrays, *extra):
+def submit_program(program, spec, opts, arrays, *extra, device=None):
     """Call a fit phase on samples padded to their bucket, then the diagnostics program on its solution (left
-    on the device in between); float32 fits run in float32 mode (scoped) when x64 is on.
+    on the device in between); float32 fits run in float32 mode (scoped) when x64 is on. Returns the outputs
+    as device arrays without waiting for them (JAX dispatches asynchronously): on ``device`` when given (the
+    inputs are placed there, and the programs run there), else on JAX's default device.
 
     optimistix mixes float64 constants into float32 solves when x64 is on (its trust-region step
     size), which breaks float32 dogleg (docs/stability.md); fitkit's own solver is run the same way.
@@ -72,15 +74,21 @@ def run_program(program, spec, opts, arrays, *extra):
     diagnose = DIAGNOSE_VMAPPED if program.vmapped else DIAGNOSE
 
     def both(arrays, extra):
+        if device is not None:
+            arrays, extra = jax.device_put((arrays, extra), device)
         sol = program(spec, opts, *arrays, *extra)
-        out = diagnose(spec, diagnostic_options(opts), *arrays, sol["raw"], sol["loss"], sol["code"], sol["steps"],
-                       sol["scale"])
-        return {k: np.asarray(v) for k, v in out.items()}
+        return diagnose(spec, diagnostic_options(opts), *arrays, sol["raw"], sol["loss"], sol["code"], sol["steps"],
+                        sol["scale"])
 
     if opts.precision == "float32" and jax.config.jax_enable_x64:
         with jax.enable_x64(False):
             return both(tuple(np.asarray(a, np.float32) for a in arrays), tuple(np.asarray(a, np.float32) for a in extra))
     return both(arrays, tuple(np.asarray(a) for a in extra))
+
+
+def run_program(program, spec, opts, arrays, *extra):
+    """:func:`submit_program` on the default device, its outputs as NumPy arrays."""
+    return {k: np.asarray(v) for k, v in submit_program(program, spec, opts, arrays, *extra).items()}
 
 
 def dense_energy(spec, params, channels: int) -> np.ndarray:
