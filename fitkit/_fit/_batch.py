@@ -164,7 +164,8 @@ def fit_batch(spec, batch, *, options: FitOptions | None = None, chunk_size: int
         non-finite start is replaced by it) and runs one local solve from the best, instead of the grid
         of starts and ``restarts``: much cheaper where neighbours share a basin (``fitkit.fit_capture``).
     devices : sequence of jax.Device, optional
-        The devices the chunks are spread over, in turn (one chunk in flight on each). Default: JAX's
+        The devices the chunks are spread over, in turn (GPUs concurrently, one chunk in flight on each;
+        CPU host devices one chunk at a time, see ``_chunked``). Default: JAX's
         default device if one is configured (``jax_default_device``), else every local device of the
         default backend. The results are the same whatever the devices (one compiled program runs on each).
     options : fitkit.FitOptions, optional; **keywords
