@@ -400,7 +400,7 @@ _batch.submit_program = recorded
 batches = {"all": fitkit.fit_batch("lambert+blinn", items, chunk_size=1),
            "one": fitkit.fit_batch("lambert+blinn", items, chunk_size=1, devices=jax.devices()[:1])}
 out = {"params": np.asarray(r.params).tolist(), "loss": r.loss, "active": r.constraint_active,
-       "devices": len(jax.devices()), "used": sorted(set(used))}
+       "devices": [str(d) for d in jax.devices()], "used": sorted(set(used))}
 for name, b in batches.items():
     out[name] = {k: np.asarray(getattr(b, k)).tolist() for k in ("params", "loss", "result", "iterations",
                                                                  "constraint_active")}
@@ -428,7 +428,8 @@ def test_xla_emitters_and_devices_agree():
     proc = subprocess.run([sys.executable, "-c", _CHILD_FITS], capture_output=True, text=True, env=env, timeout=600)
     assert proc.returncode == 0, proc.stderr
     child = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert child["devices"] == 2 and child["used"] == ["None", "cpu:0", "cpu:1"], child["used"]
+    # both host devices took chunks of the batch spread over them; None: the one-device batch's default device
+    assert len(child["devices"]) == 2 and child["used"] == sorted(["None", *child["devices"]]), child
     assert child["all"] == child["one"]
     assert child["all"]["constraint_active"] == [False, True, False]
     # the same fits here: the LLVM IR emitters, one device
