@@ -392,16 +392,17 @@ items = [s, ds.synthesize(bright, "cosine:n=600", noise="mult:0.01", seed=2), s.
 """
 _CHILD_FITS = _CHILD_DATA + """
 r = fitkit.fit("lambert+ggx:fresnel", s, loss="cosine", throw=False)
-used, submit = [], _batch.submit_program
+used, submit = set(), _batch.submit_program
 def recorded(*args, device=None, **kw):
-    used.append(str(device))
+    used.add(str(device))
     return submit(*args, device=device, **kw)
 _batch.submit_program = recorded
-batches = {"all": fitkit.fit_batch("lambert+blinn", items, chunk_size=1),
-           "one": fitkit.fit_batch("lambert+blinn", items, chunk_size=1, devices=jax.devices()[:1])}
 out = {"params": np.asarray(r.params).tolist(), "loss": r.loss, "active": r.constraint_active,
-       "devices": [str(d) for d in jax.devices()], "used": sorted(set(used))}
-for name, b in batches.items():
+       "devices": [str(d) for d in jax.devices()], "used": {}}
+for name, devices in (("all", None), ("one", jax.devices()[:1]), ("second", jax.devices()[1:])):
+    used.clear()
+    b = fitkit.fit_batch("lambert+blinn", items, chunk_size=1, devices=devices)
+    out["used"][name] = sorted(used)
     out[name] = {k: np.asarray(getattr(b, k)).tolist() for k in ("params", "loss", "result", "iterations",
                                                                  "constraint_active")}
 print(json.dumps(out))
@@ -428,9 +429,11 @@ def test_xla_emitters_and_devices_agree():
     proc = subprocess.run([sys.executable, "-c", _CHILD_FITS], capture_output=True, text=True, env=env, timeout=600)
     assert proc.returncode == 0, proc.stderr
     child = json.loads(proc.stdout.strip().splitlines()[-1])
-    # both host devices took chunks of the batch spread over them; None: the one-device batch's default device
-    assert len(child["devices"]) == 2 and child["used"] == sorted(["None", *child["devices"]]), child
-    assert child["all"] == child["one"]
+    # both host devices took chunks of the batch spread over them; None: the default device, uncommitted; a
+    # device named alone is the one used
+    assert len(child["devices"]) == 2, child
+    assert child["used"] == {"all": child["devices"], "one": ["None"], "second": child["devices"][1:]}, child
+    assert child["all"] == child["one"] == child["second"]
     assert child["all"]["constraint_active"] == [False, True, False]
     # the same fits here: the LLVM IR emitters, one device
     ns: dict = {}

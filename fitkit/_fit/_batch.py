@@ -129,7 +129,8 @@ def _chunked(program, spec, opts, arrays, index, chunk, devices=(None,)):
     concurrently, XLA:CPU (jaxlib 0.10.2) hung with every thread idle, on a 64² capture's warm-started tiles.
     """
     outs, pending = [], []
-    devices = tuple(devices) if len(devices) > 1 else (None,)
+    if len(devices) == 1 and devices[0] in (None, batch_devices()[0]):
+        devices = (None,)  # the default device: the arrays go where JAX puts them, uncommitted
     in_flight = 1 if devices[0] is None or devices[0].platform == "cpu" else len(devices)
     for k, start in enumerate(range(0, len(index), chunk)):
         if len(pending) == in_flight:
@@ -187,7 +188,6 @@ def fit_batch(spec, batch, *, options: FitOptions | None = None, chunk_size: int
         raise ValueError("fit_batch(batch=...) is empty")
     if starts is not None:
         starts = _starts(spec, starts, y.shape[0], y.shape[-1])
-    devices = batch_devices(devices)
     return fit_arrays(spec, opts, (wi, wo, y, w), channels, chunk_size, starts, t0, devices=devices)
 
 
