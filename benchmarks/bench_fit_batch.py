@@ -16,6 +16,9 @@ The first fit_batch call after a long stretch of scipy pays a fixed 20–60 ms (
 100 materials 115–145 ms right after scipy, 84–91 ms when repeated; CPU time too, so
 caches and XLA's thread pool rather than load): rounds of 250 keep that at a few percent
 of a round, as in a pipeline where batches run back to back (``--round 100`` shows it).
+After the rounds, where a material's time goes (per configuration, one chunk of the first materials, best of
+20 calls each): the free phase's program, the diagnostics program on its solution, and the whole
+``fit_batch`` call; the rest of the call (padding, stacking, the host copies, the result) is the difference.
 Then a single 10⁵-sample fit: time to first result (with compilation) and warm.
 The persistent compilation cache is enabled (``fitkit.enable_compilation_cache``), so
 a second run skips compilation.
@@ -33,6 +36,12 @@ import numpy as np  # noqa: E402
 import scipy.optimize  # noqa: E402
 
 import fitkit  # noqa: E402
+# private on purpose: the split of a fit_batch call into its two compiled programs
+from fitkit._fit import _batch as _fit_batch_programs  # noqa: E402
+from fitkit._fit import _fit as _fit_programs  # noqa: E402
+from fitkit._fit._core import diagnostic_options  # noqa: E402
+from fitkit._fit._programs import pad_samples  # noqa: E402
+from fitkit._spec import parse_spec  # noqa: E402
 
 
 def problems(rng, B, N):
@@ -87,6 +96,33 @@ def _batch(wi, wo, v):
     object.__setattr__(batch, "values", v)
     object.__setattr__(batch, "weights", np.ones(v.shape[:2]))
     return batch
+
+
+def _best(f, repeat=20):
+    f()
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        f()
+        times.append(time.perf_counter() - t)
+    return min(times)
+
+
+def split(batch, chunk, solver, scales):
+    """(free phase, diagnostics, whole fit_batch) seconds per material on one chunk of ``batch``."""
+    spec = parse_spec("lambert+blinn")
+    opts = _fit_programs.free_options(fitkit.FitOptions(solver=solver, scales=scales))
+    arrays = pad_samples(np.asarray(batch.wi), np.asarray(batch.wo), np.asarray(batch.values),
+                         np.asarray(batch.weights))
+    free = _fit_batch_programs._free_vmapped
+    sol = free(spec, opts, *arrays)
+    t_free = _best(lambda: jax.block_until_ready(free(spec, opts, *arrays)))
+    extra = (sol["raw"], sol["loss"], sol["code"], sol["steps"], sol["scale"])
+    t_diag = _best(lambda: jax.block_until_ready(
+        _fit_programs.DIAGNOSE_VMAPPED(spec, diagnostic_options(opts), *arrays, *extra)))
+    t_all = _best(lambda: fitkit.fit_batch("lambert+blinn", batch, chunk_size=chunk, solver=solver, scales=scales))
+    n = batch.values.shape[0]
+    return t_free / n, t_diag / n, t_all / n
 
 
 def main():
@@ -170,6 +206,12 @@ def main():
               f"{np.median(lk):.4g}, scipy {np.median(costs):.4g}; median ratio fitkit/scipy "
               f"{np.median(lk / costs):.6f}, max {np.max(lk / costs):.6f}; fitkit ≤ scipy·(1+1e-6) on "
               f"{np.mean(lk <= costs * (1 + 1e-6)) * 100:.1f}%", flush=True)
+    warm = _batch(wi[: args.chunk], wo[: args.chunk], v[: args.chunk])
+    for solver, scales in configs:
+        t_free, t_diag, t_all = split(warm, args.chunk, solver, scales)
+        print(f"[{solver}, scales={scales}] where a material's time goes (one chunk of {args.chunk}, best of 20): "
+              f"free phase {t_free * 1e3:.3f} ms, diagnostics {t_diag * 1e3:.3f} ms, the rest of the call "
+              f"{(t_all - t_free - t_diag) * 1e3:.3f} ms; fit_batch {t_all * 1e3:.3f} ms/material", flush=True)
     wi1, wo1, v1 = problems(np.random.default_rng(1), 1, args.single_N)
     s = fitkit.Samples(wi1[0], wo1[0], v1[0][..., : args.channels])
     t = time.perf_counter()
