@@ -47,15 +47,17 @@ _SKIP = _mitsuba_llvm()
 needs_mitsuba = pytest.mark.skipif(_SKIP is not None, reason=_SKIP or "")
 
 
-def chi2_passes(sample, pdf, wi, *, res=101, ires=16):
-    """Mitsuba's χ² test of ``sample(wi, u) -> wo`` against ``pdf(wi, wo)``: (passed, p-value, messages)."""
+def chi2_passes(sample_j, pdf_j, wi, *, res=101, ires=16):
+    """Mitsuba's χ² test of ``sample_j(wi, u) -> wo`` against ``pdf_j(wi, wo)``: (passed, p-value, messages).
+
+    The two are jitted by the caller once per lobe or model, not per incidence: wi is an argument, so the four
+    incidences of a test share one compiled sampler and one pdf."""
     import mitsuba as mi
 
     mi.set_variant("llvm_ad_rgb")
     from mitsuba.chi2 import ChiSquareTest, SphericalDomain
 
     wi = jnp.asarray(wi, jnp.float64)[None]
-    sample_j, pdf_j = jax.jit(lambda w, u: sample(w, u)), jax.jit(lambda w, o: pdf(w, o))
 
     def sample_func(u):
         uu = np.stack([np.asarray(u.x), np.asarray(u.y)], -1).astype(np.float64)
@@ -111,9 +113,9 @@ _RES = {"ggx-sharp": 201, "blinn-sharp": 201}
 def test_chi2_of_every_lobe_sampler(name):
     lobe = LOBES[name]
     failed = []
+    sample_j, pdf_j = jax.jit(lambda wi, u: lobe.sample(wi, u)[0]), jax.jit(lambda wi, wo: lobe.pdf(wi, wo))
     for deg in (0, 30, 60, 85):
-        passed, p, messages = chi2_passes(lambda wi, u: lobe.sample(wi, u)[0], lobe.pdf, _incidence(deg),
-                                          res=_RES.get(name, 101))
+        passed, p, messages = chi2_passes(sample_j, pdf_j, _incidence(deg), res=_RES.get(name, 101))
         if not passed:
             failed.append(f"θi = {deg}°: p = {p:.3g}; " + " | ".join(messages.strip().splitlines()[-3:]))
     assert not failed, f"{name}: " + "\n".join(failed)
@@ -131,12 +133,13 @@ def test_chi2_of_a_model_sampler(name, model):
     """The mixture: one uniform number picks the lobe (fixed per test: the χ² test gives two), the other two
     draw the direction; its pdf is the mixture's."""
     failed = []
+    mixture = jax.jit(lambda wi, u, u1: model.sample(jnp.broadcast_to(wi, (u.shape[0], 3)), u1, u)[0])
+    pdf_j = jax.jit(lambda wi, wo: model.pdf(wi, wo))
     for deg in (0, 30, 60, 85):
-        def sample(wi, u):
-            u1 = jnp.asarray(np.random.default_rng(deg).random(u.shape[0]))
-            return model.sample(jnp.broadcast_to(wi, (u.shape[0], 3)), u1, u)[0]
+        def sample(wi, u, deg=deg):
+            return mixture(wi, u, jnp.asarray(np.random.default_rng(deg).random(u.shape[0])))
 
-        passed, p, messages = chi2_passes(sample, model.pdf, _incidence(deg), res=201)
+        passed, p, messages = chi2_passes(sample, pdf_j, _incidence(deg), res=201)
         if not passed:
             failed.append(f"θi = {deg}°: p = {p:.3g}; " + " | ".join(messages.strip().splitlines()[-3:]))
     assert not failed, f"{name}: " + "\n".join(failed)
