@@ -46,10 +46,12 @@ def _compare(model, wi, wo_in, u, f_cos, pdf_in, wo, weight, pdf_s):
     """Problems of the plugin's eval (f cos θo), pdf, and sample (direction, weight) against fitkit in float64."""
     m = _model(model)
     w64, u = jnp.asarray(wi, jnp.float64), np.asarray(u, np.float64)
-    f = np.asarray(jax.jit(lambda a, b: m(a, b))(w64, jnp.asarray(wo_in)))
+    # each compiled once per comparison: at the plugin's input directions and at its sampled ones
+    eval_j, pdf_j = jax.jit(lambda a, b: m(a, b)), jax.jit(lambda a, b: m.pdf(a, b))
+    f = np.asarray(eval_j(w64, jnp.asarray(wo_in)))
     f = np.repeat(f, 3, axis=1) if f.shape[1] == 1 else f
     ref_fc = f * wo_in[:, 2:3]
-    ref_pdf = np.asarray(jax.jit(lambda a, b: m.pdf(a, b))(w64, jnp.asarray(wo_in)))
+    ref_pdf = np.asarray(pdf_j(w64, jnp.asarray(wo_in)))
     problems = []
     scale = np.abs(ref_fc).max()
     if np.any(np.abs(f_cos - ref_fc) > 2e-5 * np.abs(ref_fc) + 1e-6 * scale):
@@ -64,9 +66,9 @@ def _compare(model, wi, wo_in, u, f_cos, pdf_in, wo, weight, pdf_s):
     if not (np.quantile(d_wo, 0.999) <= 2e-5 and d_wo.max() <= 1e-4):
         problems.append(f"sample: |Δwo| 99.9 % {np.quantile(d_wo, 0.999):.2e}, max {d_wo.max():.2e}")
     # the sampled weight is f cos / pdf at the plugin's own direction
-    fs = np.asarray(jax.jit(lambda a, b: m(a, b))(w64, jnp.asarray(wo)))
+    fs = np.asarray(eval_j(w64, jnp.asarray(wo)))
     fs = np.repeat(fs, 3, axis=1) if fs.shape[1] == 1 else fs
-    ps = np.asarray(jax.jit(lambda a, b: m.pdf(a, b))(w64, jnp.asarray(wo)))
+    ps = np.asarray(pdf_j(w64, jnp.asarray(wo)))
     keep = (wo[:, 2] > 1e-4) & (ps > 1e-3 * ps.max())
     ref_w = fs[keep] * wo[keep, 2:3] / ps[keep, None]
     d_w = np.abs(weight[keep] / ref_w - 1).max() if keep.any() else 0.0
