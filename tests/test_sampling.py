@@ -168,9 +168,10 @@ def test_samplers_are_jit_vmap_and_grad_safe():
     lobe parameter."""
     u = jnp.asarray(np.random.default_rng(0).random((64, 2)))
     for name, lobe in LOBES.items():
+        sample_j = jax.jit(lambda w, x, lobe=lobe: lobe.sample(w, x))  # one program per lobe, both incidences
         for wi in ([0.0, 0.0, 1.0], _incidence(89.9)):
             wi = jnp.broadcast_to(jnp.asarray(wi), (64, 3))
-            wo, pdf = jax.jit(lambda w, x: lobe.sample(w, x))(wi, u)
+            wo, pdf = sample_j(wi, u)
             assert np.all(np.isfinite(np.asarray(wo))) and np.all(np.isfinite(np.asarray(pdf))), name
             np.testing.assert_allclose(np.linalg.norm(np.asarray(wo), axis=-1), 1.0, atol=1e-9, err_msg=name)
             np.testing.assert_allclose(np.asarray(jax.vmap(lambda w, o: lobe.pdf(w, o))(wi, wo)), np.asarray(pdf), rtol=1e-9,
