@@ -30,6 +30,32 @@ def test_nnls_matches_scipy():
         np.testing.assert_allclose(x, ref, rtol=1e-7, atol=1e-9 * np.abs(ref).max(initial=1.0))
 
 
+def test_nnls_from_a_guessed_support_is_the_same_minimiser():
+    """nnls(support=...) starts from the passive-set solution on a guessed positive set (solve_linear passes the
+    previous round's): right, wrong, partly right or full, it ends at the minimiser the start from x = 0 finds,
+    and its derivative is the same."""
+    rng = np.random.default_rng(1)
+    warm = jax.jit(lambda G, g, s: nnls(G, g, support=s))
+    n_right = 0
+    for trial in range(20):
+        m, p = 60, int(rng.integers(2, 9))
+        A = rng.normal(size=(m, p)) * rng.uniform(0.1, 10, p)
+        b = rng.normal(size=m) + (A @ np.abs(rng.normal(size=p)) if trial % 2 else 0.0)
+        G, g = jnp.asarray(A.T @ A), jnp.asarray(A.T @ b)
+        cold = np.asarray(_nnls(G, g))
+        right = cold > 0
+        n_right += bool(right.any())
+        for support in (right, ~right, rng.random(p) < 0.5, np.ones(p, bool)):
+            x = np.asarray(warm(G, g, jnp.asarray(support)))
+            np.testing.assert_allclose(x, cold, rtol=1e-10, atol=1e-12 * np.abs(cold).max(initial=1.0))
+        dG, dg = jnp.asarray(rng.normal(size=(p, p))), jnp.asarray(rng.normal(size=p))
+        dG = dG + dG.T
+        _, t_cold = jax.jvp(lambda G, g: nnls(G, g), (G, g), (dG, dg))
+        _, t_warm = jax.jvp(lambda G, g: nnls(G, g, support=jnp.asarray(right)), (G, g), (dG, dg))
+        np.testing.assert_allclose(np.asarray(t_warm), np.asarray(t_cold), rtol=1e-9, atol=1e-12)
+    assert n_right >= 10  # most trials have a non-empty positive set to start from
+
+
 def test_nnls_zero_column_and_all_negative():
     G = jnp.diag(jnp.array([1.0, 0.0, 2.0]))
     x = np.asarray(nnls(G, jnp.array([1.0, 0.0, -1.0])))  # g = Aᵀb is 0 where the column is

@@ -36,14 +36,19 @@ import jax.numpy as jnp
 from ._projection import project_scales
 
 
-def nnls(G, g, *, max_iter: int | None = None):
+def nnls(G, g, *, max_iter: int | None = None, support=None):
     """argmin_{x ≥ 0} ½ xᵀ G x − gᵀ x for a symmetric positive semi-definite G (P, P) (traceable).
 
-    Differentiable: the derivative is that of the final passive-set solve (:func:`_nnls_jvp`), not
-    of the active-set iterations.
+    ``support`` (P,) bool, optional: a guess of the solution's positive set (the previous round's, in
+    :func:`solve_linear`). When the passive-set solution on it is positive the iterations start there instead
+    of from x = 0; else they start from 0 as without it. The minimiser is the same either way (the problem is
+    strictly convex with the ridge of :func:`_regularised`) and so are its bits when the final positive set is:
+    x is the passive-set solve on it. Differentiable: the derivative is that of the final passive-set solve
+    (:func:`_nnls_jvp`), not of the active-set iterations.
     """
     P = G.shape[-1]
-    return _nnls(3 * P if max_iter is None else max_iter, G, g)
+    support = jnp.zeros((P,), bool) if support is None else jnp.asarray(support, bool)
+    return _nnls(3 * P if max_iter is None else max_iter, G, g, support)
 
 
 def _regularised(G):
@@ -61,7 +66,7 @@ def _passive_system(G, mask):
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
-def _nnls(max_iter, G, g):
+def _nnls(max_iter, G, g, support):
     """The iterations of :func:`nnls`.
 
     Lawson & Hanson's active-set method (1974, ch. 23, algorithm NNLS) on the normal equations:
@@ -94,18 +99,26 @@ def _nnls(max_iter, G, g):
         return x_new, mask_new, any_bad, k + 1
 
     def outer(state):
-        x, mask, _, it = state
-        grad = g - G @ x
-        cand = ~mask & (grad > tol)
+        x0, mask0, _, it = state
+        grad = g - G @ x0
+        cand = ~mask0 & (grad > tol)
         done = ~jnp.any(cand)
         j = jnp.argmax(jnp.where(cand, grad, -jnp.inf))
-        mask = mask | (jnp.arange(P) == j) & ~done
+        enter = (jnp.arange(P) == j) & ~done
         x, mask, _, _ = jax.lax.while_loop(lambda s: s[2] & (s[3] < max_iter), inner,
-                                           (x, mask, ~done, jnp.asarray(0)))
-        return x, mask, done, it + 1
+                                           (x0, mask0 | enter, ~done, jnp.asarray(0)))
+        # In exact arithmetic the entering coordinate stays in the passive set (Lawson & Hanson 1974, ch. 23);
+        # when it leaves at once its gradient was rounding, and x0 is the minimiser: stop there instead of
+        # cycling (adding it again) until max_iter
+        stuck = jnp.any(enter & ~mask)
+        return (jnp.where(stuck, x0, x), jnp.where(stuck, mask0, mask), done | stuck, it + 1)
 
-    x0 = jnp.zeros((P,), dtype)
-    state = (x0, jnp.zeros((P,), bool), jnp.asarray(False), jnp.asarray(0))
+    # a warm start: the passive-set solution on the guessed support when it is positive there (a feasible point
+    # with that passive set, where Lawson & Hanson's outer loop may begin); else x = 0 and an empty set
+    z0 = passive_solution(support)
+    warm = jnp.any(support) & jnp.all(jnp.where(support, z0 > tol, True))
+    x0 = jnp.where(warm, z0, 0.0)
+    state = (x0, support & warm, jnp.asarray(False), jnp.asarray(0))
     x, _, _, _ = jax.lax.while_loop(lambda s: ~s[2] & (s[3] < max_iter), outer, state)
     return x
 
@@ -116,9 +129,9 @@ def _nnls_jvp(max_iter, primals, tangents):
     S = {x > 0}, so dx_S = G_SS⁻¹ (dg − dG x)_S and dx = 0 off S — what differentiating through the
     loops gives at their last step (up to the 1e-12 ridge's own derivative), without carrying tangents
     through the active-set iterations."""
-    G, g = primals
-    dG, dg = tangents
-    x = _nnls(max_iter, G, g)
+    G, g, support = primals
+    dG, dg, _ = tangents
+    x = _nnls(max_iter, G, g, support)
     mask = x > 0
     rhs = jnp.where(mask, dg - dG @ x, 0.0)
     dx = jnp.linalg.solve(_passive_system(_regularised(G), mask), rhs)
@@ -157,7 +170,7 @@ def solve_linear(layout, y, W, beta, *, iterations: int = 6):
         return coeffs, t, _objective(t, psi, y, W)
 
     def round_(_, carry):
-        coeffs = list(carry)
+        coeffs, support = list(carry[0]), carry[1]
         psi = layout.psi(coeffs)
         t = project_scales(psi, y, W, beta)
         # the other lobes' contribution, with the current scales
@@ -173,7 +186,7 @@ def solve_linear(layout, y, W, beta, *, iterations: int = 6):
         Wb = jnp.broadcast_to(W, (C, W.shape[-1]))
         G = jnp.einsum("cpn,cn,cqn->pq", Phi, Wb, Phi)
         g = jnp.einsum("cpn,cn,cn->p", Phi, Wb, target)
-        v = nnls(G, g)
+        v = nnls(G, g, support=support)  # from the previous round's positive set (the same minimiser, found sooner)
         out, start = [], 0
         for j, l in enumerate(poly):
             beta_rows, moments, monotone = layout.rows[j]
@@ -184,9 +197,11 @@ def solve_linear(layout, y, W, beta, *, iterations: int = 6):
             top = jnp.max(q)
             ok = jnp.isfinite(top) & (top > 0)
             out.append(jnp.where(ok, q / jnp.where(ok, top, 1.0), coeffs[j]))
-        return tuple(out)
+        return tuple(out), v > 0
 
-    coeffs = list(jax.lax.fori_loop(0, iterations, round_, tuple(coeffs)))
+    P = sum(layout.rows[j][0].shape[0] for j in range(len(poly)))
+    carry = (tuple(coeffs), jnp.zeros((P,), bool))
+    coeffs = list(jax.lax.fori_loop(0, iterations, round_, carry)[0])
     psi = layout.psi(coeffs)
     t = project_scales(psi, y, W, beta)
     return coeffs, t, _objective(t, psi, y, W)
