@@ -66,8 +66,8 @@ def test_cornell_cayman_needs_the_coat_rung(cornell_dir):
 
 def test_leave_one_incidence_out_never_predicts_a_blow_up(cornell_dir):
     """Each file's most grazing incidence held out (zero weight), every spec of the default ladder fitted to
-    the other seven (cosine loss; the default ladder at the Cornell files' 1536-sample bucket): no prediction at a held-out direction
-    exceeds 10× the largest measured value of its channel. Every fold and three losses:
+    the other seven (cosine loss; the default ladder at the Cornell files' 1536-sample bucket): no prediction at
+    a held-out direction exceeds 10× the largest measured value of its channel. Every fold and three losses:
     benchmarks/cornell_loio.py (worst measured 3.0×, lambert+ggx:fresnel+poly2 on acryl_blue)."""
     worst = 0.0
     for path in sorted(cornell_dir.glob("*.brdf")):
