@@ -48,6 +48,8 @@ def test_nnls_from_a_guessed_support_is_the_same_minimiser():
         for support in (right, ~right, rng.random(p) < 0.5, np.ones(p, bool)):
             x = np.asarray(warm(G, g, jnp.asarray(support)))
             np.testing.assert_allclose(x, cold, rtol=1e-10, atol=1e-12 * np.abs(cold).max(initial=1.0))
+            if np.array_equal(x > 0, right):  # the same positive set: the same passive-set solve, bit for bit
+                np.testing.assert_array_equal(x, cold)
         dG, dg = jnp.asarray(rng.normal(size=(p, p))), jnp.asarray(rng.normal(size=p))
         dG = dG + dG.T
         _, t_cold = jax.jvp(lambda G, g: nnls(G, g), (G, g), (dG, dg))

@@ -129,8 +129,6 @@ def _chunked(program, spec, opts, arrays, index, chunk, devices=(None,)):
     concurrently, XLA:CPU (jaxlib 0.10.2) hung with every thread idle, on a 64² capture's warm-started tiles.
     """
     outs, pending = [], []
-    if len(devices) == 1 and devices[0] in (None, batch_devices()[0]):
-        devices = (None,)  # the default device: the arrays go where JAX puts them, uncommitted
     in_flight = 1 if devices[0] is None or devices[0].platform == "cpu" else len(devices)
     for k, start in enumerate(range(0, len(index), chunk)):
         if len(pending) == in_flight:
@@ -205,6 +203,8 @@ def fit_arrays(spec, opts: FitOptions, arrays, channels, chunk_size: int, starts
     wi, wo, y, w = arrays
     B = y.shape[0]
     devices = batch_devices(devices)
+    if len(devices) == 1 and devices[0] == batch_devices()[0]:
+        devices = (None,)  # JAX's first default device: the arrays go where JAX puts them, uncommitted
     chunk = chunk_size if fixed_chunk else min(chunk_size, -(-B // len(devices)))
     if starts is None:
         out = _chunked(_free_vmapped, spec, free_options(opts), arrays, np.arange(B), chunk, devices)

@@ -108,8 +108,8 @@ def _nnls(max_iter, G, g, support):
         x, mask, _, _ = jax.lax.while_loop(lambda s: s[2] & (s[3] < max_iter), inner,
                                            (x0, mask0 | enter, ~done, jnp.asarray(0)))
         # In exact arithmetic the entering coordinate stays in the passive set (Lawson & Hanson 1974, ch. 23);
-        # when it leaves at once its gradient was rounding, and x0 is the minimiser: stop there instead of
-        # cycling (adding it again) until max_iter
+        # when it leaves at once its gradient was rounding, and x0 (the passive-set solve before it) is the
+        # minimiser to that rounding: stop there instead of adding it again, and again, until max_iter
         stuck = jnp.any(enter & ~mask)
         return (jnp.where(stuck, x0, x), jnp.where(stuck, mask0, mask), done | stuck, it + 1)
 
@@ -199,7 +199,7 @@ def solve_linear(layout, y, W, beta, *, iterations: int = 6):
             out.append(jnp.where(ok, q / jnp.where(ok, top, 1.0), coeffs[j]))
         return tuple(out), v > 0
 
-    P = sum(layout.rows[j][0].shape[0] for j in range(len(poly)))
+    P = sum(beta_rows.shape[0] for beta_rows, _, _ in layout.rows)  # the increments of every polynomial lobe
     carry = (tuple(coeffs), jnp.zeros((P,), bool))
     coeffs = list(jax.lax.fori_loop(0, iterations, round_, carry)[0])
     psi = layout.psi(coeffs)
