@@ -185,7 +185,7 @@ def solve_reduced(spec, opts, data, pdata: _Projected, theta0):
             return r, (theta, t)
 
         sol = solve(opts.solver, residual, theta0[idx], pdata, rtol=rtol, atol=atol, max_steps=opts.max_steps,
-                    has_aux=True)
+                    has_aux=True, piecewise=True)
         code, steps = solution_code(sol.result), sol.num_steps
         if sol.aux is not None:  # the solver's own values at its solution (see solve_projected)
             (theta, t), r = sol.aux, sol.residual

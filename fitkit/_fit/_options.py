@@ -34,6 +34,9 @@ class FitOptions:
     robust : {None, "huber", "cauchy"}; robust_scale : float, optional
         Outlier weighting of the residuals, at scale ``robust_scale`` (default: from the residuals).
     solver : {"levenberg_marquardt", "dogleg", "gauss_newton", "bfgs"}
+        ``"levenberg_marquardt"`` (fitkit's own, ``_lm.py``) is, where a single polynomial lobe leaves one
+        nonlinear parameter (its cutoff), the bracketed Gauss–Newton search of ``_bracket.py``: the loss has a
+        kink wherever the coefficients' active set changes, and often its minimum at one.
     energy : {"strict", "none"}
         ``"strict"``: max albedo over incidence ≤ 1 per channel. The free optimum is returned when it
         conserves energy (it is then the constrained optimum); otherwise the fit is solved again under the

@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import optimistix as optx
 
 from .._validate import validate_method
+from ._bracket import bracketed_gauss_newton
 from ._lm import levenberg_marquardt
 
 #: solver name → (optimistix class or None for fitkit's own, problem kind)
@@ -46,17 +47,21 @@ class Solved(NamedTuple):
     aux: object = None
 
 
-def solve(name, residual_fn, y0, args, *, rtol, atol, max_steps, has_aux: bool = False) -> Solved:
+def solve(name, residual_fn, y0, args, *, rtol, atol, max_steps, has_aux: bool = False,
+          piecewise: bool = False) -> Solved:
     """Minimise ½‖residual_fn(y, args)‖² from ``y0`` with solver ``name`` (never raises inside jit).
 
-    With ``has_aux``, ``residual_fn`` returns (residual, aux) (see :class:`Solved`).
+    With ``has_aux``, ``residual_fn`` returns (residual, aux) (see :class:`Solved`). ``piecewise``: the loss is
+    piecewise smooth in y (an exact inner solve changes its active set); for one parameter, fitkit's
+    Levenberg–Marquardt is then the bracketed search of ``_bracket``.
     """
     check_solver(name)
     cls, kind = SOLVER_METHODS[name]
     if y0.shape[0] == 0:
         return Solved(y0, optx.RESULTS.successful, jnp.asarray(0))
     if cls is None:
-        out = levenberg_marquardt(residual_fn, y0, args, rtol=rtol, atol=atol, max_steps=max_steps, has_aux=has_aux)
+        method = bracketed_gauss_newton if piecewise and y0.shape[0] == 1 else levenberg_marquardt
+        out = method(residual_fn, y0, args, rtol=rtol, atol=atol, max_steps=max_steps, has_aux=has_aux)
         x, converged, steps = out[:3]
         result = optx.RESULTS.where(converged, optx.RESULTS.successful, optx.RESULTS.nonlinear_max_steps_reached)
         return Solved(x, result, steps, *out[3:])
