@@ -1,6 +1,7 @@
 """Solvers selected by name, and one call that runs any of them.
 
-Levenberg–Marquardt (Moré 1978) is fitkit's own small-problem implementation (``_lm``);
+Levenberg–Marquardt (Moré 1978) is fitkit's own small-problem implementation (``_lm``), and for one
+parameter whose loss is piecewise smooth (a polynomial lobe's cutoff) the bracketed search of ``_bracket``;
 Powell's dogleg (Nocedal & Wright 2006, §4.1) and Gauss–Newton run through optimistix's public
 ``optx.least_squares`` on the residual vector, BFGS (Nocedal & Wright 2006, §6.1) through
 ``optx.minimise`` on ½‖r‖². This module is the only one that calls optimistix's solvers.
