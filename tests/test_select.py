@@ -71,11 +71,12 @@ def test_near_mirror_degree_2_by_mean_and_by_highlight():
     """The near-mirror preset (Blinn n = 5000, 300 MERL-cell samples).
 
     By the default metric (mean ΔE2000 over the sphere) a degree-2 lobe with a fitted cutoff is
-    enough (measured ΔE 28.2 / 0.54 / 0.83 for lambert / poly2 / poly4 against the reference): the
+    enough (measured ΔE 28.8 / 0.55 / 0.58 for lambert / poly2 / poly4 against the reference): the
     peak is sub-pixel, so the rule rightly picks it. By the highlight metric (max ΔE) nothing meets
-    10 and the two polynomial lobes tie (17.06 / 17.10): with their coefficients solved exactly at
-    each cutoff (fitkit/_fit/_linear.py) the quadratic's highlight is as good as the quartic's; the
-    lowest error wins, flagged as not met.
+    10 (measured 47.4 / 15.9 / 18.1); the lowest error wins, flagged as not met. The quartic's max ΔE
+    is not pinned by the data: its cutoff sits at u ≈ 0.9995, between the samples, and two solvers
+    that reach the same training loss to six digits (the bracketed cutoff search and LM) give 18.1
+    and 16.8. So the test bounds it and checks that the quartic fits the samples at least as well.
     """
     s = _merl_campaign("near_mirror")
     by_mean = select_model(s, ladder=LADDER, size=SIZE)
@@ -86,7 +87,11 @@ def test_near_mirror_degree_2_by_mean_and_by_highlight():
     by_max = select_model(s, ladder=LADDER, size=SIZE, metric="delta_e_max", tolerance=10.0)
     by = {c["spec"]: c["error"] for c in by_max.candidates}
     assert not by_max.met_tolerance and by_max.chosen == min(by, key=by.get)
-    assert by["lambert"] > 40.0 and abs(by["lambert+poly2"] - by["lambert+poly4"]) < 1.0
+    assert by["lambert"] > 40.0
+    assert all(10.0 < by[spec] < 25.0 for spec in ("lambert+poly2", "lambert+poly4")), by
+    for name_loss in ("cosine", "cbrt"):  # nested models: the quartic fits the samples at least as well
+        loss = {spec: fitkit.fit(spec, s, loss=name_loss).loss for spec in ("lambert+poly2", "lambert+poly4")}
+        assert loss["lambert+poly4"] <= loss["lambert+poly2"] * (1 + 1e-9), (name_loss, loss)
 
 
 def test_synthetic_campaign_rule_and_order(plastic_selection):
