@@ -30,6 +30,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ._lm import ROUNDING, linearisation
+
 #: the longest step before a bracket exists (in the parameter's own units), grown 4× after each full step
 REACH = 0.25
 
@@ -65,22 +67,7 @@ def bracketed_gauss_newton(residual_fn, x0, args, *, rtol, atol, max_steps: int,
     eps = jnp.finfo(dtype).eps
     tiny = jnp.finfo(dtype).tiny
     inf = jnp.asarray(jnp.inf, dtype)
-
-    def with_aux(q):
-        out = residual_fn(q, args)
-        return out if has_aux else (out, None)
-
-    def linearise(x):
-        def both(q):
-            r, aux = with_aux(q)
-            return r, (r, aux)
-
-        J, (r, aux) = jax.jacfwd(both, has_aux=True)(x)
-        return r, J, aux
-
-    r_shape, aux_shape = jax.eval_shape(with_aux, x0)
-    zero_r = jnp.zeros(r_shape.shape, dtype)
-    zero_aux = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), aux_shape)
+    linearise, zero_r, zero_aux = linearisation(residual_fn, x0, args, has_aux)
     zero = jnp.asarray(0.0, dtype)
     state = _State(x0[0], inf, zero, zero, zero_r, zero_aux,
                    -inf, inf, zero, inf, inf, zero, jnp.asarray(REACH, dtype), jnp.asarray(-1), jnp.asarray(False),
@@ -120,7 +107,7 @@ def bracketed_gauss_newton(residual_fn, x0, args, *, rtol, atol, max_steps: int,
         start = s._replace(loss=loss_t, g=g_t, h=h_t, r=r_t, aux=aux_t, steps=jnp.asarray(0),
                            done=~finite)
         better = loss_t < s.loss
-        noise = jnp.abs(loss_t - s.loss) <= 64.0 * eps * s.loss
+        noise = jnp.abs(loss_t - s.loss) <= ROUNDING * eps * s.loss
         # the point that is not the best bounds the bracket on its side of the best
         other, loss_o, g_o = jnp.where(better, s.x, t), jnp.where(better, s.loss, loss_t), jnp.where(better, s.g, g_t)
         x = jnp.where(better, t, s.x)

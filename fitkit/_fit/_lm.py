@@ -49,18 +49,13 @@ class LMState(NamedTuple):
     aux: object
 
 
-def levenberg_marquardt(residual_fn, x0, args, *, rtol, atol, max_steps: int, has_aux: bool = False):
-    """Minimise ½‖residual_fn(x, args)‖² from ``x0``; returns (x, converged, steps).
+def linearisation(residual_fn, x0, args, has_aux: bool):
+    """(linearise, zero residual, zero aux) of ``residual_fn`` for a solver's loop state.
 
-    ``converged`` is False when ``max_steps`` ran out or the residual is not finite at the start.
-    With ``has_aux``, ``residual_fn`` returns (residual, aux) and the result is
-    (x, converged, steps, residual, aux), the last two at the returned x: a caller need not evaluate
-    its residual (and whatever it solved inside it) once more after the solve.
+    ``linearise(x)`` is (r, J, aux) from one ``jax.jacfwd`` (aux None without ``has_aux``); the zeros
+    have the shapes of r and aux at ``x0`` (traced abstractly, not evaluated), for the state before the
+    loop's first pass evaluates x0.
     """
-    dtype = x0.dtype
-    eps = jnp.finfo(dtype).eps
-    tiny = jnp.finfo(dtype).tiny
-
     def with_aux(q):
         out = residual_fn(q, args)
         return out if has_aux else (out, None)
@@ -73,14 +68,30 @@ def levenberg_marquardt(residual_fn, x0, args, *, rtol, atol, max_steps: int, ha
         J, (r, aux) = jax.jacfwd(both, has_aux=True)(x)
         return r, J, aux
 
+    r_shape, aux_shape = jax.eval_shape(with_aux, x0)
+    zero_r = jnp.zeros(r_shape.shape, x0.dtype)
+    zero_aux = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), aux_shape)
+    return linearise, zero_r, zero_aux
+
+
+def levenberg_marquardt(residual_fn, x0, args, *, rtol, atol, max_steps: int, has_aux: bool = False):
+    """Minimise ½‖residual_fn(x, args)‖² from ``x0``; returns (x, converged, steps).
+
+    ``converged`` is False when ``max_steps`` ran out or the residual is not finite at the start.
+    With ``has_aux``, ``residual_fn`` returns (residual, aux) and the result is
+    (x, converged, steps, residual, aux), the last two at the returned x: a caller need not evaluate
+    its residual (and whatever it solved inside it) once more after the solve.
+    """
+    dtype = x0.dtype
+    eps = jnp.finfo(dtype).eps
+    tiny = jnp.finfo(dtype).tiny
+    linearise, zero_r, zero_aux = linearisation(residual_fn, x0, args, has_aux)
+
     # The residual and its Jacobian are traced once, inside the loop: the first pass evaluates x0
     # (``steps`` = −1, accepted unconditionally, sets D₀ and λ₀), every later pass a trial step. Tracing
     # ``linearise`` outside the loop as well doubled the compiled program (the Jacobian of a fit's
     # residual runs through its exact linear solves) for the same arithmetic.
     P = x0.shape[0]
-    r_shape, aux_shape = jax.eval_shape(with_aux, x0)
-    zero_r = jnp.zeros(r_shape.shape, dtype)
-    zero_aux = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), aux_shape)
     state = LMState(x0, zero_r, jnp.zeros(zero_r.shape + (P,), dtype), jnp.asarray(jnp.inf, dtype),
                     jnp.ones((P,), dtype), jnp.asarray(1.0, dtype), jnp.asarray(2.0, dtype),
                     jnp.asarray(-1), jnp.asarray(False), jnp.asarray(False), zero_aux)
