@@ -34,6 +34,7 @@ import jax
 import jax.numpy as jnp
 
 from ._projection import project_scales
+from ._small import solve
 
 
 def nnls(G, g, *, max_iter: int | None = None, support=None):
@@ -83,7 +84,7 @@ def _nnls(max_iter, G, g, support):
     tol = 1e-12 * jnp.maximum(jnp.max(jnp.abs(g)), jnp.finfo(dtype).tiny) * P
 
     def passive_solution(mask):
-        z = jnp.linalg.solve(_passive_system(G, mask), jnp.where(mask, g, 0.0))
+        z = solve(_passive_system(G, mask), jnp.where(mask, g, 0.0))
         return jnp.where(mask, z, 0.0)
 
     def inner(state):
@@ -134,7 +135,7 @@ def _nnls_jvp(max_iter, primals, tangents):
     x = _nnls(max_iter, G, g, support)
     mask = x > 0
     rhs = jnp.where(mask, dg - dG @ x, 0.0)
-    dx = jnp.linalg.solve(_passive_system(_regularised(G), mask), rhs)
+    dx = solve(_passive_system(_regularised(G), mask), rhs)
     return x, jnp.where(mask, dx, 0.0)
 
 

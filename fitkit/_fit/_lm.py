@@ -31,6 +31,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ._small import solve
+
 TAU = 1e-3
 ROUNDING = 64.0
 
@@ -102,8 +104,7 @@ def levenberg_marquardt(residual_fn, x0, args, *, rtol, atol, max_steps: int, ha
         g = s.J.T @ s.r
         D2 = s.D * s.D
         M = A + s.lam * jnp.diag(D2)
-        chol = jnp.linalg.cholesky(M)
-        delta = -jax.scipy.linalg.cho_solve((chol, True), g)
+        delta = -solve(M, g)  # M is positive definite (λ > 0, D > 0): elimination without pivoting
         ok = jnp.all(jnp.isfinite(delta)) | first
         delta = jnp.where(ok & ~first, delta, 0.0)
         x_new = s.x + delta

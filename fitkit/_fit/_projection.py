@@ -31,6 +31,8 @@ import itertools
 import jax.numpy as jnp
 import numpy as np
 
+from ._small import solve
+
 # Losses whose residual is √W (f − y) with W independent of f: the scales enter linearly.
 PROJECTABLE_LOSSES = ("l2", "cosine", "relative")
 MAX_PROJECTED_LOBES = 6
@@ -132,10 +134,10 @@ def project_scales(psi, y, W, beta):
     rhs_s = jnp.broadcast_to(jnp.where(a, beta if beta is not None else 0.0, 0.0).astype(dtype), (C, K))
     rhs = jnp.concatenate([rhs_t, rhs_s[..., None]], axis=-1)  # (C, K, L+1)
     if Cw == 1:  # one factorisation per face, the channels as right-hand sides
-        sol = jnp.linalg.solve(A[0], jnp.transpose(rhs, (1, 2, 0)))  # (K, L+1, C)
+        sol = solve(A[0], jnp.transpose(rhs, (1, 2, 0)))  # (K, L+1, C)
         sol = jnp.transpose(sol, (2, 0, 1))
     else:
-        sol = jnp.linalg.solve(A, rhs[..., None])[..., 0]
+        sol = solve(A, rhs)
     t = sol[..., :L]  # (C, K, L)
     Gc = jnp.broadcast_to(G, (C, L, L))
     obj = 0.5 * jnp.einsum("ckl,clm,ckm->ck", t, Gc, t) - jnp.einsum("ckl,cl->ck", t, b)
