@@ -5,8 +5,9 @@ thousands of residuals, is run inside ``jit`` and ``vmap`` thousands of times, a
 for every spec. This is MINPACK's method (Moré 1978; ``lmder``) in one ``lax.while_loop``:
 
 - at every accepted point the Jacobian J and the residual r come from one ``jax.jacfwd``
-  (P forward passes), and the damped normal equations (JᵀJ + λ D²) δ = −Jᵀr are solved by
-  Cholesky (P × P);
+  (P forward passes), and the damped normal equations (JᵀJ + λ D²) δ = −Jᵀr (P × P, positive
+  definite) are solved by elimination without pivoting (``_small.solve``: as array operations over the
+  batch, where LAPACK's Cholesky ran lane after lane);
 - D = the running maximum of J's column norms (MINPACK's ``mode = 1`` scaling, Moré 1978 §6),
   so the damping acts on every parameter alike however differently they are scaled (a
   polynomial's cutoff and its coefficients differ by 10⁴ in column norm);
