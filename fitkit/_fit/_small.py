@@ -6,15 +6,20 @@ set of the coefficients' NNLS (``_linear``: the Bernstein increments, 3–9), a 
 ``jnp.linalg.cholesky`` lower to LAPACK calls that XLA:CPU runs one system after another: 256 systems of
 5 × 5 took 166 µs that way and 35–38 µs as the elimination below, whose every step is one elementwise
 operation over the whole batch (session script, this 2-core machine, 24 Dec 2026); warm-started texels of
-a 128² ``lambert+poly4`` capture went from 21.5–27.5 s to 12.1 s, with the same result codes.
+a 128² ``lambert+poly4`` capture went from 21.5–27.5 s to 10.7 s, with the same result codes. Gauss–Jordan
+(n steps, each over the whole augmented matrix) rather than LU with a back substitution: the same speed, and a
+cold ``fitkit fit -m lambert+poly4`` 8.2 s against 8.7 s (``benchmarks/bench_latency.py``), XLA compiling
+the smaller program sooner.
 
 The matrices are symmetric positive definite (NNLS passive systems and the LM matrix JᵀJ + λD², with
 identity rows and columns for fixed coordinates), or the KKT matrix of an equality-constrained face,
-[[G, a], [aᵀ, 0]] with G positive definite. Gaussian elimination without pivoting is backward stable for
-the first (Golub & Van Loan, *Matrix Computations*, 4th ed., 2013, §4.2); for the second, eliminating G's
-rows first leaves the Schur complement −aᵀG⁻¹a < 0 as the last pivot (the range-space method, Nocedal &
-Wright, *Numerical Optimization*, 2nd ed., 2006, §16.2). A non-finite entry gives a non-finite solution,
-as LAPACK's does. Systems of more than :data:`MAX_ELIMINATED` unknowns go to ``jnp.linalg.solve``.
+[[G, a], [aᵀ, 0]] with G positive definite. Elimination without pivoting is stable for the first (Golub &
+Van Loan, *Matrix Computations*, 4th ed., 2013, §4.2), and Gauss–Jordan's forward error is bounded like
+Gaussian elimination's where that is (Higham, *Accuracy and Stability of Numerical Algorithms*, 2nd ed., 2002,
+§14.4); for the second, eliminating G's rows first leaves the Schur complement −aᵀG⁻¹a < 0 as the last pivot
+(the range-space method, Nocedal & Wright, *Numerical Optimization*, 2nd ed., 2006, §16.2).
+``tests/test_small.py`` checks both kinds against NumPy's pivoted LU. A non-finite entry gives a non-finite
+solution, as LAPACK's does. Systems of more than :data:`MAX_ELIMINATED` unknowns go to ``jnp.linalg.solve``.
 """
 
 from __future__ import annotations
@@ -37,17 +42,10 @@ def solve(A, b):
     M = jnp.concatenate([jnp.broadcast_to(A, lead + A.shape[-2:]), jnp.broadcast_to(B, lead + B.shape[-2:])],
                         axis=-1)
     rows = jnp.arange(n)
-    # forward elimination on the augmented matrix [A | B]: row k's multiple taken from every row below it
-    for k in range(n - 1):
-        factor = M[..., :, k:k + 1] / M[..., k:k + 1, k:k + 1]
-        M = jnp.where((rows > k)[:, None], M - factor * M[..., k:k + 1, :], M)
-    U, Y = M[..., :, :n], M[..., :, n:]
-    # back substitution
-    x = [None] * n
-    for k in reversed(range(n)):
-        s = Y[..., k, :]
-        for j in range(k + 1, n):
-            s = s - U[..., k, j:j + 1] * x[j]
-        x[k] = s / U[..., k, k:k + 1]
-    X = jnp.stack(x, axis=-2)
+    # Gauss–Jordan on the augmented matrix [A | B]: row k scaled to a unit pivot, its multiple taken from every
+    # other row; after n steps the left block is the identity and the right one the solution
+    for k in range(n):
+        row = M[..., k:k + 1, :] / M[..., k:k + 1, k:k + 1]
+        M = jnp.where((rows == k)[:, None], row, M - M[..., :, k:k + 1] * row)
+    X = M[..., :, n:]
     return X[..., 0] if vector else X
