@@ -21,7 +21,7 @@ def test_positive_definite_systems_match_numpy(n):
     b = rng.normal(size=(7, n))
     x = np.asarray(solve(jnp.asarray(A), jnp.asarray(b)))
     ref = np.linalg.solve(A, b[..., None])[..., 0]
-    # backward stable: the error is the condition number (1e6) times rounding
+    # stable: the error is about the condition number (10⁶) times the rounding unit
     assert np.max(np.abs(x - ref) / np.max(np.abs(ref), axis=-1, keepdims=True)) < 1e-8
 
 
