@@ -6,7 +6,7 @@ set of the coefficients' NNLS (``_linear``: the Bernstein increments, 3–9), a 
 ``jnp.linalg.cholesky`` lower to LAPACK calls that XLA:CPU runs one system after another: 256 systems of
 5 × 5 took 166 µs that way and 35–38 µs as the elimination below, whose every step is one elementwise
 operation over the whole batch (session script, this 2-core machine, 24 Dec 2026); warm-started texels of
-a 128² ``lambert+poly4`` capture went from 21.5–27.5 s to 10.7–13.2 s, with the same result codes. Gauss–Jordan
+a 128² ``lambert+poly4`` capture went from 21.5–27.5 s to 10.7–12.4 s, with the same result codes. Gauss–Jordan
 (n steps, each over the whole augmented matrix) rather than LU with a back substitution: the same speed, and a
 cold ``fitkit fit -m lambert+poly4`` 8.2 s against 8.7 s (``benchmarks/bench_latency.py``), XLA compiling
 the smaller program sooner.
