@@ -10,7 +10,8 @@ For each spec: ``data_synth.synthesize_capture`` writes a capture whose truth is
 fresh Python process with an empty compilation cache (so the time includes JAX's start-up and every
 compilation; the process's peak resident memory is its own ``ru_maxrss``). The recovered maps are
 compared with the truth maps on the unmasked texels (the median relative error of each natural
-parameter; absolute where the truth is 0). The baseline, in this process: the script a practitioner
+parameter; absolute where the truth is 0; a polynomial lobe's Bernstein coefficients also in units of its
+peak and against their standard errors in ``stderr.exr``). The baseline, in this process: the script a practitioner
 writes for one texel — Lambert + Cook–Torrance (GGX, Schlick Fresnel) on the natural parameters, scipy's
 ``least_squares`` with MINPACK's ``lm`` and with ``trf`` (bounded), same samples, same (l2) loss — run on
 ``--peer`` texels drawn at random and scaled to the whole capture; the ratio is against the faster one.
@@ -94,6 +95,17 @@ def accuracy(capture: pathlib.Path, outdir: pathlib.Path, spec: str) -> dict:
         out[name] = (float(np.median(e[zero])), "abs") if zero.all() else (float(np.median(e[~zero] / np.abs(t[~zero]))), "rel")
     stderr, _ = read_exr_table(outdir / "stderr.exr")
     out["stderr"] = {n: float(np.median(stderr[n][ok] / np.maximum(np.abs(params[n][ok]), 1e-12))) for n in params}
+    # a polynomial lobe's Bernstein coefficients are in units of its peak (b_N = 1): their error in those units,
+    # and against the fit's own standard error (what the capture can determine: ≈ 0.67 for Gaussian errors)
+    out["bernstein"] = {}
+    for n in params:
+        if ".b" in n and n.rsplit(".b", 1)[1].isdigit() and not np.all(np.abs(truth[n][ok]) < 1e-12):
+            e = np.abs(params[n][ok].astype(np.float64) - truth[n][ok])
+            s = stderr[n][ok].astype(np.float64)
+            live = s > 0
+            if not live.any() or not np.any(e > 0):  # b_N = 1 exactly: fixed by the normalisation
+                continue
+            out["bernstein"][n] = (float(np.median(e)), float(np.median(s)), float(np.median(e[live] / s[live])))
     out["condition"] = float(np.median(fit["condition_number"][ok]))
     out["brdf"] = brdf_error(spec, np.stack([truth[n][ok] for n in params], -1),
                              np.stack([p[ok] for p in params.values()], -1), capture)
@@ -198,6 +210,7 @@ def main():
         r, outdir = next(iter(runs.values()))
         acc = accuracy(capture, outdir, spec)
         brdf, stderr, condition = acc.pop("brdf"), acc.pop("stderr"), acc.pop("condition")
+        bernstein = acc.pop("bernstein")
         base = peer(capture, outdir, args.peer, np.random.default_rng(0))
         fastest = min(base, key=base.get)
         per_texel = r["seconds"] / r["n_fitted"]
@@ -211,6 +224,10 @@ def main():
               ", ".join(f"{k} {v:.4f}{'' if kind == 'rel' else ' (abs)'}" for k, (v, kind) in acc.items()))
         print("  stderr.exr, median standard error / value: " + ", ".join(f"{k} {v:.4f}" for k, v in stderr.items()) +
               f"; fit.exr condition number, median {condition:.3g}")
+        if bernstein:
+            print("  Bernstein coefficients in units of the lobe's peak (b_N = 1), median |error|, median standard "
+                  "error, median |error| / standard error: " +
+                  ", ".join(f"{k} {e:.4f} / {sd:.4f} / {z:.2f}" for k, (e, sd, z) in bernstein.items()))
         print("  the maps as a material, median relative BRDF error against the noise-free truth: " +
               ", ".join(f"{v:.4f} {k}" for k, v in brdf.items()))
         print(f"  scipy least_squares per texel ({args.peer} texels, Lambert + Cook–Torrance): " +

@@ -122,3 +122,51 @@ def test_several_channels_against_the_per_channel_relaxation():
     coeffs, t, obj = solve_linear(layout, data.y.T, W, None, iterations=12)
     assert float(obj) < 1e-20 * float(jnp.sum(data.y**2)) + 1e-24
     np.testing.assert_allclose(np.asarray(coeffs[0]), [0.2, 0.5, 1.0], rtol=1e-6)
+
+
+def test_warm_started_rounds_reach_the_full_linear_solve(monkeypatch):
+    """A warm-started solve over a polynomial lobe's cutoff (``_core.fit_warm``, as a capture's texels from
+    their neighbours' fits) starts each trial's block-coordinate solve from the start's coefficients moved to
+    first order, with ``WARM_ROUNDS`` rounds, and evaluates its solution once more with ``COLD_ROUNDS``.
+    Against ``COLD_ROUNDS`` from the start's coefficients at every trial (``warm_rounds=None``), on pairs of
+    neighbouring lambert+poly4 texels seen by a capture's 64 configurations (three channels, 1 % noise; each
+    texel started from the other's fit): the same loss within 10⁻⁶ relative on most, never more than 10⁻⁴
+    above, the total within 10⁻⁵, and the coefficients a valid lobe's (0 = b₀ ≤ … ≤ b₄ = 1)."""
+    import data_synth
+    from fitkit._fit import _core
+    from fitkit._fit._options import fit_options
+    from fitkit._maps import bernstein_to_power
+
+    rng = np.random.default_rng(3)
+    wi, wo = (jnp.asarray(a) for a in data_synth.capture_rig("dome:lights=8,views=8"))
+    ys = []
+    for _ in range(16):
+        p, cutoff = rng.uniform(1.5, 4.0), rng.uniform(14.0, 32.0)
+        weights = np.stack([rng.uniform(0.05, 0.5, 3), rng.uniform(0.02, 0.2, 3)])
+        for _ in range(2):  # two neighbours: the same material within a few per cent
+            b = (np.arange(5) / 4.0) ** (p * rng.uniform(0.97, 1.03))
+            lobe = fitkit.PolyLobe(bernstein_to_power(4) @ b, np.cos(np.radians(cutoff * rng.uniform(0.98, 1.02))))
+            f = np.asarray(fitkit.Model([fitkit.Lambert(), lobe], weights * rng.uniform(0.97, 1.03, (2, 3)))(wi, wo))
+            ys.append(f * (1.0 + 0.01 * rng.standard_normal(f.shape)))
+    y = jnp.asarray(np.stack(ys))
+    w = jnp.ones(y.shape[:2])
+    spec = fitkit.parse_spec("lambert+poly4")
+    opts = fit_options("test", None, {})
+    free = jax.jit(jax.vmap(lambda y_, w_: _core.fit_free_core(spec, opts, wi, wo, y_, w_)))(y, w)
+    starts = np.asarray(free["raw"]).reshape(-1, 2, free["raw"].shape[-1])[:, ::-1].reshape(-1, 1, free["raw"].shape[-1])
+
+    def run():
+        fn = jax.vmap(lambda y_, w_, s_: _core.fit_warm_core(spec, opts, wi, wo, y_, w_, s_))
+        return {k: np.asarray(v) for k, v in jax.jit(fn)(y, w, jnp.asarray(starts)).items()}
+
+    warm = run()
+    monkeypatch.setattr(_core, "WARM_ROUNDS", None)
+    full = run()
+    ratio = warm["loss"] / full["loss"]
+    assert np.all(np.isfinite(ratio))
+    assert np.mean(np.abs(ratio - 1.0) <= 1e-6) >= 0.75, ratio
+    assert ratio.max() <= 1.0 + 1e-4, ratio
+    assert warm["loss"].sum() <= full["loss"].sum() * (1.0 + 1e-5)
+    for raw in jnp.asarray(warm["raw"][:, :spec.n_shape]):
+        b = np.asarray(fitkit._params.naturals_of(spec, raw)[1])[:5]
+        assert np.all(np.diff(b) >= -1e-12) and abs(b[0]) <= 1e-12 and abs(b[-1] - 1.0) <= 1e-12, b

@@ -53,25 +53,74 @@ class _State(NamedTuple):
     steps: jax.Array
     done: jax.Array
     converged: jax.Array
+    hint: object  # what every trial's residual is given (``carry0``): the anchor at x0; or None
 
 
-def bracketed_gauss_newton(residual_fn, x0, args, *, rtol, atol, max_steps: int, has_aux: bool = False):
+class Hint(NamedTuple):
+    """What an anchored residual gets (``bracketed_gauss_newton(carry0=...)``): at the first evaluation x0,
+    ``carry0`` with a zero derivative and ``warm`` False; at every later one the anchor — x0, the residual's
+    carry there and the carry's derivative in x — and ``warm`` True."""
+
+    x: jax.Array
+    carry: object
+    dcarry: object
+    warm: jax.Array
+
+
+def _hinted_linearisation(residual_fn, x0, args, carry0):
+    """(linearise(x, hint) -> (r, J, aux, hint at x), zero residual, zero aux) of a warm-started residual
+    ``residual_fn(x, args, hint) -> (r, aux, carry)``: r and the carry differentiated together (one forward
+    pass, x has one entry)."""
+    def both(q, hint):
+        r, aux, carry = residual_fn(q, args, hint)
+        return (r, carry), aux
+
+    def linearise(x, hint):
+        (r, carry), (dr, dcarry), aux = jax.jvp(lambda q: both(q, hint), (x,), (jnp.ones_like(x),), has_aux=True)
+        return r, dr[:, None], aux, Hint(x[0], carry, dcarry, jnp.asarray(True))
+
+    zeros = jax.tree_util.tree_map(jnp.zeros_like, carry0)
+    hint0 = Hint(x0[0], carry0, zeros, jnp.asarray(False))
+    (r_shape, _), aux_shape = jax.eval_shape(lambda q: both(q, hint0), x0)
+    zero_aux = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), aux_shape)
+    return linearise, jnp.zeros(r_shape.shape, x0.dtype), zero_aux, hint0
+
+
+def bracketed_gauss_newton(residual_fn, x0, args, *, rtol, atol, max_steps: int, has_aux: bool = False,
+                           carry0=None):
     """Minimise ½‖residual_fn(x, args)‖² over one parameter x (shape (1,)) from ``x0``.
 
     Same interface and returns as ``_lm.levenberg_marquardt``: (x, converged, steps) or, with
     ``has_aux``, (x, converged, steps, residual, aux) at the returned x, which is never worse than x0.
+
+    ``carry0`` (a pytree; needs ``has_aux``): a residual that solves something inside itself iteratively
+    (a polynomial lobe's coefficients, ``_core.solve_reduced``) may start that inner solve, at every trial
+    after the first, from its first-order prediction out of x0's: ``residual_fn(x, args, hint)`` returns
+    (r, aux, carry) and gets a :class:`Hint`, from which carry + dcarry · (x − hint.x) is that prediction.
+    The anchor stays at x0 for the whole search, so the residual remains one function of x (a search whose
+    trials were started from the best point's carry instead compared losses of differently converged inner
+    solves: on a slowly contracting inner iteration it ended 10⁻⁴ from the minimiser after 3× the steps).
     """
     if x0.shape != (1,):
         raise ValueError(f"bracketed_gauss_newton(x0=...) must have shape (1,), got {x0.shape}")
+    if carry0 is not None and not has_aux:
+        raise ValueError("bracketed_gauss_newton(carry0=...) needs has_aux=True")
     dtype = x0.dtype
     eps = jnp.finfo(dtype).eps
     tiny = jnp.finfo(dtype).tiny
     inf = jnp.asarray(jnp.inf, dtype)
-    linearise, zero_r, zero_aux = linearisation(residual_fn, x0, args, has_aux)
+    if carry0 is None:
+        plain, zero_r, zero_aux = linearisation(residual_fn, x0, args, has_aux)
+        hint0 = None
+
+        def linearise(x, hint):
+            return (*plain(x), None)
+    else:
+        linearise, zero_r, zero_aux, hint0 = _hinted_linearisation(residual_fn, x0, args, carry0)
     zero = jnp.asarray(0.0, dtype)
     state = _State(x0[0], inf, zero, zero, zero_r, zero_aux,
                    -inf, inf, zero, inf, inf, zero, jnp.asarray(REACH, dtype), jnp.asarray(-1), jnp.asarray(False),
-                   jnp.asarray(False))
+                   jnp.asarray(False), hint0)
 
     def propose(s: _State):
         """The next trial point from the best point and the bracket (module docstring)."""
@@ -98,14 +147,15 @@ def bracketed_gauss_newton(residual_fn, x0, args, *, rtol, atol, max_steps: int,
         first = s.steps < 0
         t, full = propose(s)
         t = jnp.where(first, s.x, t)
-        r_t, J_t, aux_t = linearise(t[None])
+        r_t, J_t, aux_t, hint_t = linearise(t[None], s.hint)
         loss_t = 0.5 * jnp.sum(r_t * r_t)
         finite = jnp.isfinite(loss_t) & jnp.all(jnp.isfinite(J_t))
         loss_t = jnp.where(finite, loss_t, inf)
         g_t = jnp.where(finite, J_t[:, 0] @ r_t, zero)
         h_t = jnp.where(finite, J_t[:, 0] @ J_t[:, 0], zero)
+        # the first evaluation's hint is the anchor of every later one (one function of x for the whole search)
         start = s._replace(loss=loss_t, g=g_t, h=h_t, r=r_t, aux=aux_t, steps=jnp.asarray(0),
-                           done=~finite)
+                           done=~finite, hint=hint_t)
         better = loss_t < s.loss
         noise = jnp.abs(loss_t - s.loss) <= ROUNDING * eps * s.loss
         # the point that is not the best bounds the bracket on its side of the best
@@ -131,7 +181,7 @@ def bracketed_gauss_newton(residual_fn, x0, args, *, rtol, atol, max_steps: int,
             jnp.where(better, r_t, s.r),
             jax.tree_util.tree_map(lambda a, b: jnp.where(better, a, b), aux_t, s.aux),
             lo, loss_lo, g_lo, hi, loss_hi, g_hi, jnp.where(better & full, 4.0 * s.reach, s.reach), s.steps + 1,
-            converged, converged)
+            converged, converged, s.hint)
         return jax.tree_util.tree_map(lambda a, b: jnp.where(first, a, b), start, later)
 
     def cond(s: _State):

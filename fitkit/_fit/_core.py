@@ -151,7 +151,14 @@ def _coefficient_positions(spec):
     return tuple(nonlinear), tuple(coefficient)
 
 
-def solve_reduced(spec, opts, data, pdata: _Projected, theta0):
+#: block-coordinate rounds of the exact linear solve inside a reduced step: from the start's coefficients
+#: (every evaluation of a free or strict solve; the first of a warm-started one, and its final evaluation)
+COLD_ROUNDS = 6
+#: … and from the first-order prediction of the start's coefficients (the later trials of a warm-started solve)
+WARM_ROUNDS = 2
+
+
+def solve_reduced(spec, opts, data, pdata: _Projected, theta0, *, warm_rounds: int | None = None):
     """Levenberg–Marquardt on the nonlinear shape parameters alone; (shapes, t, loss, code, steps).
 
     Everything linear is solved exactly inside the residual: the scales by the QP of
@@ -162,6 +169,17 @@ def solve_reduced(spec, opts, data, pdata: _Projected, theta0):
     crawling along the curved valley its Bernstein coefficients make under the softmax
     parametrisation (232 steps on a plastic campaign before). Uses ``pdata``'s weights: the loss
     itself for l2, cosine and relative, its Gauss–Newton form otherwise.
+
+    ``warm_rounds`` (a warm-started solve, :func:`fit_warm`: a start next to the solution): with one nonlinear
+    parameter, every trial after the first starts its linear solve from the start's coefficients moved to
+    first order (carry + dcarry · Δx, anchored at the start, ``_bracket.Hint``), so that its primal and its
+    tangent begin near their fixed point, and runs ``warm_rounds`` block-coordinate rounds instead of
+    ``COLD_ROUNDS``. The solution is then evaluated once more with ``COLD_ROUNDS`` rounds from its own
+    coefficients: the returned shapes, scales and loss are those of the full linear solve at its cutoff.
+    Measured on 12 022 warm-started texels of a 256² lambert+poly4 capture (``WARM_ROUNDS`` = 2): 0.33 against
+    0.49 ms per texel, the total loss 1.5·10⁻⁵ lower, 61 texels more than 10⁻⁶ above (8 more than 10⁻⁴, at
+    most 3.9 %: other minima of the kinked loss) and 276 below (docs/scale.md). From the grid's far starts
+    the prediction is poor: the free and strict phases keep ``COLD_ROUNDS`` at every trial.
     """
     nonlinear, coefficient = _coefficient_positions(spec)
     if not coefficient:
@@ -170,17 +188,33 @@ def solve_reduced(spec, opts, data, pdata: _Projected, theta0):
     idx = jnp.asarray(nonlinear, jnp.int32)
     y = data.y.T
 
-    def full(q):
+    def full(q, start=None, rounds=COLD_ROUNDS):
         theta = theta0.at[idx].set(q) if nonlinear else theta0
         layout = LinearLayout(spec, theta, data, pdata.geometry)
-        coeffs, _, _ = solve_linear(layout, y, pdata.weights, None)
+        if start is not None:
+            layout.coeffs0 = list(start)
+        coeffs, _, _ = solve_linear(layout, y, pdata.weights, None, iterations=rounds)
         solved = layout.theta_with(coeffs)
         # the coefficient raws from the solve, the nonlinear raws (and their derivatives) from q
-        return solved.at[idx].set(q) if nonlinear else solved
+        return (solved.at[idx].set(q) if nonlinear else solved), tuple(coeffs)
 
-    if nonlinear:
+    if len(nonlinear) == 1 and warm_rounds is not None:
+        def residual(q, a, hint):
+            moved = tuple(jnp.maximum(c + dc * (q[0] - hint.x), 0.0) for c, dc in zip(hint.carry, hint.dcarry))
+            theta, coeffs = full(q, moved, jnp.where(hint.warm, warm_rounds, COLD_ROUNDS))
+            t, r = projected_parts(spec, opts, theta, a)
+            return r, theta, coeffs
+
+        carry0 = tuple(LinearLayout(spec, theta0, data, pdata.geometry).coeffs0)
+        sol = solve(opts.solver, residual, theta0[idx], pdata, rtol=rtol, atol=atol, max_steps=opts.max_steps,
+                    has_aux=True, piecewise=True, carry0=carry0)
+        code, steps = solution_code(sol.result), sol.num_steps
+        best = sol.aux if sol.aux is not None else full(sol.value)[0]
+        theta, _ = full(sol.value, LinearLayout(spec, best, data, pdata.geometry).coeffs0)
+        t, r = projected_parts(spec, opts, theta, pdata)
+    elif nonlinear:
         def residual(q, a):
-            theta = full(q)
+            theta, _ = full(q)
             t, r = projected_parts(spec, opts, theta, a)
             return r, (theta, t)
 
@@ -190,11 +224,11 @@ def solve_reduced(spec, opts, data, pdata: _Projected, theta0):
         if sol.aux is not None:  # the solver's own values at its solution (see solve_projected)
             (theta, t), r = sol.aux, sol.residual
         else:
-            theta = full(sol.value)
+            theta, _ = full(sol.value)
             t, r = projected_parts(spec, opts, theta, pdata)
     else:
         code, steps = jnp.asarray(code_of(RESULTS.successful)), jnp.asarray(0)
-        theta = full(theta0[idx])
+        theta, _ = full(theta0[idx])
         t, r = projected_parts(spec, opts, theta, pdata)
     loss = 0.5 * jnp.sum(r * r)
     return theta, t, jnp.where(jnp.isfinite(loss), loss, jnp.inf), code, steps
@@ -213,7 +247,7 @@ def needs_polish(spec, opts) -> bool:
     return any(t.family.linear and t.masking_name in ("smith", "correlated") for t in spec.terms)
 
 
-def local_solve(spec, opts, data, theta0, t0):
+def local_solve(spec, opts, data, theta0, t0, *, warm_rounds: int | None = None):
     """From a scan start: (raw in the common layout, loss, code, steps, robust scale).
 
     The reduced solve over the nonlinear parameters (:func:`solve_reduced`) on the loss's
@@ -242,7 +276,7 @@ def local_solve(spec, opts, data, theta0, t0):
         f0 = model_values(spec, raw0, data, data.y.shape[-1], False).T
         target, W = linearised(opts.loss, f0, data)
     pdata = _Projected(spec_geometry(spec, data), target, W, jnp.sqrt(W))
-    theta, t, loss, code, steps = solve_reduced(spec, opts, data, pdata, theta0)
+    theta, t, loss, code, steps = solve_reduced(spec, opts, data, pdata, theta0, warm_rounds=warm_rounds)
     raw = jnp.concatenate([theta, raw_scales(t, ones).reshape(-1)])
     if opts.projectable and not needs_polish(spec, opts):
         return raw, loss, code, steps, scale
@@ -305,7 +339,7 @@ def fit_warm(spec, opts: FitOptions, data: FitData, starts):
     candidates = jnp.concatenate([jnp.where(jnp.isfinite(given), given, own), own])
     thetas, ts, objs = scan(spec, opts, data, candidates)
     best = jnp.argmin(objs)
-    return local_solve(spec, opts, data, thetas[best], ts[best])
+    return local_solve(spec, opts, data, thetas[best], ts[best], warm_rounds=WARM_ROUNDS)
 
 
 def fit_strict(spec, opts: FitOptions, data: FitData, raw_free):

@@ -154,8 +154,9 @@ def solve_linear(layout, y, W, beta, *, iterations: int = 6):
         lobe for a list of coefficient vectors (one per polynomial term), ``rows`` each polynomial
         term's (β (K+1, N), n (K+1,), monotone flag) and ``coeffs0`` the starting coefficients.
     y : (C, N) data; W : (Cw, N) residual weights; beta : the energy budget or None.
-    iterations : int
-        Block-coordinate rounds (each: all scales, then all coefficients).
+    iterations : int or int array
+        Block-coordinate rounds (each: all scales, then all coefficients); traced where it depends on the
+        solver's state (``_core.solve_reduced``: fewer rounds from a warm start).
 
     Returns
     -------

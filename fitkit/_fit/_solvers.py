@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import optimistix as optx
 
 from .._validate import validate_method
-from ._bracket import bracketed_gauss_newton
+from ._bracket import Hint, bracketed_gauss_newton
 from ._lm import levenberg_marquardt
 
 #: solver name → (optimistix class or None for fitkit's own, problem kind)
@@ -49,20 +49,33 @@ class Solved(NamedTuple):
 
 
 def solve(name, residual_fn, y0, args, *, rtol, atol, max_steps, has_aux: bool = False,
-          piecewise: bool = False) -> Solved:
+          piecewise: bool = False, carry0=None) -> Solved:
     """Minimise ½‖residual_fn(y, args)‖² from ``y0`` with solver ``name`` (never raises inside jit).
 
     With ``has_aux``, ``residual_fn`` returns (residual, aux) (see :class:`Solved`). ``piecewise``: the loss is
     piecewise smooth in y (an exact inner solve changes its active set); for one parameter, fitkit's
-    Levenberg–Marquardt is then the bracketed search of ``_bracket``.
+    Levenberg–Marquardt is then the bracketed search of ``_bracket``. ``carry0`` (with ``has_aux``): the
+    residual is warm-started, ``residual_fn(y, args, hint) -> (residual, aux, carry)`` (``_bracket.Hint``);
+    the bracketed search passes it the best point's carry, every other solver a cold hint (``carry0``).
     """
     check_solver(name)
     cls, kind = SOLVER_METHODS[name]
     if y0.shape[0] == 0:
         return Solved(y0, optx.RESULTS.successful, jnp.asarray(0))
+    bracketed = cls is None and piecewise and y0.shape[0] == 1
+    if carry0 is not None and not bracketed:
+        hinted = residual_fn
+        cold = Hint(y0[0], carry0, jax.tree_util.tree_map(jnp.zeros_like, carry0), jnp.asarray(False))
+
+        def residual_fn(y, a):
+            return hinted(y, a, cold)[:2]
     if cls is None:
-        method = bracketed_gauss_newton if piecewise and y0.shape[0] == 1 else levenberg_marquardt
-        out = method(residual_fn, y0, args, rtol=rtol, atol=atol, max_steps=max_steps, has_aux=has_aux)
+        if bracketed:
+            out = bracketed_gauss_newton(residual_fn, y0, args, rtol=rtol, atol=atol, max_steps=max_steps,
+                                         has_aux=has_aux, carry0=carry0)
+        else:
+            out = levenberg_marquardt(residual_fn, y0, args, rtol=rtol, atol=atol, max_steps=max_steps,
+                                      has_aux=has_aux)
         x, converged, steps = out[:3]
         result = optx.RESULTS.where(converged, optx.RESULTS.successful, optx.RESULTS.nonlinear_max_steps_reached)
         return Solved(x, result, steps, *out[3:])
