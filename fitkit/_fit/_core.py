@@ -176,10 +176,10 @@ def solve_reduced(spec, opts, data, pdata: _Projected, theta0, *, warm_rounds: i
     tangent begin near their fixed point, and runs ``warm_rounds`` block-coordinate rounds instead of
     ``COLD_ROUNDS``. The solution is then evaluated once more with ``COLD_ROUNDS`` rounds from its own
     coefficients: the returned shapes, scales and loss are those of the full linear solve at its cutoff.
-    Measured on 12 022 warm-started texels of a 256² lambert+poly4 capture (``WARM_ROUNDS`` = 2): 0.33 against
-    0.49 ms per texel, the total loss 1.5·10⁻⁵ lower, 61 texels more than 10⁻⁶ above (8 more than 10⁻⁴, at
-    most 3.9 %: other minima of the kinked loss) and 276 below (docs/scale.md). From the grid's far starts
-    the prediction is poor: the free and strict phases keep ``COLD_ROUNDS`` at every trial.
+    Measured on 12 022 warm-started texels of a 256² lambert+poly4 capture (``WARM_ROUNDS`` = 2, back to back):
+    0.33–0.39 against 0.49–0.58 ms per texel, the total loss 1.5·10⁻⁵ lower, 61 texels more than 10⁻⁶ above
+    (8 more than 10⁻⁴, at most 3.9 %: other minima of the kinked loss) and 276 below (docs/scale.md). From the
+    grid's far starts the prediction is poor: the free and strict phases keep ``COLD_ROUNDS`` at every trial.
     """
     nonlinear, coefficient = _coefficient_positions(spec)
     if not coefficient:
