@@ -153,7 +153,8 @@ def test_warm_started_rounds_reach_the_full_linear_solve(monkeypatch):
     spec = fitkit.parse_spec("lambert+poly4")
     opts = fit_options("test", None, {})
     free = jax.jit(jax.vmap(lambda y_, w_: _core.fit_free_core(spec, opts, wi, wo, y_, w_)))(y, w)
-    starts = np.asarray(free["raw"]).reshape(-1, 2, free["raw"].shape[-1])[:, ::-1].reshape(-1, 1, free["raw"].shape[-1])
+    P = free["raw"].shape[-1]
+    starts = np.asarray(free["raw"]).reshape(-1, 2, P)[:, ::-1].reshape(-1, 1, P)  # each texel from its neighbour
 
     def run():
         fn = jax.vmap(lambda y_, w_, s_: _core.fit_warm_core(spec, opts, wi, wo, y_, w_, s_))

@@ -68,7 +68,7 @@ class Hint(NamedTuple):
 
 
 def _hinted_linearisation(residual_fn, x0, args, carry0):
-    """(linearise(x, hint) -> (r, J, aux, hint at x), zero residual, zero aux) of a warm-started residual
+    """(linearise(x, hint) -> (r, J, aux, hint at x), zero residual, zero aux, first hint) of an anchored residual
     ``residual_fn(x, args, hint) -> (r, aux, carry)``: r and the carry differentiated together (one forward
     pass, x has one entry)."""
     def both(q, hint):
@@ -99,7 +99,9 @@ def bracketed_gauss_newton(residual_fn, x0, args, *, rtol, atol, max_steps: int,
     (r, aux, carry) and gets a :class:`Hint`, from which carry + dcarry · (x − hint.x) is that prediction.
     The anchor stays at x0 for the whole search, so the residual remains one function of x (a search whose
     trials were started from the best point's carry instead compared losses of differently converged inner
-    solves: on a slowly contracting inner iteration it ended 10⁻⁴ from the minimiser after 3× the steps).
+    solves: on the slowly contracting inner iteration of tests/test_bracket.py it ended 2–4·10⁻⁴ from the
+    minimiser after 23–27 steps, against 4–7). The prediction is first order in x − x0: the anchor suits a
+    start near the minimiser (a warm start), not a far one.
     """
     if x0.shape != (1,):
         raise ValueError(f"bracketed_gauss_newton(x0=...) must have shape (1,), got {x0.shape}")

@@ -55,8 +55,9 @@ def solve(name, residual_fn, y0, args, *, rtol, atol, max_steps, has_aux: bool =
     With ``has_aux``, ``residual_fn`` returns (residual, aux) (see :class:`Solved`). ``piecewise``: the loss is
     piecewise smooth in y (an exact inner solve changes its active set); for one parameter, fitkit's
     Levenberg–Marquardt is then the bracketed search of ``_bracket``. ``carry0`` (with ``has_aux``): the
-    residual is warm-started, ``residual_fn(y, args, hint) -> (residual, aux, carry)`` (``_bracket.Hint``);
-    the bracketed search passes it the best point's carry, every other solver a cold hint (``carry0``).
+    residual is anchored, ``residual_fn(y, args, hint) -> (residual, aux, carry)`` (``_bracket.Hint``); the
+    bracketed search passes it the anchor at ``y0`` after its first evaluation, every other solver a cold
+    hint (``carry0``, ``warm`` False) at every evaluation.
     """
     check_solver(name)
     cls, kind = SOLVER_METHODS[name]
