@@ -35,6 +35,10 @@ MAX_STARTS = 16
 #: warm-started solves run in rounds of at most these many steps (then ``max_steps``); the elements still
 #: iterating go on, from where they stopped, in smaller chunks (:func:`_warm_rounds`)
 WARM_ROUNDS = (8, 32)
+#: the later rounds run in chunks this many times smaller than the first: on a 256² lambert+poly4 capture's
+#: warm tiles (12 022 texels, 1 582 of them in the second round) 2 took the second round 1.53–1.55 s against
+#: 1.73–1.94 s with 4 (a session script, two interleaved pairs; the same results, bit for bit)
+WARM_SHRINK = 2
 
 
 def _as_arrays(batch):
@@ -70,8 +74,8 @@ def _warm_rounds(spec, opts, arrays, starts, chunk, devices):
     A vmapped solve runs as many steps as its slowest element: on a capture's tiles (lambert+poly4, 128²
     texels from neighbours' starts) the median element converged in 4 steps and the slowest of each
     chunk of 256 in 35–52, so most of the work was idle lanes. After each round the elements that hit
-    the round's limit go on from their current solution, as a warm start of their own, in chunks of a
-    quarter the size (one compiled program per round); iterations add up across rounds.
+    the round's limit go on from their current solution, as a warm start of their own, in chunks
+    ``WARM_SHRINK`` times smaller (one compiled program per round); iterations add up across rounds.
     """
     B = arrays[2].shape[0]
     free = free_options(opts)
@@ -79,7 +83,7 @@ def _warm_rounds(spec, opts, arrays, starts, chunk, devices):
     out = _chunked(_warm_vmapped, spec, dataclasses.replace(free, max_steps=limits[0]), arrays + (starts,),
                    np.arange(B), chunk, devices)
     late = code_of(RESULTS.nonlinear_max_steps_reached)
-    small = max(chunk // 4, 1)
+    small = max(chunk // WARM_SHRINK, 1)
     for limit in limits[1:]:
         going = np.flatnonzero(out["result"] == late)
         if not going.size:
