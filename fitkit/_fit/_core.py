@@ -58,6 +58,7 @@ from ._scan import (
     LinearLayout,
     basis,
     combine,
+    linear_coefficients,
     linearised,
     loss_residual,
     model_values,
@@ -203,14 +204,14 @@ def solve_reduced(spec, opts, data, pdata: _Projected, theta0, *, warm_rounds: i
             moved = tuple(jnp.maximum(c + dc * (q[0] - hint.x), 0.0) for c, dc in zip(hint.carry, hint.dcarry))
             theta, coeffs = full(q, moved, jnp.where(hint.warm, warm_rounds, COLD_ROUNDS))
             t, r = projected_parts(spec, opts, theta, a)
-            return r, theta, coeffs
+            return r, coeffs, coeffs
 
-        carry0 = tuple(LinearLayout(spec, theta0, data, pdata.geometry).coeffs0)
         sol = solve(opts.solver, residual, theta0[idx], pdata, rtol=rtol, atol=atol, max_steps=opts.max_steps,
-                    has_aux=True, piecewise=True, carry0=carry0)
+                    has_aux=True, piecewise=True, carry0=linear_coefficients(spec, theta0))
         code, steps = solution_code(sol.result), sol.num_steps
-        best = sol.aux if sol.aux is not None else full(sol.value)[0]
-        theta, _ = full(sol.value, LinearLayout(spec, best, data, pdata.geometry).coeffs0)
+        # the full solve at the solution, from its coefficients (the bracketed search's aux; other solvers keep
+        # none, and it starts from the start's)
+        theta, _ = full(sol.value, sol.aux)
         t, r = projected_parts(spec, opts, theta, pdata)
     elif nonlinear:
         def residual(q, a):

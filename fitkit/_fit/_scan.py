@@ -86,7 +86,8 @@ class LinearLayout:
         lobes = lobes_of(spec, naturals)
         norm = normalizers(spec, naturals, theta.dtype)
         ok = (data.wi[:, 2] > 0) & (data.wo[:, 2] > 0)
-        self.fixed, self.rows, self.poly_index, self.coeffs0 = [], [], [], []
+        self.fixed, self.rows, self.poly_index = [], [], []
+        self.coeffs0 = list(linear_coefficients(spec, theta))
         for l, (term, nat, lobe, g) in enumerate(zip(spec.terms, naturals, lobes, geometry)):
             fam = term.family
             if fam.linear:
@@ -98,7 +99,6 @@ class LinearLayout:
                 beta_rows = jnp.where(ok[None], beta_rows, 0.0)[free]
                 self.rows.append((beta_rows, moments[free], fam.monotone))
                 self.poly_index.append(l)
-                self.coeffs0.append(nat[free])
                 self.fixed.append(None)
             else:
                 self.fixed.append(lobe.evaluate_prepared(g) / norm[l])
@@ -118,6 +118,12 @@ class LinearLayout:
 
     def theta_with(self, coeffs):
         return theta_with(self.spec, self.theta, coeffs)
+
+
+def linear_coefficients(spec, theta) -> tuple:
+    """Each polynomial lobe's free Bernstein coefficients at θ (``LinearLayout.coeffs0``, the linear solve's start)."""
+    return tuple(nat[term.family.free_coefficients(term.degree)]
+                 for term, nat in zip(spec.terms, naturals_of(spec, theta)) if term.family.linear)
 
 
 def theta_with(spec, theta, coeffs):
