@@ -224,20 +224,25 @@ def _max_albedo_impl(brdf, grid_t, refine: int, radial_order: int, azimuth_order
 
     x1 = hi - golden * (hi - lo)
     x2 = lo + golden * (hi - lo)
-    state = (lo, hi, x1, x2, fc(x1), fc(x2))
+    # the two first trial values are evaluated by the loop's own body (its steps 0 and 1), so the program holds
+    # two copies of the albedo quadrature (the grid's and the loop's) instead of four: the same trial angles and
+    # values as evaluating them before the loop, at half the compilation
+    nan = jnp.full_like(value, jnp.nan)
 
-    def step(_, s):
+    def step(i, s):
         lo, hi, x1, x2, f1, f2 = s
         left = f1 > f2  # the maximum is in [lo, x2]
-        hi = jnp.where(left, x2, hi)
-        lo = jnp.where(left, lo, x1)
-        x1n = hi - golden * (hi - lo)
-        x2n = lo + golden * (hi - lo)
-        fn = fc(jnp.where(left, x1n, x2n))
-        return (lo, hi, jnp.where(left, x1n, x2), jnp.where(left, x1, x2n),
-                jnp.where(left, fn, f2), jnp.where(left, f1, fn))
+        hi_n = jnp.where(left, x2, hi)
+        lo_n = jnp.where(left, lo, x1)
+        x1n = hi_n - golden * (hi_n - lo_n)
+        x2n = lo_n + golden * (hi_n - lo_n)
+        fn = fc(jnp.where(i == 0, x1, jnp.where(i == 1, x2, jnp.where(left, x1n, x2n))))
+        searched = (lo_n, hi_n, jnp.where(left, x1n, x2), jnp.where(left, x1, x2n), jnp.where(left, fn, f2),
+                    jnp.where(left, f1, fn))
+        started = (lo, hi, x1, x2, jnp.where(i == 0, fn, f1), jnp.where(i == 1, fn, f2))
+        return tuple(jnp.where(i >= 2, a, b) for a, b in zip(searched, started))
 
-    lo, hi, x1, x2, f1, f2 = jax.lax.fori_loop(0, refine, step, state)
+    lo, hi, x1, x2, f1, f2 = jax.lax.fori_loop(0, refine + 2, step, (lo, hi, x1, x2, nan, nan))
     best_refined = jnp.maximum(f1, f2)
     t_refined = jnp.where(f1 > f2, x1, x2)
     better = best_refined > value
