@@ -159,11 +159,13 @@ def fit(spec_or_model, samples: Samples, *, options: FitOptions | None = None, t
         raise ValueError("fit(precision='float64') needs jax.config.update('jax_enable_x64', True); "
                          "or pass precision='float32'")
     src = samples.provenance.source
+    # padded to the sample bucket once: the data check (zero-weight rows change none of its codes) and the
+    # phases' programs then compile per bucket, not per sample count
+    arrays = pad_samples(*(np.asarray(a) for a in (samples.wi, samples.wo, samples.values, samples.weights)))
     if throw:
-        code = int(_data_code_jit(samples.wi, samples.wo, samples.values, samples.weights))
+        code = int(_data_code_jit(*arrays))
         if code != 0:
             raise ValueError(f"fit(samples={src!r}): {result_message(code)}")
-    arrays = (samples.wi, samples.wo, samples.values, samples.weights)
     C = samples.n_channels
     if check_energy not in ("auto", True, False):
         raise ValueError(f"fit(check_energy={check_energy!r}) must be 'auto', True or False")

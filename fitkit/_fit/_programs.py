@@ -5,7 +5,7 @@ tracing the Python program into JAX's representation (1–3 s for a fit), loweri
 compilation (3–9 s). Three things remove it:
 
 - **Sample buckets** (:func:`bucket`): a fit's sample count is padded with zero-weight rows
-  (which every part of the fit ignores, tests/test_programs.py) to the next of 64, 96, 128, 192,
+  (which every part of the fit ignores: tests/test_programs.py) to the next of 64, 96, 128, 192,
   256, … (powers of two and their 1.5×), so files of similar size share one program.
 - **Exported programs** (:class:`Program`): with the persistent cache on
   (``fitkit.enable_compilation_cache``; the CLI turns it on), each program is traced and lowered
