@@ -225,7 +225,13 @@ def _shade(brdf, scene: Scene, normals):
             out = out + _env_pixel(brdf, scene.environment, plan, scene.environment.samples, n, wo)
         return out
 
-    return jax.lax.map(one, normals, batch_size=_BATCH)
+    # padded to whole batches (normals facing the camera, dropped after): lax.map shades a remainder with a
+    # second, separately compiled copy of ``one``; whole batches compile it once
+    n = normals.shape[0]
+    pad = -n % _BATCH
+    if pad:
+        normals = jnp.concatenate([normals, jnp.broadcast_to(wo, (pad, 3))])
+    return jax.lax.map(one, normals, batch_size=_BATCH)[:n]
 
 
 def _render(brdf, scene, size):
