@@ -54,6 +54,18 @@ _THETA_GRID = tuple(sorted(
 ))
 
 
+_FOUR = 4
+
+
+def _in_fours(t):
+    """``t`` (n,) as (⌈n/4⌉, 4), the last row filled up with its last angle (a repeat: no new maximum)."""
+    n = t.shape[0]
+    pad = -n % _FOUR
+    if pad:
+        t = jnp.concatenate([t, jnp.broadcast_to(t[-1], (pad,))])
+    return t.reshape(-1, _FOUR)
+
+
 def quadrature_max_albedo(lobe, dtype, *, grid=_THETA_GRID, refine=REFINE_POINTS, radial_order=RADIAL_ORDER,
                           azimuth_order=AZIMUTH_ORDER):
     """max over θi of the reduced-order quadrature albedo (traceable): the fixed grid, then ``refine``
@@ -64,23 +76,42 @@ def quadrature_max_albedo(lobe, dtype, *, grid=_THETA_GRID, refine=REFINE_POINTS
     θi ≈ 77° (between grid angles 58.9°, 75° and 80°) was under-estimated by 2.7 %, beyond ``MARGIN``,
     and its strict fit ended at a dense max albedo of 1.0025 (benchmarks/fit_optimum.py).
     """
-    def curve(t):
-        # four angles at a time (lax.map in batches, not one vmap): a Smith-masked polynomial NDF integrates
-        # Λ at every quadrature direction, and all angles at once held 1154 MiB per material in the strict
-        # phase (XLA's memory analysis of the compiled program; fit_batch of 25 ran out of memory); in fours
-        # 265 MiB
-        return jax.lax.map(lambda a: _lobe_albedo_one(lobe, a, radial_order, azimuth_order), t, batch_size=4)
+    # Four angles at a time (vmapped), one loop over the grid's batches and then the refinement's: a
+    # Smith-masked polynomial NDF integrates Λ at every quadrature direction, and all angles at once held
+    # 1154 MiB per material in the strict phase (XLA's memory analysis of the compiled program; fit_batch of 25
+    # ran out of memory), in fours 265 MiB. The refinement's batches run in the same loop as the grid's (its
+    # angles chosen once the grid's are in), so the program holds one copy of the quadrature, not two: this
+    # bound is traced wherever a scale is (the scan, the strict solve and its derivative, the diagnostics).
+    def four(t):
+        return jax.vmap(lambda a: _lobe_albedo_one(lobe, a, radial_order, azimuth_order))(t)
 
     theta = jnp.asarray(grid, dtype)
-    coarse = curve(theta)
+    G = theta.shape[0]
     if not refine:
-        return jnp.max(coarse)
-    k = jnp.argmax(coarse)
-    lo = theta[jnp.maximum(k - 1, 0)]
-    hi = theta[jnp.minimum(k + 1, theta.shape[0] - 1)]
+        return jnp.max(jax.lax.map(four, _in_fours(theta)))
+    nc, nf = -(-G // _FOUR), -(-refine // _FOUR)
+    coarse_angles = _in_fours(theta).reshape(-1)
     steps = jnp.linspace(0.0, 1.0, refine + 2, dtype=dtype)[1:-1]
-    fine = curve(jax.lax.stop_gradient(lo + (hi - lo) * steps))
-    return jnp.maximum(jnp.max(coarse), jnp.max(fine))
+
+    def batch(j, values):
+        coarse, fine = values
+        k = jnp.argmax(coarse[:G])
+        lo = theta[jnp.maximum(k - 1, 0)]
+        hi = theta[jnp.minimum(k + 1, G - 1)]
+        fine_angles = _in_fours(jax.lax.stop_gradient(lo + (hi - lo) * steps)).reshape(-1)
+        grid_step = j < nc
+        at = jnp.where(grid_step, j, j - nc) * _FOUR
+        angles = jnp.where(grid_step, jax.lax.dynamic_slice(coarse_angles, (jnp.minimum(at, (nc - 1) * _FOUR),),
+                                                             (_FOUR,)),
+                           jax.lax.dynamic_slice(fine_angles, (jnp.minimum(at, (nf - 1) * _FOUR),), (_FOUR,)))
+        got = four(angles)
+        coarse = jnp.where(grid_step, jax.lax.dynamic_update_slice(coarse, got, (at,)), coarse)
+        fine = jnp.where(grid_step, fine, jax.lax.dynamic_update_slice(fine, got, (at,)))
+        return coarse, fine
+
+    start = (jnp.full((nc * _FOUR,), -jnp.inf, dtype), jnp.full((nf * _FOUR,), -jnp.inf, dtype))
+    coarse, fine = jax.lax.fori_loop(0, nc + nf, batch, start)
+    return jnp.maximum(jnp.max(coarse[:G]), jnp.max(fine[:refine]))
 
 
 def unit_bound(term) -> bool:
