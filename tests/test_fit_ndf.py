@@ -27,9 +27,9 @@ def test_lambert_ndfpoly4_fresnel_fits_ggx_fresnel_truth():
     spec_lobe = fitkit.SchlickFresnel(fitkit.GGX(0.2), 0.05)
     truth = fitkit.Model([fitkit.Lambert(), spec_lobe], np.stack([RHO, [0.3, 0.35, 0.4]]))
     s = synth(rng, truth, width=0.2)
-    r = fitkit.fit("lambert+ndfpoly4:fresnel", s)
+    r = fitkit.fit("lambert+ndfpoly4:fresnel", s, loss="cosine")  # the loss (and program) of test_fit_optimum.py
     assert r.converged and r.result == 0, r
-    # GGX's long tails are outside the cut-off polynomial family: 1% noise, ~3.7% fit
+    # GGX's long tails are outside the cut-off polynomial family: 1% noise, 3.1% fit (3.2% with the l2 loss)
     assert r.rel_rmse < 0.05, r
     assert_energy(r.model)
     assert np.all(r.max_albedo <= 1 + 1e-6)
