@@ -101,9 +101,9 @@ def quadrature_max_albedo(lobe, dtype, *, grid=_THETA_GRID, refine=REFINE_POINTS
         fine_angles = _in_fours(jax.lax.stop_gradient(lo + (hi - lo) * steps)).reshape(-1)
         grid_step = j < nc
         at = jnp.where(grid_step, j, j - nc) * _FOUR
-        angles = jnp.where(grid_step, jax.lax.dynamic_slice(coarse_angles, (jnp.minimum(at, (nc - 1) * _FOUR),),
-                                                             (_FOUR,)),
-                           jax.lax.dynamic_slice(fine_angles, (jnp.minimum(at, (nf - 1) * _FOUR),), (_FOUR,)))
+        # (dynamic_slice clamps the start: the branch not taken reads a valid batch)
+        angles = jnp.where(grid_step, jax.lax.dynamic_slice(coarse_angles, (at,), (_FOUR,)),
+                           jax.lax.dynamic_slice(fine_angles, (at,), (_FOUR,)))
         got = four(angles)
         coarse = jnp.where(grid_step, jax.lax.dynamic_update_slice(coarse, got, (at,)), coarse)
         fine = jnp.where(grid_step, fine, jax.lax.dynamic_update_slice(fine, got, (at,)))
