@@ -21,8 +21,11 @@ def data_code(wi, wo, y, w):
     valid = w > 0
     y0 = jnp.where(finite[:, None], y, 0.0)
     zero = jnp.sum(jnp.where(valid[:, None], jnp.abs(y0), 0.0)) <= 0
-    theta = jnp.arccos(jnp.clip(jnp.where(finite, wi[:, 2], 1.0), -1.0, 1.0))
-    spread = jnp.max(jnp.where(valid, theta, -jnp.inf)) - jnp.min(jnp.where(valid, theta, jnp.inf))
+    # the spread of θi from the extreme cosines (arccos is decreasing): two arccos, not one per sample
+    cos_i = jnp.clip(jnp.where(finite, wi[:, 2], 1.0), -1.0, 1.0)
+    lowest = jnp.min(jnp.where(valid, cos_i, jnp.inf))
+    highest = jnp.max(jnp.where(valid, cos_i, -jnp.inf))
+    spread = jnp.arccos(jnp.minimum(lowest, 1.0)) - jnp.arccos(jnp.maximum(highest, -1.0))
     single = ~(spread >= _SINGLE_INCIDENCE_RAD)
     code = RESULTS.successful
     code = RESULTS.where(single, RESULTS.single_incidence, code)

@@ -33,8 +33,12 @@ def _vanished(spec, opts, data, f, weights, estimates):
     resid = (data.y - f).T  # (C, N)
     loss = 0.5 * jnp.sum(W * resid**2)
 
+    # the probes' parameter-free stage (halfway cosine and its logarithm) once, not once per width
+    geometry = BlinnPhong.geometry(data.wi, data.wo)
+    above = (data.wi[:, 2] > 0) & (data.wo[:, 2] > 0)
+
     def gain(n):
-        psi = BlinnPhong(n)._eval(data.wi, data.wo) * ((data.wi[:, 2] > 0) & (data.wo[:, 2] > 0))
+        psi = BlinnPhong(n).shade(geometry) * above
         num = jnp.maximum(jnp.sum(W * psi[None] * resid, axis=-1), 0.0)  # (C,)
         den = jnp.maximum(jnp.sum(W * psi[None] ** 2, axis=-1), jnp.finfo(f.dtype).tiny)
         return jnp.sum(0.5 * num**2 / den)

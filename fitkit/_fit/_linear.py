@@ -33,7 +33,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from ._projection import project_scales
+from ._projection import project_scales, project_scales_and_objective
 from ._small import solve
 
 
@@ -144,7 +144,7 @@ def _objective(t, psi, y, W):
     return 0.5 * jnp.sum(W * (f - y) ** 2)
 
 
-def solve_linear(layout, y, W, beta, *, iterations: int = 6):
+def solve_linear(layout, y, W, beta, *, iterations: int = 6, y_energy=None):
     """Scales t (L, C) and polynomial coefficients for fixed nonlinear parameters (module docstring).
 
     Parameters
@@ -157,6 +157,11 @@ def solve_linear(layout, y, W, beta, *, iterations: int = 6):
     iterations : int or int array
         Block-coordinate rounds (each: all scales, then all coefficients); traced where it depends on the
         solver's state (``_core.solve_reduced``: fewer rounds from a warm start).
+    y_energy : scalar, optional
+        ½ Σ W y², the same for every call on the same data (``_scan.scan`` computes it once for its
+        candidates): the objective then comes from the final projection's Gram matrix
+        (``_projection.project_scales_and_objective``) instead of a pass over the samples. float64 only;
+        float32 keeps the pass (the difference would keep ~3 digits of a 1 % fit).
 
     Returns
     -------
@@ -166,10 +171,18 @@ def solve_linear(layout, y, W, beta, *, iterations: int = 6):
     coeffs = list(layout.coeffs0)
     poly = layout.poly_index
     C = y.shape[0]
-    if not poly:
-        psi = layout.psi(coeffs)
+    gram_objective = y_energy is not None and y.dtype == jnp.float64
+
+    def final(psi):
+        if gram_objective:
+            t, q = project_scales_and_objective(psi, y, W, beta)
+            return t, q + y_energy
         t = project_scales(psi, y, W, beta)
-        return coeffs, t, _objective(t, psi, y, W)
+        return t, _objective(t, psi, y, W)
+
+    if not poly:
+        t, obj = final(layout.psi(coeffs))
+        return coeffs, t, obj
 
     def round_(_, carry):
         coeffs, support = list(carry[0]), carry[1]
@@ -204,6 +217,5 @@ def solve_linear(layout, y, W, beta, *, iterations: int = 6):
     P = sum(beta_rows.shape[0] for beta_rows, _, _ in layout.rows)  # the increments of every polynomial lobe
     carry = (tuple(coeffs), jnp.zeros((P,), bool))
     coeffs = list(jax.lax.fori_loop(0, iterations, round_, carry)[0])
-    psi = layout.psi(coeffs)
-    t = project_scales(psi, y, W, beta)
-    return coeffs, t, _objective(t, psi, y, W)
+    t, obj = final(layout.psi(coeffs))
+    return coeffs, t, obj

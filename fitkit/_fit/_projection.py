@@ -108,11 +108,26 @@ def project_scales(psi, y, W, beta):
 
     Traceable and differentiable (almost everywhere: the active set is piecewise constant).
     """
-    L = psi.shape[0]
-    C = y.shape[0]
-    Cw = W.shape[0]  # 1 or C
-    dtype = psi.dtype
     G, b = gram(psi, y, W)
+    return _project(G, b, beta)
+
+
+def project_scales_and_objective(psi, y, W, beta):
+    """(t* (L, C), q): :func:`project_scales` and q = ½ tᵀ G t − bᵀ t summed over the channels, from the
+    Gram matrix the projection forms anyway, so that ½ Σ W (f − y)² = q + ½ Σ W y² without another pass
+    over the samples (``_linear.solve_linear``; float64: the difference keeps ~13 digits of a 1 % fit)."""
+    G, b = gram(psi, y, W)
+    t = _project(G, b, beta)
+    Gc = jnp.broadcast_to(G, (y.shape[0],) + G.shape[1:])
+    return t, 0.5 * jnp.einsum("lc,clm,mc->", t, Gc, t) - jnp.einsum("cl,lc->", b, t)
+
+
+def _project(G, b, beta):
+    """The active-set enumeration of :func:`project_scales` on its Gram matrix G (Cw, L, L) and b (C, L)."""
+    L = G.shape[-1]
+    C = b.shape[0]
+    Cw = G.shape[0]  # 1 or C
+    dtype = G.dtype
     # a relative ridge keeps every face's system regular (a lobe that misses every sample has ψ = 0)
     diag = jnp.diagonal(G, axis1=-2, axis2=-1)
     ridge = 1e-12 * jnp.mean(diag, axis=-1) + jnp.finfo(dtype).tiny ** 0.5

@@ -173,10 +173,11 @@ def scan(spec, opts: FitOptions, data: FitData, candidates):
     geometry = spec_geometry(spec, data)
     y = data.y.T
     gauss_newton = not opts.projectable and opts.loss in ("cbrt", "log")
+    y_energy = 0.5 * jnp.sum(W * y * y)  # the objective's constant part, once for every candidate
 
     def one(theta):
         layout = LinearLayout(spec, theta, data, geometry)
-        coeffs, t, obj = solve_linear(layout, y, W, None)
+        coeffs, t, obj = solve_linear(layout, y, W, None, y_energy=y_energy)
         if gauss_newton:
             # one traced round in a loop (an unrolled Python loop repeated the whole linear solve in the
             # compiled program once per round); the carry is the layout's θ and the solved values
