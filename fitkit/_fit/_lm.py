@@ -41,7 +41,8 @@ ROUNDING = 64.0
 class LMState(NamedTuple):
     x: jax.Array
     r: jax.Array
-    J: jax.Array
+    A: jax.Array  # JᵀJ at x
+    g: jax.Array  # Jᵀr at x
     loss: jax.Array
     D: jax.Array
     lam: jax.Array
@@ -94,15 +95,16 @@ def levenberg_marquardt(residual_fn, x0, args, *, rtol, atol, max_steps: int, ha
     # (``steps`` = −1, accepted unconditionally, sets D₀ and λ₀), every later pass a trial step. Tracing
     # ``linearise`` outside the loop as well doubled the compiled program (the Jacobian of a fit's
     # residual runs through its exact linear solves) for the same arithmetic.
+    # The state keeps JᵀJ and Jᵀr (P × P and P), formed once where J is evaluated, not J itself (N × P): a
+    # rejected step then selects P² + P numbers instead of N·P, and no step forms them again from the state.
     P = x0.shape[0]
-    state = LMState(x0, zero_r, jnp.zeros(zero_r.shape + (P,), dtype), jnp.asarray(jnp.inf, dtype),
+    state = LMState(x0, zero_r, jnp.zeros((P, P), dtype), jnp.zeros((P,), dtype), jnp.asarray(jnp.inf, dtype),
                     jnp.ones((P,), dtype), jnp.asarray(1.0, dtype), jnp.asarray(2.0, dtype),
                     jnp.asarray(-1), jnp.asarray(False), jnp.asarray(False), zero_aux)
 
     def step(s: LMState) -> LMState:
         first = s.steps < 0
-        A = s.J.T @ s.J
-        g = s.J.T @ s.r
+        A, g = s.A, s.g
         D2 = s.D * s.D
         M = A + s.lam * jnp.diag(D2)
         delta = -solve(M, g)  # M is positive definite (λ > 0, D > 0): elimination without pivoting
@@ -110,15 +112,16 @@ def levenberg_marquardt(residual_fn, x0, args, *, rtol, atol, max_steps: int, ha
         delta = jnp.where(ok & ~first, delta, 0.0)
         x_new = s.x + delta
         r_new, J_new, aux_new = linearise(x_new)
+        A_new, g_new = J_new.T @ J_new, J_new.T @ r_new
+        norms_new = jnp.sqrt(jnp.sum(J_new * J_new, axis=0))
         loss_new = 0.5 * jnp.sum(r_new * r_new)
         finite_new = jnp.isfinite(loss_new) & jnp.all(jnp.isfinite(J_new))
         loss_new = jnp.where(ok & finite_new, loss_new, jnp.inf)
         # the start: D₀ = J's column norms (1 where zero), λ₀ = τ · max(JᵀJ / D²); a start whose residual
         # or Jacobian is not finite ends the solve there, not converged
-        D0 = jnp.sqrt(jnp.sum(J_new * J_new, axis=0))
-        D0 = jnp.where(D0 > 0, D0, 1.0)
-        lam0 = TAU * jnp.max(jnp.diagonal(J_new.T @ J_new) / (D0 * D0))
-        start = LMState(x0, r_new, J_new, 0.5 * jnp.sum(r_new * r_new), D0,
+        D0 = jnp.where(norms_new > 0, norms_new, 1.0)
+        lam0 = TAU * jnp.max(jnp.diagonal(A_new) / (D0 * D0))
+        start = LMState(x0, r_new, A_new, g_new, 0.5 * jnp.sum(r_new * r_new), D0,
                         jnp.where(finite_new & (lam0 > 0), lam0, 1.0), jnp.asarray(2.0, dtype), jnp.asarray(0),
                         ~finite_new, jnp.asarray(False), aux_new)
         predicted = -(g @ delta + 0.5 * delta @ (A @ delta))
@@ -132,17 +135,18 @@ def levenberg_marquardt(residual_fn, x0, args, *, rtol, atol, max_steps: int, ha
         nu = jnp.where(accept, 2.0, s.nu * 2.0)
         x = jnp.where(accept, x_new, s.x)
         r = jnp.where(accept, r_new, s.r)
-        J = jnp.where(accept, J_new, s.J)
+        A_kept = jnp.where(accept, A_new, s.A)
+        g_kept = jnp.where(accept, g_new, s.g)
         loss = jnp.where(accept, loss_new, s.loss)
         aux = jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), aux_new, s.aux)
-        D = jnp.where(accept, jnp.maximum(s.D, jnp.sqrt(jnp.sum(J_new * J_new, axis=0))), s.D)
+        D = jnp.where(accept, jnp.maximum(s.D, norms_new), s.D)
         # MINPACK's convergence tests (Moré, Garbow & Hillstrom 1980, §2)
         ftol = accept & (jnp.abs(actual) <= rtol * s.loss) & (predicted <= rtol * s.loss)
         xtol = accept & (jnp.linalg.norm(s.D * delta) <= rtol * (jnp.linalg.norm(s.D * s.x) + rtol))
         gtol = jnp.max(jnp.abs(g) / s.D) <= atol * jnp.maximum(jnp.sqrt(2.0 * s.loss), 1.0)
         stuck = ~jnp.isfinite(lam) | (lam > jnp.sqrt(jnp.finfo(dtype).max))
         converged = ftol | xtol | gtol | (loss <= tiny)
-        later = LMState(x, r, J, loss, D, lam, nu, s.steps + 1, converged | stuck, converged, aux)
+        later = LMState(x, r, A_kept, g_kept, loss, D, lam, nu, s.steps + 1, converged | stuck, converged, aux)
         return jax.tree_util.tree_map(lambda a, b: jnp.where(first, a, b), start, later)
 
     def cond(s: LMState):
