@@ -9,7 +9,9 @@ import jax.numpy as jnp
 from .._lobes import BlinnPhong
 from .._model import Model
 from .._params import (
-    lobes_and_scales,
+    lobes_of,
+    naturals_of,
+    normalizers,
 )
 from ._data import FitData
 from ._energy import albedo_estimate_and_bound
@@ -55,14 +57,26 @@ def diagnostics(spec, opts: FitOptions, data: FitData, raw, loss, solver_code, s
     ratio = get_robust(opts.robust)
     M = data.y.size
 
-    def diag(q):
-        lobes, naturals, norm, weights = lobes_and_scales(spec, q, C)
+    k = spec.n_shape
+    L = len(spec.terms)
+
+    def diag(theta, r_scales):
+        naturals = naturals_of(spec, theta)
+        lobes = lobes_of(spec, naturals)
+        weights = jnp.exp(r_scales.reshape(L, C)) / normalizers(spec, naturals, dtype)[:, None]
         f = Model(lobes, weights)(data.wi, data.wo)
         r = loss_residual(opts, f, data, ratio, scale).reshape(-1)
         nat = jnp.concatenate(naturals + [weights.reshape(-1)])
         return jnp.concatenate([r, nat]), (f, nat, lobes, naturals, weights)
 
-    Jfull, (f, natural, lobes, naturals, weights) = jax.jacfwd(diag, has_aux=True)(raw)
+    # The Jacobian as two jacfwd, the shapes' columns and the scales' columns, each with the other block held
+    # as a constant: the scales' tangents then run through the weights and the final sum only, not through
+    # the lobes (one jacfwd over the whole vector carried all P tangents through every lobe, the scales'
+    # as zeros: lambert+ggx:fresnel, RGB, 20 × 1536 vmapped, 0.36 of the diagnostics' 0.52 ms per material).
+    theta, r_scales = raw[:k], raw[k:]
+    J_scales, (f, natural, lobes, naturals, weights) = jax.jacfwd(
+        lambda c: diag(theta, c), has_aux=True)(r_scales)
+    Jfull = jnp.concatenate([jax.jacfwd(lambda t: diag(t, r_scales)[0])(theta), J_scales], axis=1) if k else J_scales
     J, G = Jfull[:M], Jfull[M:]
     JtJ = J.T @ J  # P × P only: an SVD of the M × P Jacobian may allocate M × M
     good = data.w > 0
