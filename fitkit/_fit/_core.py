@@ -133,8 +133,9 @@ def solve_joint(spec, opts, data, raw0, scale, *, strict: bool):
     def residual(raw, d):
         return loss_residual(opts, model_values(spec, raw, d, C, strict), d, ratio, scale).reshape(-1)
 
+    # split: the shapes' and the scales' Jacobian columns taken apart (``_lm``), the scales' skipping the lobes
     sol = solve(opts.solver, lambda q, d: (residual(q, d), None), raw0, data, rtol=rtol, atol=atol,
-                max_steps=opts.max_steps, has_aux=True)
+                max_steps=opts.max_steps, has_aux=True, split=spec.n_shape)
     r = sol.residual if sol.residual is not None else residual(sol.value, data)
     loss = 0.5 * jnp.sum(r * r)
     return sol.value, jnp.where(jnp.isfinite(loss), loss, jnp.inf), solution_code(sol.result), \

@@ -53,12 +53,17 @@ class LMState(NamedTuple):
     aux: object
 
 
-def linearisation(residual_fn, x0, args, has_aux: bool):
+def linearisation(residual_fn, x0, args, has_aux: bool, split: int | None = None):
     """(linearise, zero residual, zero aux) of ``residual_fn`` for a solver's loop state.
 
     ``linearise(x)`` is (r, J, aux) from one ``jax.jacfwd`` (aux None without ``has_aux``); the zeros
     have the shapes of r and aux at ``x0`` (traced abstractly, not evaluated), for the state before the
     loop's first pass evaluates x0.
+
+    ``split`` = s (0 < s < P): ``residual_fn`` also takes the pair (x[:s], x[s:]), and J is two ``jacfwd``, each
+    block's columns with the other block held constant. A fit's shapes and scales (``_core.solve_joint``): the
+    scales' tangents then run through the weights and the final sum only, where one ``jacfwd`` of the vector
+    sent all P tangents through every lobe.
     """
     def with_aux(q):
         out = residual_fn(q, args)
@@ -69,8 +74,13 @@ def linearisation(residual_fn, x0, args, has_aux: bool):
             r, aux = with_aux(q)
             return r, (r, aux)
 
-        J, (r, aux) = jax.jacfwd(both, has_aux=True)(x)
-        return r, J, aux
+        if split is None or not 0 < split < x.shape[0]:
+            J, (r, aux) = jax.jacfwd(both, has_aux=True)(x)
+            return r, J, aux
+        head, tail = x[:split], x[split:]
+        J_tail, (r, aux) = jax.jacfwd(lambda b: both((head, b)), has_aux=True)(tail)
+        J_head = jax.jacfwd(lambda a: with_aux((a, tail))[0])(head)
+        return r, jnp.concatenate([J_head, J_tail], axis=1), aux
 
     r_shape, aux_shape = jax.eval_shape(with_aux, x0)
     zero_r = jnp.zeros(r_shape.shape, x0.dtype)
@@ -78,18 +88,20 @@ def linearisation(residual_fn, x0, args, has_aux: bool):
     return linearise, zero_r, zero_aux
 
 
-def levenberg_marquardt(residual_fn, x0, args, *, rtol, atol, max_steps: int, has_aux: bool = False):
+def levenberg_marquardt(residual_fn, x0, args, *, rtol, atol, max_steps: int, has_aux: bool = False,
+                        split: int | None = None):
     """Minimise ½‖residual_fn(x, args)‖² from ``x0``; returns (x, converged, steps).
 
     ``converged`` is False when ``max_steps`` ran out or the residual is not finite at the start.
     With ``has_aux``, ``residual_fn`` returns (residual, aux) and the result is
     (x, converged, steps, residual, aux), the last two at the returned x: a caller need not evaluate
-    its residual (and whatever it solved inside it) once more after the solve.
+    its residual (and whatever it solved inside it) once more after the solve. ``split``: see
+    :func:`linearisation`.
     """
     dtype = x0.dtype
     eps = jnp.finfo(dtype).eps
     tiny = jnp.finfo(dtype).tiny
-    linearise, zero_r, zero_aux = linearisation(residual_fn, x0, args, has_aux)
+    linearise, zero_r, zero_aux = linearisation(residual_fn, x0, args, has_aux, split)
 
     # The residual and its Jacobian are traced once, inside the loop: the first pass evaluates x0
     # (``steps`` = −1, accepted unconditionally, sets D₀ and λ₀), every later pass a trial step. Tracing

@@ -18,7 +18,6 @@ from .._lobes.fresnel import schlick_fresnel
 from .._model import Model
 from .._params import (
     budget_fractions,
-    lobes_and_scales,
     lobes_of,
     naturals_of,
     normalizers,
@@ -206,15 +205,21 @@ def scan(spec, opts: FitOptions, data: FitData, candidates):
 # -- local solves -----------------------------------------------------------------------------------
 
 def model_values(spec, raw, data, C, strict):
-    """f (N, C) of a raw vector: common layout, or [shapes | ρ] in the budget layout when ``strict``."""
+    """f (N, C) of a raw vector: common layout, or [shapes | ρ] in the budget layout when ``strict``.
+
+    ``raw`` may also be the pair (shapes, scale raws): a Jacobian taken with respect to one block then does not
+    carry tangents through the other (``_lm``'s ``split``: slicing one vector sends every column's tangent, zeros
+    included, through every lobe)."""
+    k = spec.n_shape
+    theta, scales = raw if isinstance(raw, tuple) else (raw[:k], raw[k:])
+    naturals = naturals_of(spec, theta)
+    lobes = lobes_of(spec, naturals)
+    r = scales.reshape(len(spec.terms), C)
     if not strict:
-        lobes, _, _, weights = lobes_and_scales(spec, raw, C)
+        weights = jnp.exp(r) / normalizers(spec, naturals, theta.dtype)[:, None]
     else:
-        k = spec.n_shape
-        naturals = naturals_of(spec, raw[:k])
-        lobes = lobes_of(spec, naturals)
-        A = scale_bounds(spec, naturals, lobes, raw.dtype, True)
-        weights = budget_fractions(raw[k:].reshape(len(spec.terms), C)) / A[:, None]
+        A = scale_bounds(spec, naturals, lobes, theta.dtype, True)
+        weights = budget_fractions(r) / A[:, None]
     return Model(lobes, weights)(data.wi, data.wo)
 
 

@@ -49,7 +49,7 @@ class Solved(NamedTuple):
 
 
 def solve(name, residual_fn, y0, args, *, rtol, atol, max_steps, has_aux: bool = False,
-          piecewise: bool = False, carry0=None) -> Solved:
+          piecewise: bool = False, carry0=None, split: int | None = None) -> Solved:
     """Minimise ½‖residual_fn(y, args)‖² from ``y0`` with solver ``name`` (never raises inside jit).
 
     With ``has_aux``, ``residual_fn`` returns (residual, aux) (see :class:`Solved`). ``piecewise``: the loss is
@@ -58,6 +58,9 @@ def solve(name, residual_fn, y0, args, *, rtol, atol, max_steps, has_aux: bool =
     residual is anchored, ``residual_fn(y, args, hint) -> (residual, aux, carry)`` (``_bracket.Hint``); the
     bracketed search passes it the anchor at ``y0`` after its first evaluation, every other solver a cold
     hint (``carry0``, ``warm`` False) at every evaluation.
+
+    ``split`` (fitkit's Levenberg–Marquardt): ``residual_fn`` also takes the pair (y[:split], y[split:]), and the
+    Jacobian is taken block by block (``_lm.linearisation``); the other solvers get the vector.
     """
     check_solver(name)
     cls, kind = SOLVER_METHODS[name]
@@ -76,7 +79,7 @@ def solve(name, residual_fn, y0, args, *, rtol, atol, max_steps, has_aux: bool =
                                          has_aux=has_aux, carry0=carry0)
         else:
             out = levenberg_marquardt(residual_fn, y0, args, rtol=rtol, atol=atol, max_steps=max_steps,
-                                      has_aux=has_aux)
+                                      has_aux=has_aux, split=split)
         x, converged, steps = out[:3]
         result = optx.RESULTS.where(converged, optx.RESULTS.successful, optx.RESULTS.nonlinear_max_steps_reached)
         return Solved(x, result, steps, *out[3:])
