@@ -73,12 +73,15 @@ def cornell_dir():
 
 
 #: The test files that take longest (compilation, mostly), run first: under ``--dist loadfile`` a
-#: worker takes one whole file at a time in collection order, and the slowest files last in
-#: alphabetical order (test_select_cornell, test_select) left one worker running them alone at the
-#: end. Longest first keeps both workers busy to the end (measured per-file totals, 2-core machine).
+#: worker takes one whole file at a time, and xdist's default order (by test count) put the slowest file,
+#: test_select_cornell (5 tests), 34th of 44: in a clean-clone run the last 5 % of the tests took 4 of its
+#: 11 minutes, one worker left running it. Longest first keeps both workers busy to the end; pyproject's
+#: ``--no-loadscope-reorder`` makes xdist keep this order (per-file worker seconds of
+#: ``benchmarks/profile_suite.py``, 2-core machine, 24 Dec 2026).
 _LONGEST_FIRST = (
-    "test_select_cornell.py", "test_select.py", "test_fit.py", "test_fit_optimum.py", "test_cli.py",
-    "test_fit_ndf.py", "test_properties.py", "test_albedo.py", "test_projection.py", "test_masking.py",
+    "test_select_cornell.py", "test_fit.py", "test_cli.py", "test_select.py", "test_fit_optimum.py",
+    "test_linear.py", "test_sampling.py", "test_readme.py", "test_capture_fit.py", "test_mitsuba.py",
+    "test_properties.py", "test_albedo.py", "test_fit_ndf.py", "test_lobes.py", "test_projection.py",
 )
 
 
