@@ -71,8 +71,8 @@ def diagnostics(spec, opts: FitOptions, data: FitData, raw, loss, solver_code, s
 
     # The Jacobian as two jacfwd, the shapes' columns and the scales' columns, each with the other block held
     # as a constant: the scales' tangents then run through the weights and the final sum only, not through
-    # the lobes (one jacfwd over the whole vector carried all P tangents through every lobe, the scales'
-    # as zeros: lambert+ggx:fresnel, RGB, 20 × 1536 vmapped, 0.36 of the diagnostics' 0.52 ms per material).
+    # the lobes (one jacfwd over the whole vector carried all P tangents through every lobe, the scales' as
+    # zeros; lambert+ggx:fresnel, RGB, 20 × 1536 vmapped: the diagnostics 0.383 → 0.318 ms per material).
     theta, r_scales = raw[:k], raw[k:]
     J_scales, (f, natural, lobes, naturals, weights) = jax.jacfwd(
         lambda c: diag(theta, c), has_aux=True)(r_scales)

@@ -4,8 +4,8 @@ A fitkit solve has at most a few dozen parameters (after variable projection usu
 thousands of residuals, is run inside ``jit`` and ``vmap`` thousands of times, and is compiled
 for every spec. This is MINPACK's method (Moré 1978; ``lmder``) in one ``lax.while_loop``:
 
-- at every accepted point the Jacobian J and the residual r come from one ``jax.jacfwd``
-  (P forward passes), and the damped normal equations (JᵀJ + λ D²) δ = −Jᵀr (P × P, positive
+- at every accepted point the Jacobian J and the residual r come from ``jax.jacfwd`` (P forward
+  passes; a fit's shapes and scales as two blocks, :func:`linearisation`), and the damped normal equations (JᵀJ + λ D²) δ = −Jᵀr (P × P, positive
   definite) are solved by elimination without pivoting (``_small.solve``: as array operations over the
   batch, where LAPACK's Cholesky ran lane after lane);
 - D = the running maximum of J's column norms (MINPACK's ``mode = 1`` scaling, Moré 1978 §6),
