@@ -59,26 +59,50 @@ def diagnostics(spec, opts: FitOptions, data: FitData, raw, loss, solver_code, s
 
     k = spec.n_shape
     L = len(spec.terms)
+    N = data.y.shape[0]
+    theta, r_scales = raw[:k], raw[k:]
 
-    def diag(theta, r_scales):
+    def model(theta):
         naturals = naturals_of(spec, theta)
         lobes = lobes_of(spec, naturals)
         weights = jnp.exp(r_scales.reshape(L, C)) / normalizers(spec, naturals, dtype)[:, None]
+        return naturals, lobes, weights
+
+    def diag(theta):
+        naturals, lobes, weights = model(theta)
         f = Model(lobes, weights)(data.wi, data.wo)
         r = loss_residual(opts, f, data, ratio, scale).reshape(-1)
-        nat = jnp.concatenate(naturals + [weights.reshape(-1)])
-        return jnp.concatenate([r, nat]), (f, nat, lobes, naturals, weights)
+        return jnp.concatenate([r, *naturals, weights.reshape(-1)])
 
-    # The Jacobian as two jacfwd, the shapes' columns and the scales' columns, each with the other block held
-    # as a constant: the scales' tangents then run through the weights and the final sum only, not through
-    # the lobes (one jacfwd over the whole vector carried all P tangents through every lobe, the scales' as
-    # zeros; lambert+ggx:fresnel, RGB, 20 × 1536 vmapped: the diagnostics 0.383 → 0.318 ms per material).
-    theta, r_scales = raw[:k], raw[k:]
-    J_scales, (f, natural, lobes, naturals, weights) = jax.jacfwd(
-        lambda c: diag(theta, c), has_aux=True)(r_scales)
-    Jfull = jnp.concatenate([jax.jacfwd(lambda t: diag(t, r_scales)[0])(theta), J_scales], axis=1) if k else J_scales
-    J, G = Jfull[:M], Jfull[M:]
-    JtJ = J.T @ J  # P × P only: an SVD of the M × P Jacobian may allocate M × M
+    naturals, lobes, weights = model(theta)
+    f = Model(lobes, weights)(data.wi, data.wo)
+    natural = jnp.concatenate(naturals + [weights.reshape(-1)])
+    # JᵀJ and the Jacobian G of the natural parameters, the shapes' columns from jacfwd, the scales' in closed
+    # form: with weight_lc = exp(r_lc)/N_l, f_nc = Σ_l weight_lc ψ_l(n) and a residual elementwise in f (every
+    # loss and robust weighting), ∂r_nc'/∂r_lc = δ_cc' ρ'_nc weight_lc ψ_l(n), ρ' = ∂r/∂f (one jvp). The scales'
+    # block of JᵀJ is then C Gram matrices of the lobe values (L × L), not M × LC Jacobian entries, of which all
+    # but one channel's are zero. Measured on lambert+ggx:fresnel, RGB, 20 × 1536 vmapped, per material: the
+    # diagnostics 0.383 ms with one jacfwd of the whole vector (every column's tangent through every lobe),
+    # 0.318–0.325 with the scales' columns as a jacfwd of their own, 0.154 in closed form; lambert+blinn, RGB,
+    # 2000 samples: 0.314 → 0.139 against the scales' own jacfwd.
+    _, dr = jax.jvp(lambda q: loss_residual(opts, q, data, ratio, scale), (f,), (jnp.ones_like(f),))  # (N, C)
+    values = jnp.stack([lobe(data.wi, data.wo) for lobe in lobes], axis=-1)  # (N, L)
+    gram_c = jnp.einsum("nc,nl,nm->clm", dr * dr, values, values)  # (C, L, L)
+    wt = weights.T  # (C, L)
+    A_ss = jnp.einsum("clm,cd->lcmd", wt[:, :, None] * wt[:, None, :] * gram_c,
+                      jnp.eye(C, dtype=dtype)).reshape(L * C, L * C)
+    n_nat = natural.shape[0] - L * C
+    G_ss = jnp.concatenate([jnp.zeros((n_nat, L * C), dtype), jnp.diag(weights.reshape(-1))])
+    if k:
+        J_h = jax.jacfwd(diag)(theta)  # (M + naturals, k)
+        J_hr = J_h[:M].reshape(N, C, k)
+        A_hh = jnp.einsum("nca,ncb->ab", J_hr, J_hr)
+        A_hs = (jnp.einsum("nca,nc,nl->alc", J_hr, dr, values) * weights[None]).reshape(k, L * C)
+        JtJ = jnp.concatenate([jnp.concatenate([A_hh, A_hs], axis=1),
+                               jnp.concatenate([A_hs.T, A_ss], axis=1)], axis=0)
+        G = jnp.concatenate([J_h[M:], G_ss], axis=1)
+    else:
+        JtJ, G = A_ss, G_ss
     good = data.w > 0
     w = data.w
     y = data.y
