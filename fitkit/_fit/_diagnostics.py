@@ -75,7 +75,10 @@ def diagnostics(spec, opts: FitOptions, data: FitData, raw, loss, solver_code, s
         return jnp.concatenate([r, *naturals, weights.reshape(-1)])
 
     naturals, lobes, weights = model(theta)
-    f = Model(lobes, weights)(data.wi, data.wo)
+    values = jnp.stack([lobe(data.wi, data.wo) for lobe in lobes], axis=-1)  # (N, L)
+    f = 0.0  # Model.__call__'s sum, in its order, from the lobe values the scales' block needs anyway
+    for l in range(L):
+        f = f + values[:, l:l + 1] * weights[l][None]
     natural = jnp.concatenate(naturals + [weights.reshape(-1)])
     # JᵀJ and the Jacobian G of the natural parameters, the shapes' columns from jacfwd, the scales' in closed
     # form: with weight_lc = exp(r_lc)/N_l, f_nc = Σ_l weight_lc ψ_l(n) and a residual elementwise in f (every
@@ -86,7 +89,6 @@ def diagnostics(spec, opts: FitOptions, data: FitData, raw, loss, solver_code, s
     # 0.318–0.325 with the scales' columns as a jacfwd of their own, 0.154 in closed form; lambert+blinn, RGB,
     # 2000 samples: 0.314 → 0.139 against the scales' own jacfwd.
     _, dr = jax.jvp(lambda q: loss_residual(opts, q, data, ratio, scale), (f,), (jnp.ones_like(f),))  # (N, C)
-    values = jnp.stack([lobe(data.wi, data.wo) for lobe in lobes], axis=-1)  # (N, L)
     gram_c = jnp.einsum("nc,nl,nm->clm", dr * dr, values, values)  # (C, L, L)
     wt = weights.T  # (C, L)
     A_ss = jnp.einsum("clm,cd->lcmd", wt[:, :, None] * wt[:, None, :] * gram_c,
