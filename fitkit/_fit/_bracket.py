@@ -70,7 +70,9 @@ class Hint(NamedTuple):
 def _hinted_linearisation(residual_fn, x0, args, carry0):
     """(linearise(x, hint) -> (r, J, aux, hint at x), zero residual, zero aux, first hint) of an anchored residual
     ``residual_fn(x, args, hint) -> (r, aux, carry)``: r and the carry differentiated together (one forward
-    pass, x has one entry)."""
+    pass, x has one entry). ``both`` is jitted for the reason of ``_lm.linearisation``: the shapes' trace is the
+    one the loop body reuses."""
+    @jax.jit
     def both(q, hint):
         r, aux, carry = residual_fn(q, args, hint)
         return (r, carry), aux

@@ -64,7 +64,16 @@ def linearisation(residual_fn, x0, args, has_aux: bool, split: int | None = None
     block's columns with the other block held constant. A fit's shapes and scales (``_core.solve_joint``): the
     scales' tangents then run through the weights and the final sum only, where one ``jacfwd`` of the vector
     sent all P tangents through every lobe.
+
+    ``with_aux`` is jitted so that JAX traces the residual once: the shapes of r and aux come from tracing it
+    (``jax.eval_shape``), and the loop body's ``jacfwd`` reuses that trace (JAX caches a jitted function's
+    jaxpr by its argument types) instead of tracing the Python code again under the transformation. The
+    compiled program is the same (XLA inlines the call); tracing a free program took 10–20 % less (a session
+    script, 24 Dec 2026, 384 × 3 samples: lambert+poly4 with the cube-root loss 2.73–2.86 → 2.28–2.34 s,
+    lambert+ggx:fresnel+ggx 1.67–1.74 → 1.34–1.46 s; with the cosine loss 1.70–1.77 → 1.50–1.51 s and
+    0.82 → 0.65–0.67 s).
     """
+    @jax.jit
     def with_aux(q):
         out = residual_fn(q, args)
         return out if has_aux else (out, None)
