@@ -55,7 +55,7 @@ def masked_quantile(y, valid, q, *, iterations: int = 20):
     # a loop, not unrolled: the same bits and, alone and vmapped (1–300 materials, 2048 × 1 or 3 samples), the
     # same run time to the noise, while the unrolled copies cost XLA 0.3–0.4 s more of compilation in every fit
     # program that starts from the data (a session script, 24 Dec 2026: the free program of lambert+blinn,
-    # 384 × 3 samples, cosine loss, 1.35 → 0.95 s; lambert+ggx:fresnel 1.45–1.52 → 1.10–1.17 s)
+    # 384 × 3 samples, cosine loss, 1.28–1.35 → 0.94–0.96 s; lambert+ggx:fresnel 1.45–1.55 → 1.10–1.17 s)
     lo, hi = jax.lax.fori_loop(0, iterations, step, (lo, hi))
     return jnp.where(jnp.any(valid), hi, jnp.nan)
 
