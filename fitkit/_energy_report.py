@@ -8,8 +8,10 @@ from ._albedo import albedo, max_albedo
 from ._atomic import write_text
 from ._cachedir import cache_folder
 from ._door.model_file import is_model_file_argument
+from ._fit._albedo_table import ALPHA_RANGE, table_max_albedo
+from ._fit._energy import MARGIN
 from ._lobe_string import lobe_from_string
-from ._lobes import AbstractLobe
+from ._lobes import GGX, AbstractLobe, SchlickFresnel
 from ._model import Model
 from ._model_file import load_model, model_to_dict, spec_of_model
 
@@ -63,8 +65,8 @@ def physical_violation(brdf) -> str | None:
 
     Finite parameters; non-negative weights and polynomial lobes (checked on the lobe's support); max
     directional albedo ≤ 1 + ``ENERGY_TOLERANCE`` per channel — the closed-form normal albedo where every
-    lobe's maximum is at normal incidence (``_families``: no Fresnel, no microfacet), else the dense
-    ``fitkit.max_albedo``.
+    lobe's maximum is at normal incidence (``_families``: no Fresnel, no microfacet), the weighted sum of the
+    lobes' bounds (:func:`_lobe_bound`) where that sum decides, else the dense ``fitkit.max_albedo``.
     """
     import jax
 
@@ -85,11 +87,10 @@ def physical_violation(brdf) -> str | None:
         terms = spec_of_model(model).terms
     except ValueError:  # lobes without a spec name: measured
         terms = None
-    if terms is not None and all(t.closed_form_max or t.unit_bound for t in terms):
-        # per lobe: the exact maximum (closed form) or an upper bound of 1 (microfacet lobes without Fresnel)
-        bounds = np.asarray([float(lobe.normal_albedo()) if t.closed_form_max else 1.0
-                             for t, lobe in zip(terms, model.lobes)])
-        value = np.sum(bounds[:, None] * weights.reshape(len(terms), -1), axis=0)
+    bounds = None if terms is None else [_lobe_bound(t, lobe) for t, lobe in zip(terms, model.lobes)]
+    if bounds is not None and all(b is not None for b in bounds):
+        # per lobe: the exact maximum (closed form) or an upper bound; their weighted sum bounds the model's maximum
+        value = np.sum(np.asarray(bounds)[:, None] * weights.reshape(len(terms), -1), axis=0)
         exact = all(t.closed_form_max for t in terms)
         if not exact and np.any(value > 1.0 + ENERGY_TOLERANCE):
             value = None  # the bound does not decide: measure
@@ -104,6 +105,27 @@ def physical_violation(brdf) -> str | None:
         worst = int(np.nanargmax(np.where(np.isfinite(value), value, np.inf)))
         return (f"max albedo {value[worst]:.6g} > 1 in channel {channels[worst]!r} "
                 "(it reflects more light than it receives)")
+    return None
+
+
+def _lobe_bound(term, lobe) -> float | None:
+    """An upper bound of one lobe's maximum directional albedo without a quadrature, or None (then measured).
+
+    The closed-form normal albedo (exact: the maximum of a lobe in N·H or R·V without Fresnel); 1 for a
+    microfacet lobe without Fresnel (``fitkit._fit._energy``); for GGX with Schlick's Fresnel, the shipped
+    albedo table's maximum inflated by the fit's ``MARGIN`` (``fitkit._fit._albedo_table``, within 2·10⁻³ of
+    the dense ``fitkit.max_albedo`` and below it × ``MARGIN`` at random (α, f0): tests/test_albedo_table.py),
+    and never above 1 (F ≤ 1) — inside the table's range of α and for f0 in [0, 1] only.
+    """
+    if term.closed_form_max:
+        return float(lobe.normal_albedo())
+    if term.unit_bound:
+        return 1.0
+    if isinstance(lobe, SchlickFresnel) and type(lobe.lobe) is GGX:
+        alpha, f0 = float(lobe.lobe.alpha), float(lobe.f0)
+        if ALPHA_RANGE[0] <= alpha <= ALPHA_RANGE[1] and 0.0 <= f0 <= 1.0:
+            table = float(table_max_albedo(alpha, f0, lobe.lobe.masking, np.float64, xp=np))
+            return min(1.0, MARGIN * table)
     return None
 
 

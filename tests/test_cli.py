@@ -643,7 +643,8 @@ def test_physics_check_is_remembered_by_content(tmp_path, monkeypatch):
     from fitkit import _energy_report
 
     monkeypatch.setattr(_energy_report, "cache_folder", lambda: tmp_path / "cache")  # this test's own folder
-    model = fitkit.Model([fitkit.Lambert(), fitkit.SchlickFresnel(fitkit.GGX(0.2), 0.04)],
+    # Beckmann with Fresnel: no bound decides it (GGX with Fresnel has the table's, the next test)
+    model = fitkit.Model([fitkit.Lambert(), fitkit.SchlickFresnel(fitkit.Beckmann(0.2), 0.04)],
                          np.array([[0.3, 0.2, 0.1], [0.5, 0.5, 0.5]]), channels=("r", "g", "b"))
     assert _energy_report.physical_violation(model) is None
     assert len(list((tmp_path / "cache" / "physics").glob("*.json"))) == 1
@@ -652,6 +653,37 @@ def test_physics_check_is_remembered_by_content(tmp_path, monkeypatch):
     assert _energy_report.physical_violation(model) is None and calls == []  # remembered
     brighter = fitkit.Model(model.lobes, np.array([[0.3, 0.2, 0.1], [3.0, 3.0, 3.0]]), channels=("r", "g", "b"))
     assert "max albedo" in _energy_report.physical_violation(brighter) and len(calls) == 1  # measured
+
+
+def test_ggx_fresnel_bound_decides_without_a_quadrature(monkeypatch):
+    """GGX with Schlick's Fresnel: the albedo table's maximum × MARGIN bounds the lobe, so a model well inside the
+    budget passes the export's physics check with no dense quadrature (no program to compile); near the budget,
+    or outside the table's range of α, the dense ``fitkit.max_albedo`` decides."""
+    import numpy as np
+
+    import fitkit
+    from fitkit import _energy_report
+    from fitkit._fit._energy import MARGIN
+
+    monkeypatch.setattr(_energy_report, "cache_folder", lambda: None)  # nothing remembered: every call decides
+    calls = []
+    monkeypatch.setattr(_energy_report, "max_albedo", lambda m: calls.append(m) or fitkit.max_albedo(m))
+    coat = fitkit.SchlickFresnel(fitkit.GGX(0.2), 0.04)
+    model = fitkit.Model([fitkit.Lambert(), coat], np.array([[0.3, 0.2, 0.1], [0.5, 0.5, 0.5]]))
+    assert _energy_report.physical_violation(model) is None and calls == []
+    dense = float(np.asarray(fitkit.max_albedo(fitkit.Model([coat], np.array([[1.0]]))).value)[0])
+    (term,) = fitkit._model_file.spec_of_model(fitkit.Model([coat], np.array([[1.0]]))).terms
+    bound = _energy_report._lobe_bound(term, coat)
+    assert dense <= bound <= MARGIN * dense * 1.003  # an upper bound, within the table's accuracy of the maximum
+    # physical, but the bound exceeds the budget: measured, and passes
+    assert _energy_report.physical_violation(fitkit.Model([coat], np.array([[0.995 / dense]]))) is None
+    assert len(calls) == 1
+    # not physical: measured, and refused
+    assert "max albedo" in _energy_report.physical_violation(fitkit.Model([coat], np.array([[1.01 / dense]])))
+    assert len(calls) == 2
+    # α below the table's range: measured
+    sharp = fitkit.Model([fitkit.SchlickFresnel(fitkit.GGX(5e-4), 0.04)], np.array([[0.5]]))
+    assert _energy_report.physical_violation(sharp) is None and len(calls) == 3
 
 
 def test_render_without_mitsuba_is_one_line(tmp_path, capsys, monkeypatch):

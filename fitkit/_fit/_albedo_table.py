@@ -67,12 +67,16 @@ def _tables() -> dict:
         return {name: z[name] for name in z.files}
 
 
-def table_max_albedo(alpha, f0, masking: str, dtype):
-    """max over ``THETA`` of the tabulated albedo of SchlickFresnel(GGX(α, masking), f0) (traceable)."""
-    table = jnp.asarray(_tables()[masking], dtype)  # (2, A, T)
+def table_max_albedo(alpha, f0, masking: str, dtype, xp=jnp):
+    """max over ``THETA`` of the tabulated albedo of SchlickFresnel(GGX(α, masking), f0) (traceable).
+
+    ``xp``: the array module, ``jax.numpy`` (default, inside the fit) or ``numpy`` (the export's physics
+    check, ``fitkit._energy_report``: no program to compile for one model); the same arithmetic.
+    """
+    table = xp.asarray(_tables()[masking], dtype)  # (2, A, T)
     lo, hi = math.log(ALPHA_RANGE[0]), math.log(ALPHA_RANGE[1])
-    x = (jnp.log(jnp.clip(alpha, ALPHA_RANGE[0], ALPHA_RANGE[1])) - lo) / (hi - lo) * (N_ALPHA - 1)
-    i = jnp.clip(jnp.floor(x), 0, N_ALPHA - 2).astype(jnp.int32)
+    x = (xp.log(xp.clip(alpha, ALPHA_RANGE[0], ALPHA_RANGE[1])) - lo) / (hi - lo) * (N_ALPHA - 1)
+    i = xp.clip(xp.floor(x), 0, N_ALPHA - 2).astype(xp.int32)
     t = x - i
     curves = table[:, i] * (1.0 - t) + table[:, i + 1] * t  # (2, T)
-    return jnp.max(f0 * curves[0] + (1.0 - f0) * curves[1])
+    return xp.max(f0 * curves[0] + (1.0 - f0) * curves[1])
