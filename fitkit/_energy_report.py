@@ -112,21 +112,27 @@ def _lobe_bound(term, lobe) -> float | None:
     """An upper bound of one lobe's maximum directional albedo without a quadrature, or None (then measured).
 
     The closed-form normal albedo (exact: the maximum of a lobe in N·H or R·V without Fresnel); 1 for a
-    microfacet lobe without Fresnel (``fitkit._fit._energy``); for GGX with Schlick's Fresnel, the shipped
-    albedo table's maximum inflated by the fit's ``MARGIN`` (``fitkit._fit._albedo_table``, within 2·10⁻³ of
-    the dense ``fitkit.max_albedo`` and below it × ``MARGIN`` at random (α, f0): tests/test_albedo_table.py),
-    and never above 1 (F ≤ 1) — inside the table's range of α and for f0 in [0, 1] only.
+    microfacet lobe without Fresnel (``fitkit._fit._energy``). With Schlick's Fresnel and f0 in [0, 1],
+    F ∈ [f0, 1], so the lobe's albedo is at most its base lobe's at every incidence: the base's bound; for
+    GGX inside the table's range of α, also the shipped albedo table's maximum inflated by the fit's ``MARGIN``
+    (``fitkit._fit._albedo_table``, within 2·10⁻³ of the dense ``fitkit.max_albedo`` and below it × ``MARGIN``
+    at random (α, f0): tests/test_albedo_table.py); the smaller of the two.
     """
     if term.closed_form_max:
         return float(lobe.normal_albedo())
     if term.unit_bound:
         return 1.0
-    if isinstance(lobe, SchlickFresnel) and type(lobe.lobe) is GGX:
-        alpha, f0 = float(lobe.lobe.alpha), float(lobe.f0)
-        if ALPHA_RANGE[0] <= alpha <= ALPHA_RANGE[1] and 0.0 <= f0 <= 1.0:
-            table = float(table_max_albedo(alpha, f0, lobe.lobe.masking, np.float64, xp=np))
-            return min(1.0, MARGIN * table)
-    return None
+    if not (isinstance(lobe, SchlickFresnel) and 0.0 <= float(lobe.f0) <= 1.0):
+        return None
+    bounds = []
+    if term.family.closed_form_max:
+        bounds.append(float(lobe.lobe.normal_albedo()))
+    elif term.family.unit_bound:
+        bounds.append(1.0)
+    if type(lobe.lobe) is GGX and ALPHA_RANGE[0] <= float(lobe.lobe.alpha) <= ALPHA_RANGE[1]:
+        table = float(table_max_albedo(float(lobe.lobe.alpha), float(lobe.f0), lobe.lobe.masking, np.float64, xp=np))
+        bounds.append(MARGIN * table)
+    return min(bounds) if bounds else None
 
 
 def _content_key(model) -> str:

@@ -643,9 +643,10 @@ def test_physics_check_is_remembered_by_content(tmp_path, monkeypatch):
     from fitkit import _energy_report
 
     monkeypatch.setattr(_energy_report, "cache_folder", lambda: tmp_path / "cache")  # this test's own folder
-    # Beckmann with Fresnel: no bound decides it (GGX with Fresnel has the table's, the next test)
+    # Beckmann with Fresnel, bright enough that its bound (F ≤ 1: the unit bound, the next test) does not decide:
+    # measured (max albedo 0.3 + 1.5 · 0.452 = 0.978 in the first channel)
     model = fitkit.Model([fitkit.Lambert(), fitkit.SchlickFresnel(fitkit.Beckmann(0.2), 0.04)],
-                         np.array([[0.3, 0.2, 0.1], [0.5, 0.5, 0.5]]), channels=("r", "g", "b"))
+                         np.array([[0.3, 0.2, 0.1], [1.5, 1.5, 1.5]]), channels=("r", "g", "b"))
     assert _energy_report.physical_violation(model) is None
     assert len(list((tmp_path / "cache" / "physics").glob("*.json"))) == 1
     calls = []
@@ -655,10 +656,11 @@ def test_physics_check_is_remembered_by_content(tmp_path, monkeypatch):
     assert "max albedo" in _energy_report.physical_violation(brighter) and len(calls) == 1  # measured
 
 
-def test_ggx_fresnel_bound_decides_without_a_quadrature(monkeypatch):
-    """GGX with Schlick's Fresnel: the albedo table's maximum × MARGIN bounds the lobe, so a model well inside the
-    budget passes the export's physics check with no dense quadrature (no program to compile); near the budget,
-    or outside the table's range of α, the dense ``fitkit.max_albedo`` decides."""
+def test_fresnel_bounds_decide_without_a_quadrature(monkeypatch):
+    """A Fresnel lobe is bounded by its base lobe (F ≤ 1), GGX with Fresnel also by the albedo table's maximum ×
+    MARGIN, so a model well inside the budget passes the export's physics check with no dense quadrature (no
+    program to compile); near the budget, or outside the table's range of α, the dense ``fitkit.max_albedo``
+    decides."""
     import numpy as np
 
     import fitkit
@@ -671,6 +673,13 @@ def test_ggx_fresnel_bound_decides_without_a_quadrature(monkeypatch):
     coat = fitkit.SchlickFresnel(fitkit.GGX(0.2), 0.04)
     model = fitkit.Model([fitkit.Lambert(), coat], np.array([[0.3, 0.2, 0.1], [0.5, 0.5, 0.5]]))
     assert _energy_report.physical_violation(model) is None and calls == []
+    # a polynomial NDF with Fresnel (the unit bound) and Blinn with Fresnel (Blinn's closed-form normal albedo)
+    ndf = fitkit.Model([fitkit.Lambert(), fitkit.SchlickFresnel(fitkit.PolyNDF([1.0, 0.5, 0.2], 0.8), 0.04)],
+                       np.array([[0.5], [0.4]]))
+    blinn = fitkit.Model([fitkit.Lambert(), fitkit.SchlickFresnel(fitkit.BlinnPhong(100.0), 0.04)],
+                         np.array([[0.5], [0.02]]))
+    assert _energy_report.physical_violation(ndf) is None and _energy_report.physical_violation(blinn) is None
+    assert calls == []
     dense = float(np.asarray(fitkit.max_albedo(fitkit.Model([coat], np.array([[1.0]]))).value)[0])
     (term,) = fitkit._model_file.spec_of_model(fitkit.Model([coat], np.array([[1.0]]))).terms
     bound = _energy_report._lobe_bound(term, coat)
@@ -681,9 +690,10 @@ def test_ggx_fresnel_bound_decides_without_a_quadrature(monkeypatch):
     # not physical: measured, and refused
     assert "max albedo" in _energy_report.physical_violation(fitkit.Model([coat], np.array([[1.01 / dense]])))
     assert len(calls) == 2
-    # α below the table's range: measured
-    sharp = fitkit.Model([fitkit.SchlickFresnel(fitkit.GGX(5e-4), 0.04)], np.array([[0.5]]))
-    assert _energy_report.physical_violation(sharp) is None and len(calls) == 3
+    # α below the table's range, a weight above 1 (the unit bound does not decide): measured, and decided by it
+    sharp = fitkit.Model([fitkit.SchlickFresnel(fitkit.GGX(5e-4), 0.04)], np.array([[1.2]]))
+    measured = float(np.asarray(fitkit.max_albedo(sharp).value)[0])
+    assert (_energy_report.physical_violation(sharp) is None) == (measured <= 1.0 + 1e-6) and len(calls) == 3
 
 
 def test_render_without_mitsuba_is_one_line(tmp_path, capsys, monkeypatch):
