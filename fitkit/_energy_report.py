@@ -8,10 +8,9 @@ from ._albedo import albedo, max_albedo
 from ._atomic import write_text
 from ._cachedir import cache_folder
 from ._door.model_file import is_model_file_argument
-from ._fit._albedo_table import ALPHA_RANGE, table_max_albedo
-from ._fit._energy import MARGIN
+from ._fit._energy import bound_without_quadrature
 from ._lobe_string import lobe_from_string
-from ._lobes import GGX, AbstractLobe, SchlickFresnel
+from ._lobes import AbstractLobe
 from ._model import Model
 from ._model_file import load_model, model_to_dict, spec_of_model
 
@@ -66,7 +65,7 @@ def physical_violation(brdf) -> str | None:
     Finite parameters; non-negative weights and polynomial lobes (checked on the lobe's support); max
     directional albedo ≤ 1 + ``ENERGY_TOLERANCE`` per channel — the closed-form normal albedo where every
     lobe's maximum is at normal incidence (``_families``: no Fresnel, no microfacet), the weighted sum of the
-    lobes' bounds (:func:`_lobe_bound`) where that sum decides, else the dense ``fitkit.max_albedo``.
+    lobes' bounds (``_fit._energy.bound_without_quadrature``) where that sum decides, else the dense ``fitkit.max_albedo``.
     """
     import jax
 
@@ -87,7 +86,7 @@ def physical_violation(brdf) -> str | None:
         terms = spec_of_model(model).terms
     except ValueError:  # lobes without a spec name: measured
         terms = None
-    bounds = None if terms is None else [_lobe_bound(t, lobe) for t, lobe in zip(terms, model.lobes)]
+    bounds = None if terms is None else [bound_without_quadrature(t, lobe) for t, lobe in zip(terms, model.lobes)]
     if bounds is not None and all(b is not None for b in bounds):
         # per lobe: the exact maximum (closed form) or an upper bound; their weighted sum bounds the model's maximum
         value = np.sum(np.asarray(bounds)[:, None] * weights.reshape(len(terms), -1), axis=0)
@@ -106,33 +105,6 @@ def physical_violation(brdf) -> str | None:
         return (f"max albedo {value[worst]:.6g} > 1 in channel {channels[worst]!r} "
                 "(it reflects more light than it receives)")
     return None
-
-
-def _lobe_bound(term, lobe) -> float | None:
-    """An upper bound of one lobe's maximum directional albedo without a quadrature, or None (then measured).
-
-    The closed-form normal albedo (exact: the maximum of a lobe in N·H or R·V without Fresnel); 1 for a
-    microfacet lobe without Fresnel (``fitkit._fit._energy``). With Schlick's Fresnel and f0 in [0, 1],
-    F ∈ [f0, 1], so the lobe's albedo is at most its base lobe's at every incidence: the base's bound; for
-    GGX inside the table's range of α, also the shipped albedo table's maximum inflated by the fit's ``MARGIN``
-    (``fitkit._fit._albedo_table``, within 2·10⁻³ of the dense ``fitkit.max_albedo`` and below it × ``MARGIN``
-    at random (α, f0): tests/test_albedo_table.py); the smaller of the two.
-    """
-    if term.closed_form_max:
-        return float(lobe.normal_albedo())
-    if term.unit_bound:
-        return 1.0
-    if not (isinstance(lobe, SchlickFresnel) and 0.0 <= float(lobe.f0) <= 1.0):
-        return None
-    bounds = []
-    if term.family.closed_form_max:
-        bounds.append(float(lobe.lobe.normal_albedo()))
-    elif term.family.unit_bound:
-        bounds.append(1.0)
-    if type(lobe.lobe) is GGX and ALPHA_RANGE[0] <= float(lobe.lobe.alpha) <= ALPHA_RANGE[1]:
-        table = float(table_max_albedo(float(lobe.lobe.alpha), float(lobe.f0), lobe.lobe.masking, np.float64, xp=np))
-        bounds.append(MARGIN * table)
-    return min(bounds) if bounds else None
 
 
 def _content_key(model) -> str:

@@ -665,7 +665,7 @@ def test_fresnel_bounds_decide_without_a_quadrature(monkeypatch):
 
     import fitkit
     from fitkit import _energy_report
-    from fitkit._fit._energy import MARGIN
+    from fitkit._fit._energy import MARGIN, bound_without_quadrature
 
     monkeypatch.setattr(_energy_report, "cache_folder", lambda: None)  # nothing remembered: every call decides
     calls = []
@@ -682,7 +682,7 @@ def test_fresnel_bounds_decide_without_a_quadrature(monkeypatch):
     assert calls == []
     dense = float(np.asarray(fitkit.max_albedo(fitkit.Model([coat], np.array([[1.0]]))).value)[0])
     (term,) = fitkit._model_file.spec_of_model(fitkit.Model([coat], np.array([[1.0]]))).terms
-    bound = _energy_report._lobe_bound(term, coat)
+    bound = bound_without_quadrature(term, coat)
     assert dense <= bound <= MARGIN * dense * 1.003  # an upper bound, within the table's accuracy of the maximum
     # physical, but the bound exceeds the budget: measured, and passes
     assert _energy_report.physical_violation(fitkit.Model([coat], np.array([[0.995 / dense]]))) is None

@@ -38,7 +38,7 @@ import numpy as np
 
 from .._albedo import _lobe_albedo_one
 from .._lobes import GGX, SchlickFresnel
-from ._albedo_table import table_max_albedo
+from ._albedo_table import ALPHA_RANGE, table_max_albedo
 
 MARGIN = 1.02
 RADIAL_ORDER = 4
@@ -144,6 +144,34 @@ def albedo_estimate_and_bound(term, lobe, dtype, nat=None):
         free = _fresnel_free_bound(term, nat, dtype)
         value, bound = jnp.minimum(value, free), jnp.minimum(bound, free)
     return value, bound
+
+
+def bound_without_quadrature(term, lobe) -> float | None:
+    """An upper bound of one lobe's maximum directional albedo without a quadrature, or None (then measured), in
+    NumPy: the export's physics check (``fitkit._energy_report.physical_violation``) on one concrete model.
+
+    The bounds of the module docstring: the closed-form normal albedo (exact: the maximum of a lobe in N·H or R·V
+    without Fresnel); 1 for a microfacet lobe without Fresnel. With Schlick's Fresnel and f0 in [0, 1],
+    F ∈ [f0, 1], so the lobe's albedo is at most its base lobe's at every incidence: the base's bound; for
+    GGX inside the table's range of α, also the shipped albedo table's maximum inflated by the fit's ``MARGIN``
+    (``_albedo_table``, within 2·10⁻³ of the dense ``fitkit.max_albedo`` and below it × ``MARGIN``
+    at random (α, f0): tests/test_albedo_table.py); the smaller of the two.
+    """
+    if term.closed_form_max:
+        return float(lobe.normal_albedo())
+    if term.unit_bound:
+        return 1.0
+    if not (isinstance(lobe, SchlickFresnel) and 0.0 <= float(lobe.f0) <= 1.0):
+        return None
+    bounds = []
+    if term.family.closed_form_max:
+        bounds.append(float(lobe.lobe.normal_albedo()))
+    elif term.family.unit_bound:
+        bounds.append(1.0)
+    if type(lobe.lobe) is GGX and ALPHA_RANGE[0] <= float(lobe.lobe.alpha) <= ALPHA_RANGE[1]:
+        table = table_max_albedo(float(lobe.lobe.alpha), float(lobe.f0), lobe.lobe.masking, np.float64, xp=np)
+        bounds.append(MARGIN * float(table))
+    return min(bounds) if bounds else None
 
 
 def albedo_bound(term, lobe, dtype, nat=None):
