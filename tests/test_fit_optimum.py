@@ -188,6 +188,42 @@ def test_vanished_lobe_is_reported(with_peak):
     assert int(out["result"]) == int(expected)
 
 
+def test_vanished_check_of_a_batch_is_the_check_of_each_element():
+    """The vanished-lobe probe runs for a vmapped batch only when one of its elements has a dead lobe
+    (``_diagnostics._where_dead``): every element's code is the one its own diagnostics give, in batches with
+    a vanished lobe, with a dead lobe that is right (diffuse data), and with no dead lobe at all."""
+    import jax
+
+    from fitkit._fit._data import prepare
+    from fitkit._fit._diagnostics import diagnostics
+
+    rng = np.random.default_rng(9)
+    spec = fitkit.parse_spec("lambert+ggx:fresnel")
+    opts = fitkit.FitOptions(loss="cosine")
+    theta = jnp.concatenate([t.init_raw(300.0, jnp.float64) for t in spec.terms])
+    lobe = fitkit.BlinnPhong(300.0)
+    datas, raws = [], []
+    for with_peak, alive in ((True, False), (False, False), (True, True), (False, True)):
+        ks = 0.3 / float(lobe.normal_albedo()) if with_peak else 0.0
+        truth = fitkit.Model([fitkit.Lambert(), lobe], np.stack([[0.4, 0.4, 0.4], np.full(3, ks)]))
+        s = campaign(rng, truth, width=0.06)
+        datas.append(prepare(s.wi, s.wo, s.values, s.weights, jnp.float64))
+        raws.append(jnp.concatenate([theta, jnp.log(jnp.asarray([[0.4] * 3, [0.3 if alive else 1e-130] * 3]))
+                                     .reshape(-1)]))
+
+    def codes(data, raw):
+        return diagnostics(spec, opts, data, raw, jnp.asarray(1.0), jnp.asarray(0), jnp.asarray(3),
+                           jnp.asarray(1.0))["result"]
+
+    one = [int(codes(d, r)) for d, r in zip(datas, raws)]
+    assert one[:2] == [int(fitkit.RESULTS.lobe_vanished._value), int(fitkit.RESULTS.successful._value)]
+    batched = jax.jit(jax.vmap(codes))
+    for members in ((0, 1, 2, 3), (1, 3), (2, 3), (0, 2)):
+        stacked = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[datas[k] for k in members])
+        got = batched(stacked, jnp.stack([raws[k] for k in members]))
+        assert [int(c) for c in got] == [one[k] for k in members], members
+
+
 def test_glossy_fits_never_end_successful_with_a_dead_lobe():
     """Over glossy truths and the mismatched families that struggle most with them: a specular lobe at
     (near) zero energy is never reported `successful`."""

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+from jax.custom_batching import custom_vmap
 
 from .._lobes import BlinnPhong
 from .._model import Model
@@ -24,13 +25,11 @@ from ._scan import PROBE_WIDTHS, loss_residual, proxy_weights
 VANISHED_SHARE = 1e-4
 #: a vanished lobe is flagged when a lobe at one of the probe widths would explain this share of the loss
 VANISHED_GAIN = 0.05
-#: Blinn–Phong exponents of the vanished-lobe probe (80° to 0.7° wide at half maximum)
-def _vanished(spec, opts, data, f, weights, estimates):
-    """True when a specular lobe carries no energy while a lobe at one of ``PROBE_WIDTHS`` would explain
-    ≥ ``VANISHED_GAIN`` of the remaining loss (probed with Blinn–Phong lobes, whatever the family)."""
-    share = jnp.max(weights * estimates[:, None], axis=1)  # (L,)
-    specular = jnp.asarray([t.specular for t in spec.terms])
-    dead = jnp.any(specular & (share < VANISHED_SHARE))
+
+
+def _probe_gain(opts, data, f):
+    """max over ``PROBE_WIDTHS`` of the share of the loss a Blinn–Phong lobe at that width, scaled by its
+    least-squares weight per channel, would explain; and the loss itself."""
     W = proxy_weights(opts.loss, data)  # (Cw, N)
     resid = (data.y - f).T  # (C, N)
     loss = 0.5 * jnp.sum(W * resid**2)
@@ -46,7 +45,44 @@ def _vanished(spec, opts, data, f, weights, estimates):
         return jnp.sum(0.5 * num**2 / den)
 
     best = jnp.max(jax.vmap(gain)(jnp.asarray(PROBE_WIDTHS, f.dtype)))
-    return dead & (best > VANISHED_GAIN * loss)
+    return best > VANISHED_GAIN * loss
+
+
+def _where_dead(probe):
+    """``probe`` run only where it can matter: ``f(dead, *arrays) = dead & probe(*arrays)``.
+
+    One material: a ``lax.cond`` on ``dead``. Under ``vmap`` a cond on a batched predicate would run the probe
+    for every element and select; the batching rule instead runs the vmapped probe once for the whole batch if any
+    element has a dead lobe, and not at all otherwise (the common case: on one-channel Lambert + Blinn–Phong
+    fits, 2000 samples, the probe was a third of the diagnostics program).
+    """
+    @custom_vmap
+    def run(dead, *arrays):
+        return jax.lax.cond(dead, lambda a: probe(*a), lambda a: jnp.asarray(False), arrays)
+
+    @run.def_vmap
+    def _(axis_size, in_batched, dead, *arrays):
+        dead = dead if in_batched[0] else jnp.broadcast_to(dead, (axis_size,))
+        axes = tuple(0 if b else None for b in in_batched[1:])
+        found = jax.lax.cond(jnp.any(dead), lambda a: jax.vmap(probe, in_axes=axes)(*a),
+                             lambda a: jnp.zeros((axis_size,), bool), arrays)
+        return dead & found, True
+
+    return run
+
+
+def _vanished(spec, opts, data, f, weights, estimates):
+    """True when a specular lobe carries no energy while a lobe at one of ``PROBE_WIDTHS`` would explain
+    ≥ ``VANISHED_GAIN`` of the remaining loss (probed with Blinn–Phong lobes, whatever the family)."""
+    share = jnp.max(weights * estimates[:, None], axis=1)  # (L,)
+    specular = jnp.asarray([t.specular for t in spec.terms])
+    dead = jnp.any(specular & (share < VANISHED_SHARE))
+    leaves, tree = jax.tree_util.tree_flatten(data)
+
+    def probe(f, *leaves):
+        return _probe_gain(opts, jax.tree_util.tree_unflatten(tree, leaves), f)
+
+    return _where_dead(probe)(dead, f, *leaves)
 
 
 def diagnostics(spec, opts: FitOptions, data: FitData, raw, loss, solver_code, steps, scale):
