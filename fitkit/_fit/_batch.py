@@ -23,7 +23,7 @@ from .._samples import Samples
 from ._core import fit_free_core, fit_strict_core, fit_warm_core
 from ._fit import free_options, spec_of, submit_program
 from ._options import FitOptions, fit_options
-from ._programs import Program
+from ._programs import Program, pad_samples
 from ._result import RESULTS, BatchFitResult, code_of
 
 _free_vmapped = Program("fit-batch-free", fit_free_core, vmapped=True, n_arrays=4)
@@ -140,8 +140,11 @@ def _chunked(program, spec, opts, arrays, index, chunk, devices=(None,)):
             outs.append({key: np.asarray(v)[:n] for key, v in out.items()})
         idx = index[start:start + chunk]
         n = len(idx)
-        idx = np.concatenate([idx, np.full(chunk - n, idx[0])]) if n < chunk else idx
-        part = tuple(a[idx] for a in arrays)
+        if n == chunk and idx[-1] - idx[0] == n - 1 and np.all(np.diff(idx) == 1):
+            part = tuple(a[idx[0]:idx[0] + n] for a in arrays)  # a run of elements: views, no copy
+        else:
+            idx = np.concatenate([idx, np.full(chunk - n, idx[0])]) if n < chunk else idx
+            part = tuple(a[idx] for a in arrays)
         # samples (padded to a bucket), then extras
         pending.append((n, submit_program(program, spec, opts, part[:4], *part[4:], device=devices[k % len(devices)])))
     outs.extend({key: np.asarray(v)[:n] for key, v in out.items()} for n, out in pending)
@@ -204,6 +207,9 @@ def fit_arrays(spec, opts: FitOptions, arrays, channels, chunk_size: int, starts
     × devices is cut into one chunk per device.
     """
     t0 = time.perf_counter() if t0 is None else t0
+    # padded to the sample bucket once for the whole batch, not once per chunk (``submit_program`` then has
+    # nothing to pad)
+    arrays = pad_samples(*(np.asarray(a) for a in arrays))
     wi, wo, y, w = arrays
     B = y.shape[0]
     devices = batch_devices(devices)
