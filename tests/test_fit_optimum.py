@@ -224,6 +224,26 @@ def test_vanished_check_of_a_batch_is_the_check_of_each_element():
         assert [int(c) for c in got] == [one[k] for k in members], members
 
 
+def test_probe_of_a_batch_is_one_cond_on_any_dead_element():
+    """``_where_dead`` under ``vmap`` is one cond on "any element dead" around the vmapped probe (a plain cond on
+    a batched predicate becomes a select that runs the probe for every element), with the values of
+    ``dead & probe`` per element, batched or not."""
+    import jax
+
+    from fitkit._fit._diagnostics import _where_dead
+
+    f = _where_dead(lambda x: jnp.sum(x) > 0)
+    dead = jnp.asarray([True, False, True])
+    x = jnp.asarray([[1.0, 2.0], [3.0, 4.0], [-5.0, 1.0]])
+    jaxpr = jax.make_jaxpr(jax.vmap(f))(dead, x)
+    conds = [e for e in jaxpr.eqns if e.primitive.name == "cond"]
+    assert len(conds) == 1 and not any(e.primitive.name == "select_n" for e in jaxpr.eqns), jaxpr
+    assert [bool(v) for v in jax.vmap(f)(dead, x)] == [True, False, False]
+    assert not any(bool(v) for v in jax.vmap(f)(jnp.zeros(3, bool), x))
+    assert [bool(f(d, v)) for d, v in zip(dead, x)] == [True, False, False]
+    assert [bool(v) for v in jax.vmap(f, in_axes=(None, 0))(jnp.asarray(True), x)] == [True, True, False]
+
+
 def test_glossy_fits_never_end_successful_with_a_dead_lobe():
     """Over glossy truths and the mismatched families that struggle most with them: a specular lobe at
     (near) zero energy is never reported `successful`."""
