@@ -140,7 +140,7 @@ def _chunked(program, spec, opts, arrays, index, chunk, devices=(None,)):
             outs.append({key: np.asarray(v)[:n] for key, v in out.items()})
         idx = index[start:start + chunk]
         n = len(idx)
-        if n == chunk and idx[-1] - idx[0] == n - 1 and np.all(np.diff(idx) == 1):
+        if n == chunk and np.all(np.diff(idx) == 1):
             part = tuple(a[idx[0]:idx[0] + n] for a in arrays)  # a run of elements: views, no copy
         else:
             idx = np.concatenate([idx, np.full(chunk - n, idx[0])]) if n < chunk else idx

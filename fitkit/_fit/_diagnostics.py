@@ -28,8 +28,8 @@ VANISHED_GAIN = 0.05
 
 
 def _probe_gain(opts, data, f):
-    """max over ``PROBE_WIDTHS`` of the share of the loss a Blinn–Phong lobe at that width, scaled by its
-    least-squares weight per channel, would explain; and the loss itself."""
+    """Whether a Blinn–Phong lobe at one of ``PROBE_WIDTHS``, scaled by its least-squares weight per channel,
+    would explain ≥ ``VANISHED_GAIN`` of the loss of the model values ``f``."""
     W = proxy_weights(opts.loss, data)  # (Cw, N)
     resid = (data.y - f).T  # (C, N)
     loss = 0.5 * jnp.sum(W * resid**2)
