@@ -43,3 +43,23 @@ def test_padding_rows_are_ignored_by_the_data_check_and_the_fit():
     zero = fitkit.Samples(s.wi, s.wo, np.zeros_like(np.asarray(s.values)), s.weights, channels=s.channels)
     with pytest.raises(ValueError, match="zero"):
         fitkit.fit("lambert+blinn", zero)
+
+
+def test_small_batches_share_one_program_per_power_of_two():
+    """A batch smaller than its chunk size is chunked to the smallest power of two that holds it (padded lanes
+    repeat an element): batches of 5 to 8 materials run one compiled free program, and each element's fit is
+    the same in every batch it is part of."""
+    # private on purpose: the batch's free-phase program, whose compiled calls are keyed by shapes
+    from fitkit._fit._batch import _free_vmapped
+
+    truth = fitkit.Model([fitkit.Lambert(), fitkit.BlinnPhong(40.0)], np.array([[0.5, 0.4, 0.3], [0.3, 0.3, 0.3]]),
+                         channels=("r", "g", "b"))
+    items = [ds.synthesize(truth, "cosine:n=200", noise="mult:0.01", seed=k) for k in range(8)]
+    before = set(_free_vmapped._calls)
+    fits = {B: fitkit.fit_batch("lambert+blinn", items[:B]) for B in (5, 6, 7, 8)}
+    new = [key for key in _free_vmapped._calls if key not in before]
+    assert len(new) <= 1 and all(key[3][0][0][0] == 8 for key in new), new
+    for B, r in fits.items():
+        assert r.params.shape[0] == B and np.all(r.result == 0)
+        np.testing.assert_array_equal(r.params, fits[8].params[:B])
+        np.testing.assert_array_equal(r.loss, fits[8].loss[:B])

@@ -100,7 +100,9 @@ def strict_chunk(count: int, chunk: int) -> int:
     """The chunk of the strict re-run of ``count`` elements: the smallest power of two that holds them, at
     most the free phase's ``chunk``. A chunk is padded by repeating an element, and every padded lane costs a
     full strict solve: one element beyond the budget in a chunk of 128 cost 128 strict solves. Powers of two
-    keep the compiled strict programs few (log₂ chunk + 1 at most; each is cached like the free one)."""
+    keep the compiled strict programs few (log₂ chunk + 1 at most; each is cached like the free one). A batch
+    smaller than its ``chunk_size`` is chunked the same way in the free phase: batches of 5, 6, 7 or 8 materials
+    share one program instead of compiling four."""
     return min(chunk, 1 << max(count - 1, 0).bit_length())
 
 
@@ -204,7 +206,7 @@ def fit_arrays(spec, opts: FitOptions, arrays, channels, chunk_size: int, starts
     ``fixed_chunk``: every call in chunks of ``chunk_size`` even when B is smaller (padded), so that batches of
     varying sizes (a capture's tiles, whose masked texels differ) share one compiled program per phase.
     ``devices``: as :func:`batch_devices` (checked); without ``fixed_chunk`` a batch smaller than ``chunk_size``
-    × devices is cut into one chunk per device.
+    × devices is cut into one chunk per device, the smallest power of two that holds its share (:func:`strict_chunk`).
     """
     t0 = time.perf_counter() if t0 is None else t0
     # padded to the sample bucket once for the whole batch, not once per chunk (``submit_program`` then has
@@ -215,7 +217,7 @@ def fit_arrays(spec, opts: FitOptions, arrays, channels, chunk_size: int, starts
     devices = batch_devices(devices)
     if len(devices) == 1 and devices[0] == batch_devices()[0]:
         devices = (None,)  # JAX's first default device: the arrays go where JAX puts them, uncommitted
-    chunk = chunk_size if fixed_chunk else min(chunk_size, -(-B // len(devices)))
+    chunk = chunk_size if fixed_chunk else strict_chunk(-(-B // len(devices)), chunk_size)
     if starts is None:
         out = _chunked(_free_vmapped, spec, free_options(opts), arrays, np.arange(B), chunk, devices)
     else:
