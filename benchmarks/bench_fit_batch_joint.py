@@ -105,7 +105,7 @@ def main():
     samples = [fitkit.Samples(wi, wo, y) for wi, wo, y in data]
 
     # the same call once before the timed one: every program it needs (the free chunk, the strict chunk of
-    # fit_batch's strict_chunk for this batch) compiled or loaded from the cache
+    # fit_batch's power_of_two_chunk for this batch) compiled or loaded from the cache
     t = time.perf_counter()
     fitkit.fit_batch(args.spec, samples, chunk_size=args.chunk, loss="cosine")
     compile_s = time.perf_counter() - t

@@ -33,7 +33,8 @@ import time
 
 
 def _tables(lines):
-    """(file names, function names, file locations, stack frames) of an HLO module's text."""
+    """(file locations, stack frames) of an HLO module's text: location id → (file, function, line), frame id →
+    (location id, parent frame id)."""
     files, funcs, locs, frames = {}, {}, {}, {}
     section = None
     for line in lines:

@@ -16,7 +16,7 @@ maximum over the angles.
 
 Why: inside ``fit_batch`` the reduced quadrature of ``_energy.quadrature_max_albedo`` takes 6.7 ms per material
 and 40 ms with its gradient, the table 1.2 µs and 5.5 µs (``benchmarks/bench_albedo_bound.py``); the strict phase
-evaluates the bound in every residual. With it (and ``_batch.strict_chunk``) the joint-path ``fit_batch`` on 100
+evaluates the bound in every residual. With it (and ``_batch.power_of_two_chunk``) the joint-path ``fit_batch`` on 100
 materials × 1500 samples went from 0.2–0.3× to 4.3× the scipy loop (``benchmarks/bench_fit_batch_joint.py``). ``tests/test_albedo_table.py``
 checks the table against freshly computed curves and its bound against the dense ``fitkit.max_albedo`` at
 random (α, f0) between the nodes, for every masking.

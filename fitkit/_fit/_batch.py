@@ -7,7 +7,7 @@ elements held on the host (NumPy) and sent to the device one chunk at a time, so
 bounded for 10⁶ fits; the last chunk is padded by repeating its first element, so a single
 compiled function serves them all. Under ``energy="strict"`` the elements whose free optimum
 breaks the energy bound (closed form, unit bound or reduced quadrature) are solved again by the
-strict phase, in chunks of their own (:func:`strict_chunk`: no larger than they need).
+strict phase, in chunks of their own (:func:`power_of_two_chunk`: no larger than they need).
 """
 
 from __future__ import annotations
@@ -96,13 +96,12 @@ def _warm_rounds(spec, opts, arrays, starts, chunk, devices):
     return out
 
 
-def strict_chunk(count: int, chunk: int) -> int:
-    """The chunk of the strict re-run of ``count`` elements: the smallest power of two that holds them, at
-    most the free phase's ``chunk``. A chunk is padded by repeating an element, and every padded lane costs a
-    full strict solve: one element beyond the budget in a chunk of 128 cost 128 strict solves. Powers of two
-    keep the compiled strict programs few (log₂ chunk + 1 at most; each is cached like the free one). A batch
-    smaller than its ``chunk_size`` is chunked the same way in the free phase: batches of 5, 6, 7 or 8 materials
-    share one program instead of compiling four."""
+def power_of_two_chunk(count: int, chunk: int) -> int:
+    """The chunk for ``count`` elements when fewer than ``chunk`` need one: the smallest power of two that holds
+    them, at most ``chunk``. A chunk is padded by repeating an element, and every padded lane costs a full solve:
+    one element beyond the budget in a strict re-run chunk of 128 cost 128 strict solves. Powers of two keep the
+    compiled programs few (log₂ chunk + 1 widths at most, each cached): the strict re-run's, and the free phase's
+    of a batch smaller than its ``chunk_size`` (batches of 5, 6, 7 or 8 materials share one program)."""
     return min(chunk, 1 << max(count - 1, 0).bit_length())
 
 
@@ -206,7 +205,7 @@ def fit_arrays(spec, opts: FitOptions, arrays, channels, chunk_size: int, starts
     ``fixed_chunk``: every call in chunks of ``chunk_size`` even when B is smaller (padded), so that batches of
     varying sizes (a capture's tiles, whose masked texels differ) share one compiled program per phase.
     ``devices``: as :func:`batch_devices` (checked); without ``fixed_chunk`` a batch smaller than ``chunk_size``
-    × devices is cut into one chunk per device, the smallest power of two that holds its share (:func:`strict_chunk`).
+    × devices is cut into one chunk per device, the smallest power of two that holds its share (:func:`power_of_two_chunk`).
     """
     t0 = time.perf_counter() if t0 is None else t0
     # padded to the sample bucket once for the whole batch, not once per chunk (``submit_program`` then has
@@ -217,7 +216,7 @@ def fit_arrays(spec, opts: FitOptions, arrays, channels, chunk_size: int, starts
     devices = batch_devices(devices)
     if len(devices) == 1 and devices[0] == batch_devices()[0]:
         devices = (None,)  # JAX's first default device: the arrays go where JAX puts them, uncommitted
-    chunk = chunk_size if fixed_chunk else strict_chunk(-(-B // len(devices)), chunk_size)
+    chunk = chunk_size if fixed_chunk else power_of_two_chunk(-(-B // len(devices)), chunk_size)
     if starts is None:
         out = _chunked(_free_vmapped, spec, free_options(opts), arrays, np.arange(B), chunk, devices)
     else:
@@ -228,7 +227,7 @@ def fit_arrays(spec, opts: FitOptions, arrays, channels, chunk_size: int, starts
         redo = np.flatnonzero(finite & np.any(out["energy"] > 1.0, axis=1))
         if redo.size:
             strict = _chunked(_strict_vmapped, spec, opts, arrays + (out["params"],), redo,
-                              strict_chunk(-(-redo.size // len(devices)), chunk), devices)
+                              power_of_two_chunk(-(-redo.size // len(devices)), chunk), devices)
             for k in out:
                 out[k][redo] = strict[k]
             active[redo] = True
