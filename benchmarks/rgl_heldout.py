@@ -153,7 +153,10 @@ DOC_TAIL = """
   could reach, not a result a user gets.
 - Where the peer's error is below fitkit's choice, read the energy table: the peer is unconstrained and can
   buy error with a max albedo above 1 (a model that reflects more light than it receives); fitkit's models
-  all stay within the budget.
+  all stay within the budget. docs/real_data_energy.md (`benchmarks/rgl_energy_gap.py`) fits the peer's own
+  model and objective with fitkit with and without the energy constraint on the same split: unconstrained,
+  fitkit lands on the peer's optimum on every file; where that optimum is above the budget the constrained
+  fit is the best model of the form within it, and its held-out error is what conserving energy costs there.
 """
 
 
