@@ -87,7 +87,9 @@ def _albedo_run(args, out):
     import fitkit
 
     brdf = fitkit.load_brdf(args.brdf)
-    report = fitkit.albedo_report(brdf, _csv_floats(args.theta, "--theta"))
+    theta = _csv_floats(args.theta, "--theta")
+    out.info(f"integrating the directional albedo of {args.brdf} over incidence ...")
+    report = fitkit.albedo_report(brdf, theta)
     lines = [f"{args.brdf}"]
     if report["normal_albedo"] is not None:
         lines.append(f"  normal albedo (closed form): {_fmt(report['normal_albedo'])}")
@@ -174,7 +176,12 @@ def _export_run(args, out):
     import fitkit
     import fitkit.export
 
+    from fitkit._energy_report import needs_quadrature
+
     model = fitkit.load_brdf(args.model)
+    if needs_quadrature(model):  # seconds to tens of seconds: say what the wait is for
+        out.info(f"checking the energy of {args.model}: measuring its max albedo over incidence by dense quadrature "
+                 "(no closed form or bound decides it for this model) ...")
     path = fitkit.export.write(model, args.output, args.format, name=args.name,
                                allow_unphysical=args.allow_unphysical)
     out.info(f"wrote {path}")

@@ -52,24 +52,18 @@ def albedo_report(brdf, theta_deg=(0.0, 30.0, 60.0, 80.0), *, limit: float = 1.0
     }
 
 
-
-
-
 #: a model exported or reported as physical has max albedo ≤ 1 + ENERGY_TOLERANCE in every channel
 ENERGY_TOLERANCE = 1e-6
 
 
-def physical_violation(brdf) -> str | None:
-    """Why a lobe or model is not physical, or None when it is (the checks every fitted model passes).
+def _as_model(brdf):
+    return Model([brdf], np.ones((1, 1))) if isinstance(brdf, AbstractLobe) else brdf
 
-    Finite parameters; non-negative weights and polynomial lobes (checked on the lobe's support); max
-    directional albedo ≤ 1 + ``ENERGY_TOLERANCE`` per channel — the closed-form normal albedo where every
-    lobe's maximum is at normal incidence (``_families``: no Fresnel, no microfacet), the weighted sum of the
-    lobes' bounds (``_fit._energy.bound_without_quadrature``) where that sum decides, else the dense ``fitkit.max_albedo``.
-    """
+
+def _static_violation(model) -> str | None:
+    """Why the model is not physical without measuring anything (parameters, weights, polynomial lobes), or None."""
     import jax
 
-    model = Model([brdf], np.ones((1, 1))) if isinstance(brdf, AbstractLobe) else brdf
     leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(model)
               if isinstance(x, (int, float)) or hasattr(x, "dtype")]
     if not all(np.all(np.isfinite(x)) for x in leaves if np.issubdtype(x.dtype, np.number)):
@@ -81,18 +75,48 @@ def physical_violation(brdf) -> str | None:
         base = getattr(lobe, "lobe", lobe)
         if hasattr(base, "min_on_support") and float(base.min_on_support()) < -1e-12:
             return f"lobe {k} ({type(base).__name__}) is negative on its support ({float(base.min_on_support()):.6g})"
-    value = None
+    return None
+
+
+def _bounded_max_albedo(model):
+    """The model's max albedo per channel where a closed form or the lobes' bounds decide the check, else None.
+
+    Per lobe the exact maximum (closed form) or an upper bound (``_fit._energy.bound_without_quadrature``); their
+    weighted sum bounds the model's maximum. An inexact sum above 1 + ``ENERGY_TOLERANCE`` does not decide.
+    """
     try:
         terms = spec_of_model(model).terms
     except ValueError:  # lobes without a spec name: measured
-        terms = None
-    bounds = None if terms is None else [bound_without_quadrature(t, lobe) for t, lobe in zip(terms, model.lobes)]
-    if bounds is not None and all(b is not None for b in bounds):
-        # per lobe: the exact maximum (closed form) or an upper bound; their weighted sum bounds the model's maximum
-        value = np.sum(np.asarray(bounds)[:, None] * weights.reshape(len(terms), -1), axis=0)
-        exact = all(t.closed_form_max for t in terms)
-        if not exact and np.any(value > 1.0 + ENERGY_TOLERANCE):
-            value = None  # the bound does not decide: measure
+        return None
+    bounds = [bound_without_quadrature(t, lobe) for t, lobe in zip(terms, model.lobes)]
+    if any(b is None for b in bounds):
+        return None
+    value = np.sum(np.asarray(bounds)[:, None] * np.asarray(model.weights).reshape(len(terms), -1), axis=0)
+    exact = all(t.closed_form_max for t in terms)
+    return None if (not exact and np.any(value > 1.0 + ENERGY_TOLERANCE)) else value
+
+
+def needs_quadrature(brdf) -> bool:
+    """True when :func:`physical_violation` will measure the dense max albedo of ``brdf`` (seconds for a microfacet
+    lobe with Fresnel, more for a Smith-masked polynomial NDF): its other checks pass, no closed form or bound
+    decides, and no measurement of this very model is remembered. The command line says so before it starts."""
+    model = _as_model(brdf)
+    return _static_violation(model) is None and _bounded_max_albedo(model) is None and _cached_dense(model) is None
+
+
+def physical_violation(brdf) -> str | None:
+    """Why a lobe or model is not physical, or None when it is (the checks every fitted model passes).
+
+    Finite parameters; non-negative weights and polynomial lobes (checked on the lobe's support); max
+    directional albedo ≤ 1 + ``ENERGY_TOLERANCE`` per channel — the closed-form normal albedo where every
+    lobe's maximum is at normal incidence (``_families``: no Fresnel, no microfacet), the weighted sum of the
+    lobes' bounds (``_fit._energy.bound_without_quadrature``) where that sum decides, else the dense ``fitkit.max_albedo``.
+    """
+    model = _as_model(brdf)
+    reason = _static_violation(model)
+    if reason is not None:
+        return reason
+    value = _bounded_max_albedo(model)
     if value is None:
         value = _cached_dense(model)
         if value is None:
