@@ -83,8 +83,8 @@ DOC_TAIL = """
   error and max albedo): the two fitters solve the same problem.
 - Where that optimum breaks energy (a max albedo above 1), the strict fit is the best model of the form whose
   max albedo is ≤ 1 per channel, and the result says the constraint is active. Its held-out error can be higher
-  (the budget costs accuracy on these incidences) or lower (the unconstrained optimum extrapolates badly to the
-  held-out ones) than the peer's.
+  than the peer's (the budget costs accuracy at the held-out incidences too) or lower (the energy the
+  unconstrained optimum adds above the budget does not match the held-out incidences either).
 - A model that conserves energy cannot reach a held-out error that only a model above the budget reaches: where
   the strict rows of every spec are above the peer's, the peer's figure is out of reach for any fit that
   conserves energy with these forms.
