@@ -36,6 +36,10 @@ def test_nnls_from_a_guessed_support_is_the_same_minimiser():
     and its derivative is the same."""
     rng = np.random.default_rng(1)
     warm = jax.jit(lambda G, g, s: nnls(G, g, support=s))
+    # the tangents through one compiled program per size (an eager jvp of the solve's loops recompiles them at
+    # every trial)
+    tangent = jax.jit(lambda G, g, dG, dg, s: jax.jvp(lambda G, g: nnls(G, g, support=s), (G, g), (dG, dg))[1])
+    tangent_cold = jax.jit(lambda G, g, dG, dg: jax.jvp(nnls, (G, g), (dG, dg))[1])
     n_right = 0
     for trial in range(20):
         m, p = 60, int(rng.integers(2, 9))
@@ -52,8 +56,8 @@ def test_nnls_from_a_guessed_support_is_the_same_minimiser():
                 np.testing.assert_array_equal(x, cold)
         dG, dg = jnp.asarray(rng.normal(size=(p, p))), jnp.asarray(rng.normal(size=p))
         dG = dG + dG.T
-        _, t_cold = jax.jvp(lambda G, g: nnls(G, g), (G, g), (dG, dg))
-        _, t_warm = jax.jvp(lambda G, g: nnls(G, g, support=jnp.asarray(right)), (G, g), (dG, dg))
+        t_cold = tangent_cold(G, g, dG, dg)
+        t_warm = tangent(G, g, dG, dg, jnp.asarray(right))
         np.testing.assert_allclose(np.asarray(t_warm), np.asarray(t_cold), rtol=1e-9, atol=1e-12)
     assert n_right >= 10  # most trials have a non-empty positive set to start from
 
