@@ -176,14 +176,13 @@ def _export_run(args, out):
     import fitkit
     import fitkit.export
 
-    from fitkit._energy_report import needs_quadrature
-
-    model = fitkit.load_brdf(args.model)
-    if needs_quadrature(model):  # seconds to tens of seconds: say what the wait is for
+    def measuring():  # seconds to tens of seconds: say what the wait is for
         out.info(f"checking the energy of {args.model}: measuring its max albedo over incidence by dense quadrature "
                  "(no closed form or bound decides it for this model) ...")
+
+    model = fitkit.load_brdf(args.model)
     path = fitkit.export.write(model, args.output, args.format, name=args.name,
-                               allow_unphysical=args.allow_unphysical)
+                               allow_unphysical=args.allow_unphysical, on_measure=measuring)
     out.info(f"wrote {path}")
     out.result({"output": str(path), "format": args.format or path.suffix.lstrip("."), "name": args.name})
     return 0

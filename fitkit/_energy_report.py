@@ -96,21 +96,15 @@ def _bounded_max_albedo(model):
     return None if (not exact and np.any(value > 1.0 + ENERGY_TOLERANCE)) else value
 
 
-def needs_quadrature(brdf) -> bool:
-    """True when :func:`physical_violation` will measure the dense max albedo of ``brdf`` (seconds for a microfacet
-    lobe with Fresnel, more for a Smith-masked polynomial NDF): its other checks pass, no closed form or bound
-    decides, and no measurement of this very model is remembered. The command line says so before it starts."""
-    model = _as_model(brdf)
-    return _static_violation(model) is None and _bounded_max_albedo(model) is None and _cached_dense(model) is None
-
-
-def physical_violation(brdf) -> str | None:
+def physical_violation(brdf, *, on_measure=None) -> str | None:
     """Why a lobe or model is not physical, or None when it is (the checks every fitted model passes).
 
     Finite parameters; non-negative weights and polynomial lobes (checked on the lobe's support); max
     directional albedo ≤ 1 + ``ENERGY_TOLERANCE`` per channel — the closed-form normal albedo where every
     lobe's maximum is at normal incidence (``_families``: no Fresnel, no microfacet), the weighted sum of the
-    lobes' bounds (``_fit._energy.bound_without_quadrature``) where that sum decides, else the dense ``fitkit.max_albedo``.
+    lobes' bounds (``_fit._energy.bound_without_quadrature``) where that sum decides, else the dense ``fitkit.max_albedo``
+    (remembered by the model's content). ``on_measure()``, when given, is called right before that dense
+    measurement (seconds; tens of seconds for a Smith-masked polynomial NDF), and only then.
     """
     model = _as_model(brdf)
     reason = _static_violation(model)
@@ -120,6 +114,8 @@ def physical_violation(brdf) -> str | None:
     if value is None:
         value = _cached_dense(model)
         if value is None:
+            if on_measure is not None:
+                on_measure()
             value = np.asarray(max_albedo(model).value, np.float64)
             record_dense(model, value)
     value = np.atleast_1d(value)

@@ -658,8 +658,8 @@ def test_physics_check_is_remembered_by_content(tmp_path, monkeypatch):
 
 def test_export_says_when_it_measures_the_energy(capsys, tmp_path, monkeypatch):
     """A physics check that needs the dense quadrature (seconds, tens of seconds for a Smith-masked polynomial NDF)
-    is announced on stderr before it starts; a model whose measurement is remembered, or whose bounds decide, is
-    exported without the line; -q silences it."""
+    is announced on stderr before it starts (``on_measure``, called by the check only when it measures); a model
+    whose measurement is remembered, or whose bounds decide, is exported without the line; -q silences it."""
     import numpy as np
 
     import fitkit
@@ -670,17 +670,22 @@ def test_export_says_when_it_measures_the_energy(capsys, tmp_path, monkeypatch):
     model = fitkit.Model([fitkit.Lambert(), fitkit.SchlickFresnel(fitkit.Beckmann(0.2), 0.04)],
                          np.array([[0.25, 0.2, 0.1], [1.5, 1.5, 1.5]]), channels=("r", "g", "b"))
     fitkit.save_model(model, tmp_path / "m.json")
-    assert _energy_report.needs_quadrature(model) and not _energy_report.needs_quadrature(fitkit.GGX(0.3))
+    measured = []
+    assert _energy_report.physical_violation(fitkit.GGX(0.3), on_measure=lambda: measured.append("ggx")) is None
+    assert measured == []  # the unit bound decides: nothing to announce
     rc, out, err = run(capsys, "-q", "export", tmp_path / "m.json", "-o", tmp_path / "quiet.h")
     assert rc == 0 and out == "" and err == ""
     monkeypatch.setattr(_energy_report, "cache_folder", lambda: tmp_path / "cache2")  # forget it again
     rc, _, err = run(capsys, "export", tmp_path / "m.json", "-o", tmp_path / "m.h")
     lines = err.splitlines()
     assert rc == 0 and len(lines) == 2 and "dense quadrature" in lines[0] and lines[1].startswith("wrote"), err
-    assert not _energy_report.needs_quadrature(model)  # remembered: the next export goes straight to writing
+    # remembered: the next export goes straight to writing
+    assert _energy_report.physical_violation(model, on_measure=lambda: measured.append("m")) is None and measured == []
     rc, _, err = run(capsys, "export", tmp_path / "m.json", "-o", tmp_path / "again.h")
     assert rc == 0 and "dense quadrature" not in err and err.startswith("wrote"), err
-    assert not _energy_report.needs_quadrature(fitkit.Model([fitkit.Lambert()], np.array([[-1.0]])))  # refused first
+    negative = fitkit.Model([fitkit.Lambert()], np.array([[-1.0]]))
+    assert _energy_report.physical_violation(negative, on_measure=lambda: measured.append("neg")) is not None
+    assert measured == []  # refused before anything is measured
 
 
 def test_fresnel_bounds_decide_without_a_quadrature(monkeypatch):

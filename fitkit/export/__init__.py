@@ -76,7 +76,7 @@ def export(model, format: str, *, name: str = "fitkit_brdf") -> str:
 
 
 def write(model, path, format: str | None = None, *, name: str | None = None,
-          allow_unphysical: bool = False, shown_path=None) -> pathlib.Path:
+          allow_unphysical: bool = False, shown_path=None, on_measure=None) -> pathlib.Path:
     """Write ``model`` to ``path`` atomically; ``format`` defaults from the extension.
 
     ``name``, the prefix of every generated symbol (``NAME_eval``, its constants, the ``NAME_H`` guard),
@@ -92,14 +92,16 @@ def write(model, path, format: str | None = None, *, name: str | None = None,
     ``ValueError`` naming the file and the reason. ``allow_unphysical=True`` writes it anyway with one
     warning, and marks the output: a ``NOT PHYSICAL`` comment first in C/GLSL/HLSL, an ``"unphysical"``
     field in the model file, a ``fitkit.unphysical`` attribute in the EXR table. ``shown_path``: the path
-    messages name (default ``path``; a staged write names its final target).
+    messages name (default ``path``; a staged write names its final target). ``on_measure()``: called before the
+    check measures the dense max albedo (no closed form or bound decides it and no earlier measurement of this
+    model is remembered: seconds to tens of seconds), for example to say what the wait is for.
     """
     path = pathlib.Path(path)
     name = name_from_path(path) if name is None else name
     check_name(name)
     format = export_format(path, format)
     shown = path if shown_path is None else shown_path
-    reason = physical_violation(as_model(model))
+    reason = physical_violation(as_model(model), on_measure=on_measure)
     if reason is not None:
         if not allow_unphysical:
             raise ValueError(f"{shown}: refusing to export a model that is not physical: {reason} "
