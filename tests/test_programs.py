@@ -58,7 +58,8 @@ def test_small_batches_share_one_program_per_power_of_two():
     before = set(_free_vmapped._calls)
     fits = {B: fitkit.fit_batch("lambert+blinn", items[:B]) for B in (5, 6, 7, 8)}
     new = [key for key in _free_vmapped._calls if key not in before]
-    assert len(new) <= 1 and all(key[3][0][0][0] == 8 for key in new), new
+    width = [shapes[0][0][0] for _, _, _, shapes, *_ in new]  # a key's shapes: ((shape, dtype), ...) per argument
+    assert len(new) <= 1 and width in ([], [8]), new
     for B, r in fits.items():
         assert r.params.shape[0] == B and np.all(r.result == 0)
         np.testing.assert_array_equal(r.params, fits[8].params[:B])
