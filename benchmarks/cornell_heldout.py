@@ -30,8 +30,9 @@ same metric pooled over the four left-out incidences. The loss of the per-spec t
 the one with the lowest mean CV error; the "cross-validated choice" rows pick, per
 material, the spec and loss of lowest CV error within a pool (every spec; the polynomial
 specs; the GGX specs) and report that model's held-out error. The *oracle bound* picks on
-the held-out angles themselves and is labelled so. Every fitted model's max albedo is
-re-measured with the dense ``fitkit.max_albedo``.
+the held-out angles themselves and is labelled so. The peer goes through the same folds (``peer_cv``: its
+pooled CV error), so the table shows whether the same choice with the peer as one more candidate would have
+kept fitkit's model. Every fitted model's max albedo is re-measured with the dense ``fitkit.max_albedo``.
 """
 
 from __future__ import annotations
@@ -139,6 +140,21 @@ def peer_fit(train):
     return best.x
 
 
+def peer_cv(train, folds):
+    """The peer's pooled cross-validation error on ``folds`` (:func:`cv_folds`): the same protocol as fitkit's.
+
+    Each fold's peer is fitted to the training samples outside the left-out group (the peer has no weights).
+    """
+    num = den = 0.0
+    for _, held in folds:
+        p = peer_fit(train.subset(~held))
+        wi, wo, y = (np.asarray(a)[held] for a in (train.wi, train.wo, train.values))
+        c2 = wi[:, 2:3] ** 2
+        num += float(np.sum(c2 * (peer_eval(p, wi, wo) - y) ** 2))
+        den += float(np.sum(c2 * y**2))
+    return math.sqrt(num / den)
+
+
 def peer_as_fitkit(p):
     lobe = fitkit.SchlickFresnel(fitkit.GGX(float(p[6])), float(p[7]))
     return fitkit.Model([fitkit.Lambert(), lobe], np.stack([p[0:3], p[3:6]]))
@@ -199,6 +215,7 @@ def run(data_dir, specs, losses, restarts):
         raise SystemExit(f"cornell_heldout: no Cornell .brdf files in {data_dir}")
     samples = {m: fitkit.io.read_cornell(data_dir / f"{m}.brdf", rgb=True) for m in names}
     splits = {m: split(s) for m, s in samples.items()}
+    folds = {m: cv_folds(splits[m][0]) for m in names}
     t0 = time.perf_counter()
     peer = {}
     for m in names:
@@ -209,13 +226,12 @@ def run(data_dir, specs, losses, restarts):
         f_np = peer_eval(p, wi, wo)
         f_fk = np.asarray(model(wi, wo))
         assert np.allclose(f_np, f_fk, rtol=1e-10, atol=1e-12), "peer and its fitkit twin disagree"
-        peer[m] = dict(params=p, err=heldout_error(f_np, test),
+        peer[m] = dict(params=p, err=heldout_error(f_np, test), cv=peer_cv(train, folds[m]),
                        alb=np.asarray(fitkit.max_albedo(model).value))
-        print(f"peer {m:12s} held-out {peer[m]['err']:.4f} α={p[6]:.4g} f0={p[7]:.4g} "
+        print(f"peer {m:12s} held-out {peer[m]['err']:.4f} CV {peer[m]['cv']:.4f} α={p[6]:.4g} f0={p[7]:.4g} "
               f"max albedo {fmt_alb(peer[m]['alb'])}", flush=True)
     t_peer = time.perf_counter() - t0
     t0 = time.perf_counter()
-    folds = {m: cv_folds(splits[m][0]) for m in names}
     K = 1 + len(TRAIN_DEG)
     trains = [x for m in names for x in [splits[m][0]] + [fs for fs, _ in folds[m]]]
     fits = fitkit_fits(trains, specs, losses, restarts)
@@ -237,6 +253,10 @@ def table(r):
         lines.append(f"| fitkit `{spec}` | " + " | ".join(cells) + " |")
     lines.append("| **peer** scipy Lambert + Cook–Torrance | " + " | ".join(f"**{r['peer'][m]['err']:.4f}**"
                                                                     for m in names) + " |")
+    peer_cv_known = all("cv" in r["peer"][m] for m in names)
+    if peer_cv_known:
+        lines.append("| peer's cross-validation error (training angles, the same folds) | "
+                     + " | ".join(f"({r['peer'][m]['cv']:.4f})" for m in names) + " |")
     chosen = {}
     for label, families in POOLS:
         pool = [s for s in r["specs"] if in_pool(s, families)]
@@ -260,6 +280,15 @@ def table(r):
         best.append(f"{r['err'][spec, lo, m][0]:.4f} `{spec}` {lo}")
     lines.append("| *oracle bound*: the best spec and loss chosen on the held-out angles (not a result a user gets) | "
                  + " | ".join(best) + " |")
+    if peer_cv_known:  # what a user choosing on the training angles would do with the peer as one more candidate
+        below = []
+        for m in names:
+            spec, lo = min(((s, lo) for s in r["specs"] for lo in r["losses"]), key=lambda k: r["cv"][k[0], k[1], m])
+            if r["cv"][spec, lo, m] < r["peer"][m]["cv"]:
+                below.append(m)
+        lines += ["", f"fitkit's cross-validated choice has a lower cross-validation error than the peer's own model "
+                  f"on {len(below)} of {len(names)} materials ({', '.join(below) or 'none'}): with the peer as one "
+                  "more candidate, the same choice on the training angles keeps fitkit's model there."]
     poly, ggx = POOLS[1][0], POOLS[2][0]  # by the pools' own labels (a renamed label silently dropped this line)
     if all((poly, m) in chosen and (ggx, m) in chosen for m in names):
         within = [m for m in names if chosen[poly, m] <= 1.1 * chosen[ggx, m]]
@@ -323,6 +352,12 @@ DOC_TAIL = """
   large CV error (the bracketed figures) even where it interpolates well. The choice it makes is what a
   user without held-out data can make; that it differs from the oracle's on most materials is the
   honest gap between the two rows.
+- The peer's own model goes through the same cross-validation (each fold's peer fitted by the same script to
+  the fold's training incidences). On the materials named under the table its cross-validation error is
+  above that of fitkit's choice: a user who chose by cross-validation with the peer as one more candidate
+  would still take fitkit's choice there. Where that choice's held-out error is above the peer's ("> peer"),
+  the held-out angles favour the peer's model, which is among fitkit's own (`lambert+ggx:fresnel`, cosine
+  loss: the same figures to 4 digits), and the training angles do not.
 - `*` / codes: a fit that ends on `max_steps` (256) or with a shape parameter at its bound (a cutoff at
   0.9999 for a mirror-like peak) is marked; the returned model is still the best point found and
   conserves energy.
@@ -351,7 +386,7 @@ def main(argv=None):
     wall = time.perf_counter() - t
     tail = ("\n\nTraining / held-out samples per material: "
             + ", ".join(f"{m} {r['n_train'][m]}/{r['n_test'][m]}" for m in r["names"])
-            + f". Wall time: peer {r['t_peer']:.1f} s (5 materials × 3 starts), fitkit fit_batch "
+            + f". Wall time: peer {r['t_peer']:.1f} s (5 materials × (1 + 4 CV folds) × 3 starts), fitkit fit_batch "
             f"{r['t_fit']:.1f} s ({len(r['specs'])} specs × {len(r['losses'])} losses × 5 materials × (1 + 4 CV folds), "
             "including compilation), "
             f"total {wall:.0f} s on a shared 2-core CPU.\n")
