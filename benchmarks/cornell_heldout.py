@@ -242,6 +242,11 @@ def run(data_dir, specs, losses, restarts):
                 n_train={m: splits[m][0].n_samples for m in names}, n_test={m: splits[m][1].n_samples for m in names})
 
 
+def cv_choice(r, m, pool):
+    """(spec, loss) of lowest cross-validation error for material ``m`` among the specs of ``pool``."""
+    return min(((s, lo) for s in pool for lo in r["losses"]), key=lambda k: r["cv"][k[0], k[1], m])
+
+
 def table(r):
     names, loss = r["names"], r["loss"]
     lines = ["| spec | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
@@ -264,7 +269,7 @@ def table(r):
             continue
         best = []
         for m in names:
-            spec, lo = min(((s, lo) for s in pool for lo in r["losses"]), key=lambda k: r["cv"][k[0], k[1], m])
+            spec, lo = cv_choice(r, m, pool)
             e = r["err"][spec, lo, m][0]
             chosen[label, m] = e
             # compared at the 4 digits printed: a model that is the peer's own (lambert+ggx:fresnel, cosine loss)
@@ -281,11 +286,7 @@ def table(r):
     lines.append("| *oracle bound*: the best spec and loss chosen on the held-out angles (not a result a user gets) | "
                  + " | ".join(best) + " |")
     if peer_cv_known:  # what a user choosing on the training angles would do with the peer as one more candidate
-        below = []
-        for m in names:
-            spec, lo = min(((s, lo) for s in r["specs"] for lo in r["losses"]), key=lambda k: r["cv"][k[0], k[1], m])
-            if r["cv"][spec, lo, m] < r["peer"][m]["cv"]:
-                below.append(m)
+        below = [m for m in names if r["cv"][(*cv_choice(r, m, r["specs"]), m)] < r["peer"][m]["cv"]]
         lines += ["", f"fitkit's cross-validated choice has a lower cross-validation error than the peer's own model "
                   f"on {len(below)} of {len(names)} materials ({', '.join(below) or 'none'}): with the peer as one "
                   "more candidate, the same choice on the training angles keeps fitkit's model there."]
@@ -297,7 +298,7 @@ def table(r):
     lines += ["", "Max albedo per channel (r/g/b, dense `fitkit.max_albedo`) of fitkit's cross-validated choice and the peer:", "",
               "| material | fitkit best | peer | peer conserves energy |", "|---|---|---|---|"]
     for m in names:
-        spec, lo = min(((s, lo) for s in r["specs"] for lo in r["losses"]), key=lambda k: r["cv"][k[0], k[1], m])
+        spec, lo = cv_choice(r, m, r["specs"])
         pa = r["peer"][m]["alb"]
         lines.append(f"| {m} | {fmt_alb(r['alb'][spec, lo, m])} | {fmt_alb(pa)} | "
                      f"{'yes' if np.all(pa <= 1 + 1e-6) else '**no** (max ' + f'{pa.max():.3f})'} |")
