@@ -5,7 +5,7 @@ nodes against wi broadcast to every node.
 
 ``fitkit.max_albedo`` evaluates each incidence angle's quadrature with wi of shape (1, 1, 3) against the
 outgoing nodes, so what depends on wi alone is computed once per angle: Smith's Λ(wi) of a polynomial NDF is a
-24-node integral (``fitkit._lobes.poly_ndf.back_facing_area``). The baseline, in the same process, is the same
+16-node integral (``fitkit._lobes.poly_ndf.back_facing_area``). The baseline, in the same process, is the same
 quadrature with wi broadcast to every node (the lobe wrapped so that it broadcasts wi before evaluating), which
 computes Λ(wi) per node. Prints warm seconds per call (best of ``--reps``), the ratio and both values (equal).
 """

@@ -125,7 +125,7 @@ def _lobe_albedo_one(lobe: AbstractLobe, theta_i, radial_order: int, azimuth_ord
     w_beta = 0.5 * beta_max[:, None] * wb[None, :]
     wo, jac = directions(rho[:, None], beta)
     # wi unbroadcast (1, 1, 3): what depends on it alone is computed once per angle, not per node (Smith's Λ(wi)
-    # of a polynomial NDF is a 24-node integral; benchmarks/bench_dense_albedo.py)
+    # of a polynomial NDF is a 16-node integral; benchmarks/bench_dense_albedo.py)
     integrand = lobe(wi.reshape((1,) * (wo.ndim - 1) + (3,)), wo) * jnp.maximum(wo[..., 2], 0.0) * jac
     return 2.0 * jnp.sum(w_rho * jnp.sum(w_beta * integrand, axis=1))
 

@@ -2,12 +2,14 @@
 
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 from scipy import integrate
 
 import fitkit
+from fitkit._lobes import poly_ndf
 from fitkit._lobes.ggx import ggx_ndf, smith_lambda as ggx_lambda
 
 
@@ -40,8 +42,8 @@ def test_poly_ndf_lambda_matches_an_independent_integral(coeffs, cutoff, theta_d
     c = math.cos(math.radians(theta_deg))
     got = float(lobe.smith_lambda(jnp.asarray(c)))
     want = _lambda_dblquad(lobe, c)
-    # 24 Gauss–Legendre nodes: ≤ 1e-7 relative except for the NDF reaching the horizon (cutoff 0) seen from
-    # 85–89°, measured 1.1e-7 and 4.7e-7
+    # 16 Gauss–Legendre nodes: ≤ 1e-7 relative except for the NDF reaching the horizon (cutoff 0) seen from
+    # 85–89°, measured 1.0e-7 and 4.7e-7 (the same with 24 nodes)
     assert got == pytest.approx(want, rel=1e-6, abs=1e-12)
 
 
@@ -85,3 +87,24 @@ def test_masking_order_of_the_three_terms():
     sep = np.asarray(fitkit.PolyNDF((0.0, 0.5, 1.0), 0.1, masking="smith")(wi, wo))
     assert np.all(np.isfinite(corr)) and np.all(corr >= 0.0)
     assert np.all(corr >= sep - 1e-12) and np.any(corr > sep * (1 + 1e-6))
+
+
+@pytest.mark.parametrize("cutoff", [0.05, 0.5, 0.93, 0.999])
+def test_lambda_derivatives_are_those_of_its_quadrature(cutoff):
+    """The JVP rule of the Λ quadrature (coefficients: the same sum; cutoff: Leibniz's rule; directions: through
+    the quadrature) against automatic differentiation of the quadrature itself, forward and reverse, at
+    directions from the normal to the horizon (many with a part of the range that faces away)."""
+    coeffs = jnp.asarray([0.2, 0.0, 1.3, 0.4])
+    cos_o = jnp.cos(jnp.linspace(0.0, 0.5 * math.pi, 97))
+    u0 = jnp.asarray(cutoff)
+    rule = lambda c, u, q: poly_ndf.back_facing_area(c, u, 1.0, q)  # noqa: E731
+    plain = lambda c, u, q: poly_ndf._back_facing_plain(c, u, q)  # noqa: E731
+    assert np.any(np.asarray(rule(coeffs, u0, cos_o)) > 0) and np.any(np.asarray(rule(coeffs, u0, cos_o)) == 0)
+    for args in ((0, 1), (2,)):
+        got = jax.jacfwd(rule, argnums=args)(coeffs, u0, cos_o)
+        want = jax.jacfwd(plain, argnums=args)(coeffs, u0, cos_o)
+        for g, w in zip(got, want):
+            np.testing.assert_allclose(g, w, rtol=1e-7, atol=1e-9 * float(np.max(np.abs(w))))
+    loss = lambda f: jax.grad(lambda c, u: jnp.sum(f(c, u, cos_o) ** 2), argnums=(0, 1))(coeffs, u0)  # noqa: E731
+    for g, w in zip(loss(rule), loss(plain)):
+        np.testing.assert_allclose(g, w, rtol=1e-7)

@@ -1,10 +1,13 @@
 """PolyNDF: a cut-off polynomial used as a microfacet normal distribution."""
 
+import functools
 import math
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.custom_derivatives import SymbolicZero
 
 from .._geometry import cos_theta, halfway
 from .._validate import validate_method
@@ -17,9 +20,80 @@ from ._sampling import halfway_to_outgoing_pdf, profile_halfway_sample, upper_ha
 #: Shadowing–masking functions of :class:`PolyNDF` (the first is the default).
 POLY_NDF_MASKINGS = MASKINGS
 #: Gauss–Legendre nodes of the Smith Λ quadrature (in t, θm = θ_lo + (θ_c − θ_lo) t²).
-LAMBDA_NODES = 24
+LAMBDA_NODES = 16
 _X, _W = np.polynomial.legendre.leggauss(LAMBDA_NODES)
 _T, _WT = 0.5 * (_X + 1.0), 0.5 * _W
+
+
+def _back_facing_nodes(u0, cos_o):
+    """The quadrature of :func:`back_facing_area` without the polynomial: per direction and node, s(θm) and the
+    weight (node weight · dθm/dt · sin θm · azimuthal integral), and per direction the azimuthal integral at the
+    cutoff (the integrand's end, where s = 0) with the indicator of a non-empty range. Independent of the
+    coefficients, so every coefficient (and its tangents) reuses it."""
+    # data directions: kept off cos θ = 1, where arccos has an infinite slope (a zero tangent times it
+    # would be NaN in forward-mode derivatives)
+    cos_o = jnp.clip(cos_o, 1e-7, 1.0 - 1e-12)
+    theta_o = jnp.arccos(cos_o)
+    u0c = jnp.clip(u0, 0.0, 1.0)
+    theta_c = jnp.arccos(u0c)
+    lo = 0.5 * math.pi - theta_o
+    span = jnp.maximum(theta_c - lo, 0.0)
+    lead = (1,) * cos_o.ndim
+    t = jnp.asarray(_T, cos_o.dtype).reshape(lead + (-1,))
+    wt = jnp.asarray(_WT, cos_o.dtype).reshape(lead + (-1,))
+    theta_m = lo[..., None] + span[..., None] * t * t
+    jac = span[..., None] * 2.0 * t
+    cm, sm = jnp.cos(theta_m), jnp.sin(theta_m)
+    so = jnp.sqrt(1.0 - cos_o * cos_o)
+
+    def azimuthal(a, b):
+        """2(√(b² − a²) − a·arccos(a/b)) where b > a, else 0: arccos(a/b) = atan2(√(b² − a²), a) for b > 0, and
+        with √ of max(b² − a², tiny) the expression is 0 where b ≤ a (a ≥ 0 here) and its derivatives finite,
+        without a select (XLA then computes the node angles' cosines and sines once, not once per consumer)."""
+        r = jnp.sqrt(jnp.maximum(b * b - a * a, jnp.finfo(a.dtype).tiny))
+        return 2.0 * (r - a * jnp.arctan2(r, a))
+
+    az = azimuthal(cos_o[..., None] * cm, so[..., None] * sm)
+    s = (cm - u0) / (1.0 - u0)
+    inside = cm >= u0
+    weight = jnp.where(inside, wt * jac * sm * az, 0.0)
+    az_c = jnp.where(span > 0.0, azimuthal(cos_o * u0c, so * jnp.sqrt(1.0 - u0c * u0c)), 0.0)
+    return s, weight, az_c
+
+
+def _back_facing_plain(coeffs, u0, cos_o):
+    s, weight, _ = _back_facing_nodes(u0, cos_o)
+    return jnp.sum(weight * horner(coeffs, s), axis=-1)
+
+
+@jax.custom_jvp
+def _back_facing(coeffs, u0, cos_o):
+    return _back_facing_plain(coeffs, u0, cos_o)
+
+
+@functools.partial(_back_facing.defjvp, symbolic_zeros=True)
+def _back_facing_jvp(primals, tangents):
+    """Tangents that reuse the primal's nodes. The integral is linear in the coefficients (its tangent is the same
+    sum with the tangent's coefficients); in u0, by Leibniz's rule, the integrand's end moves (θc = arccos u0,
+    where p = c₀ and dθc/du0 = −1/sin θc, so the term is −c₀ times the azimuthal integral at θc) and p moves inside
+    (∂s/∂u0 = (s − 1)/(1 − u0)). The quadrature is exact to ~1e-13 here (tests/test_masking.py), so this is the
+    derivative of the computed value to that accuracy. A tangent in the direction (never a fit's: its directions
+    are data) goes through the whole quadrature."""
+    coeffs, u0, cos_o = primals
+    dc, du0, dcos = tangents
+    s, weight, az_c = _back_facing_nodes(u0, cos_o)
+    out = jnp.sum(weight * horner(coeffs, s), axis=-1)
+    tan = jnp.zeros_like(out)
+    if not isinstance(dc, SymbolicZero):
+        tan = tan + jnp.sum(weight * horner(dc, s), axis=-1)
+    if not isinstance(du0, SymbolicZero):
+        k = jnp.arange(1, coeffs.shape[-1], dtype=coeffs.dtype)
+        dp = horner(coeffs[1:] * k, s) if coeffs.shape[-1] > 1 else jnp.zeros_like(s)
+        inside = jnp.sum(weight * dp * (s - 1.0), axis=-1) / (1.0 - u0)
+        tan = tan + du0 * (inside - coeffs[0] * az_c) * ((u0 >= 0.0) & (u0 <= 1.0))
+    if not isinstance(dcos, SymbolicZero):
+        tan = tan + jax.jvp(lambda c: _back_facing_plain(coeffs, u0, c), (cos_o,), (dcos,))[1]
+    return out, tan
 
 
 def back_facing_area(coeffs, u0, z, cos_o):
@@ -30,33 +104,13 @@ def back_facing_area(coeffs, u0, z, cos_o):
     π/2 − θo face away; the remaining integral over θm ∈ [π/2 − θo, arccos u0] is taken with
     ``LAMBDA_NODES`` Gauss–Legendre nodes in t, θm = θ_lo + (θ_c − θ_lo) t², which removes the
     square-root behaviour at θ_lo. ``z`` is the normalization 2π∫p u du (unused here, for the caller).
+    Its derivatives reuse the nodes (:func:`_back_facing_jvp`): a Jacobian over the coefficients and the
+    cutoff costs about one evaluation, not one per column.
     """
     del z
-    # data directions: kept off cos θ = 1, where arccos has an infinite slope (a zero tangent times it
-    # would be NaN in forward-mode derivatives with respect to the NDF's parameters)
-    cos_o = jnp.clip(cos_o, 1e-7, 1.0 - 1e-12)
-    theta_o = jnp.arccos(cos_o)
-    theta_c = jnp.arccos(jnp.clip(u0, 0.0, 1.0))
-    lo = 0.5 * math.pi - theta_o
-    span = jnp.maximum(theta_c - lo, 0.0)
-    lead = (1,) * cos_o.ndim
-    t = jnp.asarray(_T, cos_o.dtype).reshape(lead + (-1,))
-    wt = jnp.asarray(_WT, cos_o.dtype).reshape(lead + (-1,))
-    theta_m = lo[..., None] + span[..., None] * t * t
-    jac = span[..., None] * 2.0 * t
-    cm, sm = jnp.cos(theta_m), jnp.sin(theta_m)
-    so = jnp.sqrt(1.0 - cos_o * cos_o)[..., None]
-    a = cos_o[..., None] * cm
-    b = so * sm
-    x = b * b - a * a
-    pos = x > 1e-12 * b * b  # b > a: back-facing microfacets exist at this θm
-    bs = jnp.where(pos, b, 1.0)
-    as_ = jnp.where(pos, a, 0.0)
-    xs = jnp.where(pos, x, 1.0)
-    az = jnp.where(pos, 2.0 * (jnp.sqrt(xs) - as_ * jnp.arccos(as_ / bs)), 0.0)
-    s = (cm - u0) / (1.0 - u0)
-    p = jnp.where(cm >= u0, horner(coeffs, s), 0.0)
-    return jnp.sum(wt * jac * p * sm * az, axis=-1)
+    coeffs = jnp.asarray(coeffs)
+    dtype = jnp.result_type(coeffs, u0, cos_o)
+    return _back_facing(coeffs.astype(dtype), jnp.asarray(u0, dtype), jnp.asarray(cos_o, dtype))
 
 
 class PolyNDF(AbstractLobe):
