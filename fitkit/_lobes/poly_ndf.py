@@ -28,8 +28,8 @@ _T, _WT = 0.5 * (_X + 1.0), 0.5 * _W
 def _back_facing_nodes(u0, cos_o):
     """The quadrature of :func:`back_facing_area` without the polynomial: per direction and node, s(θm) and the
     weight (node weight · dθm/dt · sin θm · azimuthal integral), and per direction the azimuthal integral at the
-    cutoff (the integrand's end, where s = 0) with the indicator of a non-empty range. Independent of the
-    coefficients, so every coefficient (and its tangents) reuses it."""
+    cutoff (the integrand's end, where s = 0; zero where the range is empty). Independent of the coefficients,
+    so the value and every tangent reuse it."""
     # data directions: kept off cos θ = 1, where arccos has an infinite slope (a zero tangent times it
     # would be NaN in forward-mode derivatives)
     cos_o = jnp.clip(cos_o, 1e-7, 1.0 - 1e-12)
@@ -76,9 +76,9 @@ def _back_facing_jvp(primals, tangents):
     """Tangents that reuse the primal's nodes. The integral is linear in the coefficients (its tangent is the same
     sum with the tangent's coefficients); in u0, by Leibniz's rule, the integrand's end moves (θc = arccos u0,
     where p = c₀ and dθc/du0 = −1/sin θc, so the term is −c₀ times the azimuthal integral at θc) and p moves inside
-    (∂s/∂u0 = (s − 1)/(1 − u0)). The quadrature is exact to ~1e-13 here (tests/test_masking.py), so this is the
-    derivative of the computed value to that accuracy. A tangent in the direction (never a fit's: its directions
-    are data) goes through the whole quadrature."""
+    (∂s/∂u0 = (s − 1)/(1 − u0)). That is the derivative of the exact integral, and so of the computed value up to
+    the quadrature's error (tests/test_masking.py compares it with automatic differentiation of the quadrature).
+    A tangent in the direction (never a fit's: its directions are data) goes through the whole quadrature."""
     coeffs, u0, cos_o = primals
     dc, du0, dcos = tangents
     s, weight, az_c = _back_facing_nodes(u0, cos_o)
