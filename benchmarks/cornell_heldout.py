@@ -3,6 +3,7 @@
     python benchmarks/cornell_heldout.py                       # ../shared/data/cornell, writes nothing
     python benchmarks/cornell_heldout.py DIR --write docs/cornell_heldout.md
     python benchmarks/cornell_heldout.py --specs lambert+blinn --losses cosine
+    FITKIT_CACHE_DIR=$(mktemp -d) python benchmarks/cornell_heldout.py   # compilation from an empty cache
 
 Protocol (issue 3): each file is read with ``fitkit.io.read_cornell(path, rgb=True)``
 (linear sRGB, D65, negatives clamped); the fit uses the samples at θi ∈ {10°, 30°, 50°,
@@ -380,7 +381,9 @@ def main(argv=None):
     ap.add_argument("--restarts", type=int, default=0)
     ap.add_argument("--write", default=None, help="write the markdown document here (atomically)")
     args = ap.parse_args(argv)
-    fitkit.enable_compilation_cache()
+    folder = fitkit.enable_compilation_cache()
+    # the wall time includes compilation only for programs the cache does not already hold (an earlier run's)
+    cached = sum(1 for f in folder.rglob("*") if f.is_file())
     t = time.perf_counter()
     r = run(args.data_dir, args.specs, args.losses, args.restarts)
     text = table(r)
@@ -389,8 +392,10 @@ def main(argv=None):
             + ", ".join(f"{m} {r['n_train'][m]}/{r['n_test'][m]}" for m in r["names"])
             + f". Wall time: peer {r['t_peer']:.1f} s (5 materials × (1 + 4 CV folds) × 3 starts), fitkit fit_batch "
             f"{r['t_fit']:.1f} s ({len(r['specs'])} specs × {len(r['losses'])} losses × 5 materials × (1 + 4 CV folds), "
-            "including compilation), "
-            f"total {wall:.0f} s on a shared 2-core CPU.\n")
+            + ("including compilation from an empty compilation cache), " if cached == 0 else
+               f"including compilation of the programs the compilation cache did not hold: it held {cached} files "
+               "at the start), ")
+            + f"total {wall:.0f} s on a shared 2-core CPU.\n")
     publish(text + tail, args.write, DOC_HEAD.replace("RESTARTS", str(args.restarts)), DOC_TAIL)
     return r
 
