@@ -373,6 +373,20 @@ def publish(text, path, head, tail):
         write_text(path, head + text + tail)
 
 
+def enable_cache() -> int:
+    """Turn on fitkit's compilation cache; the number of files it holds already (programs of an earlier run)."""
+    folder = fitkit.enable_compilation_cache()
+    return sum(1 for f in folder.rglob("*") if f.is_file())
+
+
+def compilation(cached: int) -> str:
+    """What the wall time includes: every compilation only when the cache was empty at the start."""
+    if cached == 0:
+        return "including compilation from an empty compilation cache"
+    return (f"including compilation of the programs the compilation cache did not hold: it held {cached} files at the "
+            "start")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("data_dir", nargs="?", default=str(DEFAULT_DIR))
@@ -381,9 +395,7 @@ def main(argv=None):
     ap.add_argument("--restarts", type=int, default=0)
     ap.add_argument("--write", default=None, help="write the markdown document here (atomically)")
     args = ap.parse_args(argv)
-    folder = fitkit.enable_compilation_cache()
-    # the wall time includes compilation only for programs the cache does not already hold (an earlier run's)
-    cached = sum(1 for f in folder.rglob("*") if f.is_file())
+    cached = enable_cache()
     t = time.perf_counter()
     r = run(args.data_dir, args.specs, args.losses, args.restarts)
     text = table(r)
@@ -392,10 +404,7 @@ def main(argv=None):
             + ", ".join(f"{m} {r['n_train'][m]}/{r['n_test'][m]}" for m in r["names"])
             + f". Wall time: peer {r['t_peer']:.1f} s (5 materials × (1 + 4 CV folds) × 3 starts), fitkit fit_batch "
             f"{r['t_fit']:.1f} s ({len(r['specs'])} specs × {len(r['losses'])} losses × 5 materials × (1 + 4 CV folds), "
-            + ("including compilation from an empty compilation cache), " if cached == 0 else
-               f"including compilation of the programs the compilation cache did not hold: it held {cached} files "
-               "at the start), ")
-            + f"total {wall:.0f} s on a shared 2-core CPU.\n")
+            + f"{compilation(cached)}), total {wall:.0f} s on a shared 2-core CPU.\n")
     publish(text + tail, args.write, DOC_HEAD.replace("RESTARTS", str(args.restarts)), DOC_TAIL)
     return r
 

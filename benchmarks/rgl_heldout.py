@@ -20,8 +20,10 @@ the same training samples, best of three starts, no energy constraint. fitkit fi
 spec and loss with ``fitkit.fit_batch`` under ``energy="strict"``; the spec and loss are
 chosen per material by leave-one-incidence-out cross-validation on the four training
 incidences (each in turn at zero weight, the error pooled over the left-out ones), and the
-oracle bound (chosen on the held-out directions) is labelled as such. Every model's max
-albedo is the dense ``fitkit.max_albedo``.
+oracle bound (chosen on the held-out directions) is labelled as such. The peer goes through the
+same folds (``cornell_heldout.peer_cv``: each fold's peer fitted to the fold's training incidences), so
+its cross-validation error compares with that of fitkit's choice. Every model's max albedo is the dense
+``fitkit.max_albedo``.
 """
 
 from __future__ import annotations
@@ -43,7 +45,8 @@ import fitkit.io  # noqa: E402
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from cornell_heldout import (  # noqa: E402
-    SPECS, LOSSES, cv_folds, fitkit_fits, fmt_alb, heldout_error, peer_as_fitkit, peer_eval, peer_fit, publish, score, table,
+    SPECS, LOSSES, compilation, cv_folds, enable_cache, fitkit_fits, fmt_alb, heldout_error, peer_as_fitkit, peer_cv,
+    peer_eval, peer_fit, publish, score, table,
 )
 
 MATERIALS = ("acrylic_felt_green_rgb", "cc_ibiza_sunset_rgb", "paper_white_rgb", "satin_rosaline_rgb")
@@ -109,8 +112,9 @@ def run(data_dir, specs, losses, restarts, directions):
         wi, wo = np.asarray(test.wi), np.asarray(test.wo)
         f_np = peer_eval(p, wi, wo)
         assert np.allclose(f_np, np.asarray(model(wi, wo)), rtol=1e-10, atol=1e-12), "peer and its twin disagree"
-        peer[m] = dict(params=p, err=heldout_error(f_np, test), alb=np.asarray(fitkit.max_albedo(model).value))
-        print(f"peer {m:24s} held-out {peer[m]['err']:.4f} α={p[6]:.4g} f0={p[7]:.4g} "
+        peer[m] = dict(params=p, err=heldout_error(f_np, test), cv=peer_cv(train, folds[m]),
+                       alb=np.asarray(fitkit.max_albedo(model).value))
+        print(f"peer {m:24s} held-out {peer[m]['err']:.4f} CV {peer[m]['cv']:.4f} α={p[6]:.4g} f0={p[7]:.4g} "
               f"max albedo {fmt_alb(peer[m]['alb'])}", flush=True)
     t_peer = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -151,6 +155,10 @@ DOC_TAIL = """
   where the table entries weigh the highlight; both see the same reference (Mitsuba interpolates the tables).
 - The *oracle bound* row picks spec and loss on the held-out directions themselves: what the best choice
   could reach, not a result a user gets.
+- The peer's own model goes through the same cross-validation (each fold's peer fitted by the same script to
+  the fold's training incidences); the line under the table counts the materials where fitkit's choice has
+  the lower cross-validation error, which is what a user choosing on the training incidences, with the peer
+  as one more candidate, would compare.
 - Where the peer's error is below fitkit's choice, read the energy table: the peer is unconstrained and can
   buy error with a max albedo above 1 (a model that reflects more light than it receives); fitkit's models
   all stay within the budget. docs/real_data_energy.md (`benchmarks/rgl_energy_gap.py`) fits the peer's own
@@ -169,7 +177,7 @@ def main(argv=None):
     ap.add_argument("--directions", type=int, default=2000, help="random held-out directions per incidence")
     ap.add_argument("--write", default=None, help="write the markdown document here (atomically)")
     args = ap.parse_args(argv)
-    fitkit.enable_compilation_cache()
+    cached = enable_cache()
     t = time.perf_counter()
     r = run(args.data_dir, args.specs, args.losses, args.restarts, args.directions)
     text = table(r).replace("held-out angles", "held-out directions").replace("training angles",
@@ -178,7 +186,7 @@ def main(argv=None):
     tail = ("\n\nTraining samples / held-out directions per material: "
             + ", ".join(f"{m} {r['n_train'][m]}/{r['n_test'][m]}" for m in r["names"])
             + f". Wall time: peer {r['t_peer']:.1f} s, fitkit fit_batch {r['t_fit']:.1f} s ({len(r['specs'])} specs × "
-            f"{len(r['losses'])} losses × {len(r['names'])} materials × (1 + 4 CV folds), including compilation), "
+            f"{len(r['losses'])} losses × {len(r['names'])} materials × (1 + 4 CV folds), {compilation(cached)}), "
             f"total {wall:.0f} s on a shared 2-core CPU.\n")
     publish(text + tail, args.write, DOC_HEAD.replace("DIRECTIONS", str(args.directions)), DOC_TAIL)
     return r
