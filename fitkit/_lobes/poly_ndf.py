@@ -49,7 +49,8 @@ def _back_facing_nodes(u0, cos_o):
     def azimuthal(a, b):
         """2(√(b² − a²) − a·arccos(a/b)) where b > a, else 0: arccos(a/b) = atan2(√(b² − a²), a) for b > 0, and
         with √ of max(b² − a², tiny) the expression is 0 where b ≤ a (a ≥ 0 here) and its derivatives finite,
-        without a select (XLA then computes the node angles' cosines and sines once, not once per consumer)."""
+        without a select (with the selects, XLA's fusions recomputed the node angles' cosine 3 times and sine 4
+        times per evaluation; without them, 2 and 1 in the optimised HLO)."""
         r = jnp.sqrt(jnp.maximum(b * b - a * a, jnp.finfo(a.dtype).tiny))
         return 2.0 * (r - a * jnp.arctan2(r, a))
 
@@ -61,9 +62,14 @@ def _back_facing_nodes(u0, cos_o):
     return s, weight, az_c
 
 
+def _weighted_sum(coeffs, s, weight):
+    """Σ over the nodes of weight · p(s): the quadrature of the polynomial with ascending ``coeffs``."""
+    return jnp.sum(weight * horner(coeffs, s), axis=-1)
+
+
 def _back_facing_plain(coeffs, u0, cos_o):
     s, weight, _ = _back_facing_nodes(u0, cos_o)
-    return jnp.sum(weight * horner(coeffs, s), axis=-1)
+    return _weighted_sum(coeffs, s, weight)
 
 
 @jax.custom_jvp
@@ -82,10 +88,10 @@ def _back_facing_jvp(primals, tangents):
     coeffs, u0, cos_o = primals
     dc, du0, dcos = tangents
     s, weight, az_c = _back_facing_nodes(u0, cos_o)
-    out = jnp.sum(weight * horner(coeffs, s), axis=-1)
+    out = _weighted_sum(coeffs, s, weight)
     tan = jnp.zeros_like(out)
     if not isinstance(dc, SymbolicZero):
-        tan = tan + jnp.sum(weight * horner(dc, s), axis=-1)
+        tan = tan + _weighted_sum(dc, s, weight)
     if not isinstance(du0, SymbolicZero):
         k = jnp.arange(1, coeffs.shape[-1], dtype=coeffs.dtype)
         dp = horner(coeffs[1:] * k, s) if coeffs.shape[-1] > 1 else jnp.zeros_like(s)
