@@ -11,15 +11,6 @@ from fitkit._xla import use_fast_compile
 # the XLA option the command line runs with (fitkit/_xla.py: XLA compilation about a third shorter, the same
 # run time), set before JAX's first computation; the suite's child processes inherit it
 use_fast_compile()
-# and LLVM at -O0 for the suite alone: XLA compiles a fit program in about half the time and runs it 2–4× slower,
-# which a suite that compiles far more than it runs gains by (measured on this 2-core machine, one run each, 25 Dec
-# 2026: tests/test_select.py 254 → 219 s, tests/test_select_cornell.py 371 → 315 s; a fit program of lambert+poly4
-# compiled in 8.8 → 4.8 s and ran warm in 0.14 → 0.64 s). The fits agree with the default level to the last
-# digit or two (1e-16 relative); test_fit.py::test_xla_emitters_and_devices_agree compares this process's fits with
-# a child's at XLA's defaults (fusion emitters, level 2), the configuration of a library user's process.
-SUITE_OPT_LEVEL = "--xla_backend_optimization_level=0"
-if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {SUITE_OPT_LEVEL}".strip()
 
 import jax  # noqa: E402
 import pytest  # noqa: E402

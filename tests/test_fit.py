@@ -410,11 +410,11 @@ print(json.dumps(out))
 
 
 def test_xla_emitters_and_devices_agree():
-    """The suite and the command line run XLA:CPU with its LLVM IR emitters (fitkit/_xla.py), the suite also with
-    LLVM at -O0 (tests/conftest.py); a library user's process has XLA's default fusion emitters at level 2. The
-    same fits (a strict Fresnel GGX fit, a batch whose middle element is solved again under the constraint) in a
-    process with XLA's defaults and two CPU host devices: the batch spread over both devices equals, bit for bit,
-    the batch on one; and both match this process's fits (the suite's options, one device)."""
+    """The suite and the command line run XLA:CPU with its LLVM IR emitters (fitkit/_xla.py); a library user's
+    process has XLA's default fusion emitters. The same fits (a strict Fresnel GGX fit, a batch whose middle
+    element is solved again under the constraint) in a process with the default emitters and two CPU host
+    devices: the batch spread over both devices equals, bit for bit, the batch on one; and both match this
+    process's fits (the option, one device)."""
     import json
     import os
     import subprocess
@@ -423,9 +423,7 @@ def test_xla_emitters_and_devices_agree():
     from fitkit import _xla
     from fitkit._fit import _batch
 
-    flags = os.environ.get("XLA_FLAGS", "").split()
-    # this process: the suite's options (tests/conftest.py)
-    assert _xla.FAST_COMPILE in flags and "--xla_backend_optimization_level=0" in flags
+    assert _xla.FAST_COMPILE in os.environ.get("XLA_FLAGS", "").split()  # this process: the suite's option
     assert len(_batch.batch_devices()) == 1
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
     proc = subprocess.run([sys.executable, "-c", _CHILD_FITS], capture_output=True, text=True, env=env, timeout=600)
