@@ -53,3 +53,26 @@ def test_the_fit_uses_the_table_and_differentiates_it():
     h = 1e-6
     fd = [(float(bound(p + h * e)) - float(bound(p - h * e))) / (2 * h) for e in np.eye(2)]
     assert np.all(np.isfinite(g)) and np.allclose(g, fd, rtol=1e-4, atol=1e-8)
+
+
+@pytest.mark.parametrize("masking", GGX_MASKINGS)
+def test_compiled_derivatives_of_the_table_are_its_differences(masking):
+    """Under ``jit``, as the fit's programs take them, forward (the Levenberg–Marquardt Jacobian) and reverse
+    derivatives of the table's maximum in α and f0 match central differences at random (α, f0). A max reduction
+    differentiated by JAX's rule gave a forward derivative of 0 at most points under ``jit`` (fitkit/_fit/
+    _albedo_table.py) while the same derivative outside ``jit`` was right."""
+    def value(p):
+        return table.table_max_albedo(p[0], p[1], masking, jnp.float64)
+
+    forward = jax.jit(jax.jacfwd(value))
+    reverse = jax.jit(jax.grad(value))
+    compiled = jax.jit(value)
+    rng = np.random.default_rng(7)
+    h = 1e-7
+    for _ in range(40):
+        p = jnp.array([np.exp(rng.uniform(np.log(2e-3), np.log(1.5))), rng.uniform(0.01, 0.95)])
+        fd = np.array([(float(compiled(p + h * e)) - float(compiled(p - h * e))) / (2 * h) for e in np.eye(2)])
+        for got in (np.asarray(forward(p)), np.asarray(reverse(p))):
+            # a node of the α grid (piecewise linear in ln α) can fall between p ± h: loose in α there
+            assert abs(got[1] - fd[1]) <= 1e-6 + 1e-5 * abs(fd[1]), (p, got, fd)
+            assert abs(got[0] - fd[0]) <= 1e-3 + 1e-2 * abs(fd[0]), (p, got, fd)

@@ -6,12 +6,17 @@ benchmarks/fit_optimum.py; these are the short ones.
 
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.optimize
 
+import data_synth as ds
 import fitkit
+from fitkit._fit._core import _projected_data, projected_parts
+from fitkit._fit._data import prepare
+from fitkit._fit._options import fit_options
 
 from .helpers import gonio_directions
 
@@ -138,6 +143,34 @@ def test_metal_beyond_the_budget_is_fitted_on_the_bound():
     assert float(r.model.lobes[1].lobe.alpha) == pytest.approx(0.15, rel=0.25)  # the bound moves it: 0.127
     assert r.rel_rmse < 0.3
 
+
+
+@pytest.mark.parametrize("alpha, f0, ks, seed", [(0.2, 0.04, 3.0, 1), (0.05, 0.9, 1.3, 4), (0.25, 0.02, 5.0, 5)])
+def test_strict_fresnel_ggx_ends_at_a_stationary_point_of_its_objective(alpha, f0, ks, seed):
+    """Truths beyond the budget (albedo 1.1–2.6): the strict ``lambert+ggx:fresnel`` fit ends where the strict
+    objective (scales projected under the budget, each lobe over its albedo bound) is stationary, and no point
+    of a random search around it is lower. Its Levenberg–Marquardt Jacobian runs through the albedo table's
+    maximum; with that maximum's forward derivative 0 under ``jit`` (fitkit/_fit/_albedo_table.py) the last truth
+    ended "successful" at loss 3.42, the gradient (−3.7, −0.97), against 2.65 here."""
+    truth = fitkit.Model([fitkit.Lambert(), fitkit.SchlickFresnel(fitkit.GGX(alpha), f0)],
+                         np.array([[0.5, 0.4, 0.3], [ks, ks, ks]]), channels=("r", "g", "b"))
+    s = ds.synthesize(truth, "cosine:n=600", noise="mult:0.01", seed=seed)
+    r = fitkit.fit("lambert+ggx:fresnel", s, loss="cosine", throw=False)
+    assert r.constraint_active and r.result_name == "successful", r
+    spec = fitkit.parse_spec("lambert+ggx:fresnel")
+    opts = fit_options("test", None, {"loss": "cosine"})
+    pdata = _projected_data(spec, opts, prepare(s.wi, s.wo, s.values, s.weights, jnp.float64))
+
+    def objective(theta):
+        return 0.5 * jnp.sum(projected_parts(spec, opts, theta, pdata, strict=True)[1] ** 2)
+
+    theta = jnp.asarray(r.params[:2])
+    assert float(objective(theta)) == pytest.approx(r.loss, rel=1e-9)
+    grad = np.asarray(jax.jit(jax.grad(objective))(theta))
+    assert np.max(np.abs(grad)) <= 1e-3 * max(r.loss, 1.0), (r.loss, grad)
+    around = np.asarray(theta) + np.random.default_rng(0).normal(size=(200, 2)) * 0.02
+    lowest = float(np.min(np.asarray(jax.jit(jax.vmap(objective))(jnp.asarray(around)))))
+    assert r.loss <= lowest * (1 + 1e-6), (r.loss, lowest)
 
 def test_blinn_truth_by_a_polynomial_lobe():
     """Blinn–Phong truths (n = 140, 850): lambert+poly4 within 2 % on held-out directions."""
