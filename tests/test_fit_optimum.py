@@ -144,10 +144,9 @@ def test_metal_beyond_the_budget_is_fitted_on_the_bound():
     assert r.rel_rmse < 0.3
 
 
-
 @pytest.mark.parametrize("alpha, f0, ks, seed", [(0.2, 0.04, 3.0, 1), (0.05, 0.9, 1.3, 4), (0.25, 0.02, 5.0, 5)])
 def test_strict_fresnel_ggx_ends_at_a_stationary_point_of_its_objective(alpha, f0, ks, seed):
-    """Truths beyond the budget (albedo 1.1–2.6): the strict ``lambert+ggx:fresnel`` fit ends where the strict
+    """Truths beyond the budget (max albedo 1.1–1.7): the strict ``lambert+ggx:fresnel`` fit ends where the strict
     objective (scales projected under the budget, each lobe over its albedo bound) is stationary, and no point
     of a random search around it is lower. Its Levenberg–Marquardt Jacobian runs through the albedo table's
     maximum; with that maximum's forward derivative 0 under ``jit`` (fitkit/_fit/_albedo_table.py) the last truth
@@ -171,6 +170,7 @@ def test_strict_fresnel_ggx_ends_at_a_stationary_point_of_its_objective(alpha, f
     around = np.asarray(theta) + np.random.default_rng(0).normal(size=(200, 2)) * 0.02
     lowest = float(np.min(np.asarray(jax.jit(jax.vmap(objective))(jnp.asarray(around)))))
     assert r.loss <= lowest * (1 + 1e-6), (r.loss, lowest)
+
 
 def test_blinn_truth_by_a_polynomial_lobe():
     """Blinn–Phong truths (n = 140, 850): lambert+poly4 within 2 % on held-out directions."""
