@@ -81,11 +81,8 @@ def table_max_albedo(alpha, f0, masking: str, dtype, xp=jnp):
     curves = table[:, i] * (1.0 - t) + table[:, i + 1] * t  # (2, T)
     a = f0 * curves[0] + (1.0 - f0) * curves[1]
     # the maximum as the element at its argmax, not ``max(a)``: JAX's derivative of a max reduction is the mean
-    # tangent over the elements equal to the max, an equality test on recomputed values. Compiled by XLA:CPU
-    # (either emitter), the forward-mode derivative came out 0 at most (α, f0), while the same jaxpr run
-    # op by op, the reverse mode and central differences agreed. The strict phase's Levenberg–Marquardt Jacobian
-    # of every GGX-with-Fresnel fit runs through it: it was wrong at 205 of 304 points near a strict optimum,
-    # the steps were rejected until λ reached 1e12 and the solve "converged" away from the optimum
-    # (tests/test_albedo_table.py, tests/test_fit_optimum.py). With the index computed once, the tangent is that
-    # element's.
+    # tangent over the elements equal to the max, and compiled by XLA:CPU (either emitter) its forward mode came
+    # out 0 at most (α, f0) while op by op, reverse mode and central differences agreed. The strict phase's
+    # Levenberg–Marquardt Jacobian of every GGX-with-Fresnel fit runs through this bound (tests/test_albedo_table.py,
+    # tests/test_fit_optimum.py). With the index computed once, the tangent is that element's.
     return a[xp.argmax(a)]
