@@ -39,6 +39,9 @@ import numpy as np  # noqa: E402
 import data_synth as ds  # noqa: E402
 import fitkit  # noqa: E402
 import fitkit.io  # noqa: E402
+from fitkit._fit._core import _projected_data, projected_parts  # noqa: E402
+from fitkit._fit._data import prepare  # noqa: E402
+from fitkit._fit._options import fit_options  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 CORNELL = ROOT.parent / "shared" / "data" / "cornell"
@@ -84,6 +87,32 @@ def held_out(model, truth, wi, wo):
     return float(np.sqrt(np.sum(c2 * (f - y) ** 2) / np.sum(c2 * y**2)))
 
 
+def strict_stationarity(spec_text, s, r, n_search=200, step=0.02):
+    """Is the strict fit ``r`` a stationary point of its strict objective, with nothing lower around it?
+
+    The objective is the strict phase's own (fitkit/_fit/_core.py: shapes θ, the scales projected under the
+    budget, each lobe over its albedo bound), so the check needs a projected fit with shapes; ``None``
+    otherwise. Returns (max |∂/∂θ| / max(loss, 1), the largest relative drop below ``r.loss`` of ``n_search``
+    random points θ + N(0, step²), the relative gap between the objective at θ and ``r.loss``).
+    """
+    spec = fitkit.parse_spec(spec_text)
+    opts = fit_options("fit_optimum", None, {"loss": "cosine"})
+    if spec.n_shape == 0 or not opts.projected(spec):
+        return None
+    pdata = _projected_data(spec, opts, prepare(s.wi, s.wo, s.values, s.weights, jnp.float64))
+
+    def objective(theta):
+        return 0.5 * jnp.sum(projected_parts(spec, opts, theta, pdata, strict=True)[1] ** 2)
+
+    theta = jnp.asarray(r.params[: spec.n_shape])
+    at = float(objective(theta))
+    grad = np.asarray(jax.jit(jax.grad(objective))(theta))
+    around = np.asarray(theta) + np.random.default_rng(0).normal(size=(n_search, spec.n_shape)) * step
+    lowest = float(np.nanmin(np.asarray(jax.jit(jax.vmap(objective))(jnp.asarray(around)))))
+    return (float(np.max(np.abs(grad))) / max(r.loss, 1.0), max(0.0, (r.loss - lowest) / r.loss),
+            abs(at - r.loss) / max(r.loss, 1e-300))
+
+
 def study_strict(n_truths, specs, out):
     rng = np.random.default_rng(14)
     cases = []
@@ -100,8 +129,9 @@ def study_strict(n_truths, specs, out):
     rows = []
     t0 = time.perf_counter()
     for spec in specs:
-        feasible = equal = active = stuck = 0
+        feasible = equal = active = stuck = checked = stationary = 0
         worst = 0.0
+        worst_grad = worst_drop = 0.0
         for name, s in cases:
             free = fitkit.fit(spec, s, loss="cosine", energy="none", throw=False)
             strict = fitkit.fit(spec, s, loss="cosine", throw=False)
@@ -119,17 +149,32 @@ def study_strict(n_truths, specs, out):
             else:
                 active += strict.constraint_active
                 stuck += strict.rel_rmse > 0.9 and free.rel_rmse < 0.5
-        rows.append((spec, len(cases), feasible, equal, worst, len(cases) - feasible, active, stuck))
+                check = strict_stationarity(spec, s, strict)
+                if check is not None:
+                    grad, drop, mismatch = check
+                    checked += 1
+                    ok = grad <= 1e-3 and drop <= 1e-6 and mismatch <= 1e-9
+                    stationary += ok
+                    worst_grad, worst_drop = max(worst_grad, grad), max(worst_drop, drop)
+                    if not ok:
+                        print(f"  NOT STATIONARY {spec} {name}: loss {strict.loss:.6g}, gradient {grad:.2e}, "
+                              f"search drop {drop:.2e}, objective mismatch {mismatch:.1e}", flush=True)
+        station = f"{stationary} of {checked}" if checked else "—"
+        rows.append((spec, len(cases), feasible, equal, worst, len(cases) - feasible, active, stuck, station,
+                     worst_grad, worst_drop))
         print(f"{spec}: {len(cases)} cases, free feasible {feasible}, strict = free {equal}, worst gap {worst:.2e}; "
-              f"infeasible {len(cases) - feasible}, on the bound {active}, explaining nothing {stuck} "
+              f"infeasible {len(cases) - feasible}, on the bound {active}, explaining nothing {stuck}, "
+              f"stationary {station} (worst gradient {worst_grad:.1e}, search drop {worst_drop:.1e}) "
               f"({time.perf_counter() - t0:.0f} s)", flush=True)
     out.append(f"### Strict = free where feasible ({len(rows[0:1]) and rows[0][1]} cases per spec: {n_truths} glossy "
                "truths, the data_synth presets, the Cornell files)\n")
     out.append("| spec | cases | free fit feasible | strict loss = free (1e-6) | worst relative gap | infeasible | "
-               "strict on the bound | strict rel-RMSE > 0.9 where free < 0.5 |")
-    out.append("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
-    for spec, n, feas, eq, worst, inf, act, stk in rows:
-        out.append(f"| `{spec}` | {n} | {feas} | {eq} | {worst:.1e} | {inf} | {act} | {stk} |")
+               "strict on the bound | strict rel-RMSE > 0.9 where free < 0.5 | strict stationary (infeasible) | "
+               "worst gradient | worst search drop |")
+    out.append("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    for spec, n, feas, eq, worst, inf, act, stk, station, wg, wd in rows:
+        out.append(f"| `{spec}` | {n} | {feas} | {eq} | {worst:.1e} | {inf} | {act} | {stk} | {station} | "
+                   f"{wg:.1e} | {wd:.1e} |")
     out.append("")
 
 
