@@ -108,3 +108,22 @@ def test_lambda_derivatives_are_those_of_its_quadrature(cutoff):
     loss = lambda f: jax.grad(lambda c, u: jnp.sum(f(c, u, cos_o) ** 2), argnums=(0, 1))(coeffs, u0)  # noqa: E731
     for g, w in zip(loss(rule), loss(plain)):
         np.testing.assert_allclose(g, w, rtol=1e-7)
+
+
+@pytest.mark.parametrize("lobe", [
+    fitkit.GGX(0.3), fitkit.GGX(0.3, masking="smith"), fitkit.GGX(0.3, masking="vcavity"), fitkit.Beckmann(0.3),
+    fitkit.PolyNDF([0.0, 0.0, 1.0], 0.6), fitkit.PolyNDF([0.0, 0.0, 1.0], 0.6, masking="smith"),
+    fitkit.PolyNDF([0.0, 0.0, 1.0], 0.6, masking="vcavity"), fitkit.SchlickFresnel(fitkit.GGX(0.3), 0.5),
+], ids=lambda lobe: repr(lobe)[:40])
+def test_microfacet_formula_is_finite_on_the_horizon(lobe):
+    """The formula itself (without the horizon mask of ``AbstractLobe.prepare``) is finite and non-negative with
+    either direction exactly on the horizon. Its denominator 4 cos θi cos θo was 0 there (NaN or inf at every
+    point below), which a program that computes the direction and the lobe together can select: XLA recomputes
+    the cosine in several fusions, and at LLVM -O0 with the IR emitters the max albedo of the PolyNDF lobe here
+    came out NaN (fitkit/_lobes/_microfacet.py)."""
+    phi = np.linspace(0.0, 2.0 * np.pi, 7)
+    on = np.stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)], -1)
+    up = np.broadcast_to([math.sin(0.5), 0.0, math.cos(0.5)], on.shape)
+    for wi, wo in ((up, on), (on, up), (on, on[::-1])):
+        v = np.asarray(lobe.shade(lobe.geometry(jnp.asarray(wi), jnp.asarray(wo))))
+        assert np.all(np.isfinite(v)) and np.all(v >= 0), v

@@ -34,6 +34,17 @@ def masking_term(masking, smith_lambda, wi, wo, h):
     return 1.0 / (1.0 + li + lo)
 
 
+#: The smallest cos θ the microfacet denominator divides by (Smith's Λ takes the same floor: ``poly_ndf``).
+COS_FLOOR = 1e-7
+
+
 def microfacet(d, g, wi, wo):
-    """D·G / (4 cos θi cos θo) on directions above the horizon."""
-    return d * g / (4.0 * cos_theta(wi) * cos_theta(wo))
+    """D·G / (4 cos θi cos θo) on directions above the horizon, each cosine at least :data:`COS_FLOOR`.
+
+    Finite on the horizon itself: a lobe's value there is masked out (``AbstractLobe.prepare``), but a program
+    that computes a direction and evaluates the lobe in one (the albedo quadrature) can have XLA recompute the
+    direction's cosine in several fusions, rounded apart: at LLVM -O0 with XLA:CPU's IR emitters the horizon
+    test passed a direction whose recomputed cosine was 0, and the max albedo of a PolyNDF lobe came out NaN.
+    Directions with cos θ ≥ 10⁻⁷ (within 10⁻⁷ rad of the horizon) are unchanged.
+    """
+    return d * g / (4.0 * jnp.maximum(cos_theta(wi), COS_FLOOR) * jnp.maximum(cos_theta(wo), COS_FLOOR))

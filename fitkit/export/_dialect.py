@@ -11,6 +11,7 @@ import re
 import numpy as np
 
 from .._lobes import AbstractLobe
+from .._lobes._microfacet import COS_FLOOR
 from .._model import Model
 from .._version import __version__
 
@@ -73,7 +74,8 @@ _SHARED = {
     "vho": ("{max}((ox * sx + oy * sy + oz * sz) / len, {tiny})", ("ox", "oy", "oz", "sx", "sy", "sz", "len")),
     "rv": ("-ix * ox - iy * oy + iz * oz", ("ix", "ox", "iy", "oy", "iz", "oz")),  # reflect(wi)·wo
     "ci2": ("iz * iz", ("iz",)), "co2": ("oz * oz", ("oz",)),
-    "cico": ("iz * oz", ("iz", "oz")),
+    # the microfacet denominator's cosines, each at least fitkit._lobes._microfacet.COS_FLOOR (as the library's)
+    "cico": ("{max}(iz, {cos_floor}) * {max}(oz, {cos_floor})", ("iz", "oz")),
 }
 
 
@@ -124,7 +126,8 @@ class Emitter:
         d = self.d
         comps = {f"wi{k}": d.read_component.format(vec="wi", index=k, axis="xyz"[k]) for k in range(3)}
         comps.update({f"wo{k}": d.read_component.format(vec="wo", index=k, axis="xyz"[k]) for k in range(3)})
-        return dict(comps, sqrt=d.fn("sqrt"), max=d.fn("max"), one=d.lit(1.0), tiny=d.lit(1e-30))
+        return dict(comps, sqrt=d.fn("sqrt"), max=d.fn("max"), one=d.lit(1.0), tiny=d.lit(1e-30),
+                    cos_floor=d.lit(COS_FLOOR))
 
 
 def as_model(model) -> Model:
