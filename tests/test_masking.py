@@ -117,10 +117,10 @@ def test_lambda_derivatives_are_those_of_its_quadrature(cutoff):
 ], ids=lambda lobe: repr(lobe)[:40])
 def test_microfacet_formula_is_finite_on_the_horizon(lobe):
     """The formula itself (without the horizon mask of ``AbstractLobe.prepare``) is finite and non-negative with
-    either direction exactly on the horizon. Its denominator 4 cos θi cos θo was 0 there (NaN or inf at every
-    point below), which a program that computes the direction and the lobe together can select: XLA recomputes
-    the cosine in several fusions, and at LLVM -O0 with the IR emitters the max albedo of the PolyNDF lobe here
-    came out NaN (fitkit/_lobes/_microfacet.py)."""
+    either direction exactly on the horizon. Without the cosine floor its denominator 4 cos θi cos θo is 0 there
+    and every lobe here gives NaN or inf at these points; a program computing directions and lobe together can
+    produce that value despite the mask (at LLVM -O0 with the IR emitters the max albedo of the PolyNDF lobe
+    here came out NaN: fitkit/_lobes/_microfacet.py)."""
     phi = np.linspace(0.0, 2.0 * np.pi, 7)
     on = np.stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)], -1)
     up = np.broadcast_to([math.sin(0.5), 0.0, math.cos(0.5)], on.shape)

@@ -41,10 +41,11 @@ COS_FLOOR = 1e-7
 def microfacet(d, g, wi, wo):
     """D·G / (4 cos θi cos θo) on directions above the horizon, each cosine at least :data:`COS_FLOOR`.
 
-    Finite on the horizon itself: a lobe's value there is masked out (``AbstractLobe.prepare``), but a program
-    that computes a direction and evaluates the lobe in one (the albedo quadrature) can have XLA recompute the
-    direction's cosine in several fusions, rounded apart: at LLVM -O0 with XLA:CPU's IR emitters the horizon
-    test passed a direction whose recomputed cosine was 0, and the max albedo of a PolyNDF lobe came out NaN.
-    Directions with cos θ ≥ 10⁻⁷ (within 10⁻⁷ rad of the horizon) are unchanged.
+    Finite on the horizon itself. A lobe's value there is masked out (``AbstractLobe.prepare``), yet a program
+    that computes the directions and evaluates the lobe in one can still produce the formula's value there:
+    compiled at LLVM -O0 with XLA:CPU's IR emitters, the albedo quadrature of a PolyNDF lobe gave NaN at its
+    nodes on the horizon (wo = (1, ε, 0)) with the directions computed in the program, and finite values with
+    the same directions passed in, so its max albedo came out NaN. Only directions within 10⁻⁷ rad of the
+    horizon (cos θ < 10⁻⁷) change.
     """
     return d * g / (4.0 * jnp.maximum(cos_theta(wi), COS_FLOOR) * jnp.maximum(cos_theta(wo), COS_FLOOR))
