@@ -173,8 +173,8 @@ def study_strict(n_truths, specs, out):
                "worst gradient | worst search drop |")
     out.append("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for spec, n, feas, eq, worst, inf, act, stk, station, wg, wd in rows:
-        out.append(f"| `{spec}` | {n} | {feas} | {eq} | {worst:.1e} | {inf} | {act} | {stk} | {station} | "
-                   f"{wg:.1e} | {wd:.1e} |")
+        grads = f"{wg:.1e} | {wd:.1e}" if station != "—" else "— | —"  # nothing checked: no figure
+        out.append(f"| `{spec}` | {n} | {feas} | {eq} | {worst:.1e} | {inf} | {act} | {stk} | {station} | {grads} |")
     out.append("")
 
 

@@ -60,7 +60,7 @@ def campaign(seed=1):
     return ds.synthesize(truth, "cosine:n=600", noise="mult:0.01", seed=seed)
 
 
-def residuals(spec, opts, data, result, energy_scale):
+def residuals(spec, opts, data, result):
     """name -> (residual function of x, x at the fit's solution) for every residual a solver differentiates."""
     out = {}
     k = spec.n_shape
@@ -84,13 +84,13 @@ def residuals(spec, opts, data, result, energy_scale):
             out["free"] = (free, theta[idx])
         out["strict"] = (lambda q: projected_parts(spec, opts, q, pdata, strict=True)[1], theta)
     ratio = get_robust(opts.robust)
-    scale = jnp.asarray(energy_scale, data.y.dtype)
+    scale = jnp.asarray(1.0, data.y.dtype)  # the robust scale (unused without robust weights)
     raw = jnp.asarray(result.params)
     out["joint"] = (lambda q: loss_residual(opts, model_values(spec, q, data, C, False), data, ratio,
                                             scale).reshape(-1), raw)
     lobes, naturals, norm, weights = lobes_and_scales(spec, raw, C)
     A = scale_bounds(spec, naturals, lobes, data.y.dtype, True)
-    t = weights * A[:, None]
+    t = weights * A[:, None]  # the free solution scaled into the budget, as the strict phase starts
     t = t * jnp.minimum(1.0, 0.999 / jnp.maximum(jnp.sum(t, axis=0, keepdims=True), 1e-300))
     raw_strict = jnp.concatenate([theta, budget_raw(t).reshape(-1)])
     out["joint strict"] = (lambda q: loss_residual(opts, model_values(spec, q, data, C, True), data, ratio,
@@ -134,6 +134,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     fitkit.enable_compilation_cache()
     s = campaign()
+    data = prepare(s.wi, s.wo, s.values, s.weights, jnp.float64)
     rng = np.random.default_rng(0)
     rows = []
     t0 = time.perf_counter()
@@ -141,9 +142,8 @@ def main(argv=None):
         for text in args.specs.split(","):
             spec = fitkit.parse_spec(text)
             opts = fit_options("jacobian_check", None, {"loss": loss})
-            data = prepare(s.wi, s.wo, s.values, s.weights, jnp.float64)
             r = fitkit.fit(text, s, loss=loss, energy="none", throw=False)
-            for name, (fn, x0) in residuals(spec, opts, data, r, 1.0).items():
+            for name, (fn, x0) in residuals(spec, opts, data, r).items():
                 bad, n, worst = check(fn, x0, args.points, rng)
                 rows.append((text, loss, name, bad, n, worst))
                 print(f"{text:32s} {loss:7s} {name:13s} bad {bad:3d} of {n:4d} columns, worst {worst:.1e} "
